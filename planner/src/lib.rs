@@ -1,0 +1,1 @@
+//! rop-planner: the reduced-order ("pseudo 3-D") trajectory optimizer of the report, as a pure library.

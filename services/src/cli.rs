@@ -1,0 +1,52 @@
+//! The `rop` command line: one subcommand per process and tool.
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+use crate::cmd;
+
+/// rop: zero-copy shared-memory real-time planning middleware for autonomous fixed-wing aircraft.
+#[derive(Debug, Parser)]
+#[command(name = "rop", version, about, propagate_version = true)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Solve a planning scenario offline and print the result.
+    Plan(cmd::plan::Args),
+    /// Trim the fixed-wing plant and print the trim and its linear modes.
+    Trim(cmd::trim::Args),
+    /// Fly the plant open loop from trim with surface/throttle increments from a CSV.
+    Sim(cmd::sim::Args),
+}
+
+/// Parses the command line, runs the subcommand, and maps errors to exit codes.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_tracing();
+    let result = match cli.command {
+        Command::Plan(a) => cmd::plan::run(a),
+        Command::Trim(a) => cmd::trim::run(a),
+        Command::Sim(a) => cmd::sim::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("rop: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Logging goes to stderr; `RUST_LOG` selects the level (default `warn`).
+fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}

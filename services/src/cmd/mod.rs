@@ -1,0 +1,5 @@
+//! One module per `rop` subcommand; each exposes an `Args` (clap) and `run(args)`.
+
+pub mod plan;
+pub mod sim;
+pub mod trim;
