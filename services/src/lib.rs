@@ -1,7 +1,22 @@
 //! rop-services: the shared-memory contracts, the process runtime and the processes of rop.
 //!
 //! - [`msg`]: every message on the bus, as `#[repr(C)]` zero-copy types with versioned names.
+//! - [`names`]: every service (name, type, QoS) in one place.
+//! - [`bus`]: a run's namespace and the typed publish/subscribe layer over iceoryx2.
+//! - [`clock`]: the one clock abstraction (monotonic time, sleeping, pacing).
+//! - [`lockstep`]: the clock master and participants of deterministic runs.
+//! - [`runtime`]: shutdown handling, the tick source of every process loop, jitter injection.
+//! - [`health`]: dead-process detection and clean-up.
+//! - [`wire`]: the type-checked byte frame for transports other than shared memory.
 //! - [`cli`]: the `rop` multi-call binary's command line; [`cmd`] holds one module per subcommand.
 
+pub mod bus;
 pub mod cli;
+pub mod clock;
 pub mod cmd;
+pub mod health;
+pub mod lockstep;
+pub mod msg;
+pub mod names;
+pub mod runtime;
+pub mod wire;

@@ -1,0 +1,120 @@
+//! The one clock abstraction: every read of the wall clock and every sleep in rop goes here.
+//!
+//! Processes never ask the OS for the time themselves. In lockstep they get simulated time
+//! from the clock master's ticks ([`crate::lockstep`]); in real time a [`Pacer`] paces their
+//! loop on the monotonic clock and counts deadline misses. clippy's `disallowed-methods`
+//! (see `clippy.toml`) keeps `Instant::now` and `thread::sleep` out of every other module.
+
+#![allow(clippy::disallowed_methods)]
+
+use std::time::{Duration, Instant};
+
+/// Monotonic wall-clock time since a fixed origin.
+#[derive(Clone, Copy, Debug)]
+pub struct Monotonic {
+    origin: Instant,
+}
+
+impl Monotonic {
+    /// A clock whose zero is now.
+    pub fn start() -> Self {
+        Self {
+            origin: Instant::now(),
+        }
+    }
+
+    /// Time since the origin.
+    pub fn elapsed(&self) -> Duration {
+        self.origin.elapsed()
+    }
+
+    /// Time since the origin, ns (saturating at u64::MAX, about 584 years).
+    pub fn now_ns(&self) -> u64 {
+        u64::try_from(self.origin.elapsed().as_nanos()).unwrap_or(u64::MAX)
+    }
+}
+
+/// Sleeps the calling thread (the only sleep in rop; used for pacing and injected jitter).
+pub fn sleep(d: Duration) {
+    std::thread::sleep(d);
+}
+
+/// Busy-waits for `d` (used by polling modes and by benchmarks' injected work).
+pub fn spin_for(d: Duration) {
+    let t0 = Instant::now();
+    while t0.elapsed() < d {
+        std::hint::spin_loop();
+    }
+}
+
+/// Paces a real-time loop at a fixed period on the monotonic clock.
+///
+/// `wait` sleeps until the next release time. A loop whose body overran its release time
+/// is a deadline miss: counted, never hidden, and the schedule resynchronises to now instead
+/// of bursting to catch up.
+#[derive(Debug)]
+pub struct Pacer {
+    clock: Monotonic,
+    period: Duration,
+    next: Duration,
+    misses: u64,
+    ticks: u64,
+}
+
+impl Pacer {
+    /// A pacer with the given period, first release one period from now.
+    pub fn new(clock: Monotonic, period: Duration) -> Self {
+        let next = clock.elapsed() + period;
+        Self {
+            clock,
+            period,
+            next,
+            misses: 0,
+            ticks: 0,
+        }
+    }
+
+    /// Waits for the next release; returns the number of the release (from 1).
+    pub fn wait(&mut self) -> u64 {
+        let now = self.clock.elapsed();
+        if now > self.next {
+            self.misses += 1;
+            self.next = now + self.period;
+        } else {
+            sleep(self.next - now);
+            self.next += self.period;
+        }
+        self.ticks += 1;
+        self.ticks
+    }
+
+    /// Deadline misses so far.
+    pub fn misses(&self) -> u64 {
+        self.misses
+    }
+
+    /// The loop period.
+    pub fn period(&self) -> Duration {
+        self.period
+    }
+
+    /// Time on the pacer's clock, ns.
+    pub fn now_ns(&self) -> u64 {
+        self.clock.now_ns()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pacer_counts_an_overrun_as_a_miss() {
+        let mut p = Pacer::new(Monotonic::start(), Duration::from_millis(2));
+        p.wait();
+        assert_eq!(p.misses(), 0);
+        sleep(Duration::from_millis(10));
+        p.wait();
+        assert_eq!(p.misses(), 1);
+    }
+}

@@ -1,0 +1,437 @@
+//! Lockstep: simulated time advances only when every participant has finished the tick.
+//!
+//! The clock master publishes [`ClockTick`] k, does its own work for tick k, then waits for
+//! a [`ClockAck`] `Done(k)` from every live participant before it publishes tick k+1. What a
+//! process publishes in tick k carries `tick = k` in its header and is consumed by the others
+//! from tick k+1 on ([`crate::bus::Subscriber::drain_before`]), in a canonical order: so a run
+//! gives the same result however the OS schedules the processes.
+//!
+//! Participants join by sending `Join` (repeated until the first tick arrives, so start-up
+//! order does not matter). A participant that dies is found through iceoryx2's node liveness
+//! whenever the master has waited [`DEAD_CHECK`] without progress: it is dropped from the
+//! live set (announced to everybody in [`ClockTick::live_mask`]), its resources are cleaned,
+//! and the run goes on.
+
+use std::time::Duration;
+
+use crate::bus::{Bus, BusError, Publisher, Stamp, Subscriber};
+use crate::clock::Monotonic;
+use crate::health::{HealthError, live_node_names, reap_dead_nodes};
+use crate::msg::clock::TICK_FLAG_STOP;
+use crate::msg::{AckKind, ClockAck, ClockTick, source_id};
+use crate::names::{CLOCK_ACK, CLOCK_TICK, MAX_PARTICIPANTS};
+use crate::runtime::Shutdown;
+
+/// How long the master waits without progress before it checks for dead participants.
+pub const DEAD_CHECK: Duration = Duration::from_millis(20);
+/// How often a participant repeats `Join` until the first tick comes.
+const JOIN_REPEAT: Duration = Duration::from_millis(20);
+/// How long a participant waits for ticks before it checks that the master is alive.
+const MASTER_CHECK: Duration = Duration::from_millis(250);
+
+/// How a lockstep process waits for the others.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum WaitMode {
+    /// Sleep on iceoryx2 event notifications (default).
+    #[default]
+    Event,
+    /// Spin on the subscriber, yielding the core between polls (lowest latency; burns CPU).
+    Poll,
+}
+
+/// Errors of the lockstep protocol.
+#[derive(Debug, thiserror::Error)]
+pub enum LockstepError {
+    /// Bus failure.
+    #[error(transparent)]
+    Bus(#[from] BusError),
+    /// Liveness check failure.
+    #[error(transparent)]
+    Health(#[from] HealthError),
+    /// Not every expected participant joined in time.
+    #[error("lockstep participants {missing:?} did not join within {waited:?}")]
+    JoinTimeout {
+        /// Slots that did not join.
+        missing: Vec<u32>,
+        /// How long the master waited.
+        waited: Duration,
+    },
+    /// A slot number outside 0..64.
+    #[error("lockstep slot {slot} is out of range (0..{MAX_PARTICIPANTS})")]
+    BadSlot {
+        /// The slot given.
+        slot: u32,
+    },
+    /// Two processes claimed one slot.
+    #[error("lockstep slot {slot} claimed by two processes")]
+    SlotTaken {
+        /// The slot.
+        slot: u32,
+    },
+    /// The clock master died or left without a stop tick.
+    #[error("the lockstep clock master is gone (no ticks, node not alive)")]
+    MasterGone,
+    /// SIGINT/SIGTERM arrived while waiting.
+    #[error("interrupted by a termination request")]
+    Interrupted,
+}
+
+/// A participant that left the run during a tick.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Departure {
+    /// Its slot.
+    pub slot: u32,
+    /// Tick during which it was found gone.
+    pub tick: u64,
+    /// True if it died (found dead), false if it left with `Leave`.
+    pub died: bool,
+}
+
+/// The lockstep clock master.
+pub struct Master {
+    tick_pub: Publisher<ClockTick>,
+    ack_sub: Subscriber<ClockAck>,
+    config: iceoryx2::config::Config,
+    mode: WaitMode,
+    dt_ns: u64,
+    next_tick: u64,
+    expected: u64,
+    live: u64,
+    sources: [u64; MAX_PARTICIPANTS],
+    departures: Vec<Departure>,
+}
+
+fn bit(slot: u32) -> u64 {
+    1u64 << slot
+}
+
+fn slots_of(mask: u64) -> Vec<u32> {
+    (0..MAX_PARTICIPANTS as u32)
+        .filter(|s| mask & bit(*s) != 0)
+        .collect()
+}
+
+impl Master {
+    /// A master for participants in slots `0..participants`, ticking by `dt_ns`.
+    pub fn new(
+        bus: &Bus,
+        participants: u32,
+        dt_ns: u64,
+        mode: WaitMode,
+    ) -> Result<Self, LockstepError> {
+        if participants as usize > MAX_PARTICIPANTS {
+            return Err(LockstepError::BadSlot { slot: participants });
+        }
+        let expected = if participants == 64 {
+            u64::MAX
+        } else {
+            (1u64 << participants) - 1
+        };
+        let mut tick_pub = bus.publisher(&CLOCK_TICK)?;
+        // In polling runs nobody sleeps on the event, so nobody must be notified (an
+        // unread notification queue would only fill up).
+        tick_pub.set_notify(mode == WaitMode::Event);
+        Ok(Self {
+            tick_pub,
+            ack_sub: bus.subscriber(&CLOCK_ACK)?,
+            config: bus.config().clone(),
+            mode,
+            dt_ns,
+            next_tick: 0,
+            expected,
+            live: 0,
+            sources: [0; MAX_PARTICIPANTS],
+            departures: Vec::new(),
+        })
+    }
+
+    /// Waits until every expected participant has joined.
+    pub fn wait_join(
+        &mut self,
+        timeout: Duration,
+        shutdown: &Shutdown,
+    ) -> Result<(), LockstepError> {
+        let clock = Monotonic::start();
+        while self.live != self.expected {
+            self.read_acks(None)?;
+            if self.live == self.expected {
+                break;
+            }
+            if shutdown.requested() {
+                return Err(LockstepError::Interrupted);
+            }
+            if clock.elapsed() > timeout {
+                return Err(LockstepError::JoinTimeout {
+                    missing: slots_of(self.expected & !self.live),
+                    waited: timeout,
+                });
+            }
+            self.ack_sub.wait(Duration::from_millis(10))?;
+        }
+        Ok(())
+    }
+
+    /// Reads acknowledgements; returns the set of slots that reported `Done(tick)`.
+    fn read_acks(&mut self, tick: Option<u64>) -> Result<u64, LockstepError> {
+        let mut done = 0;
+        while let Some(a) = self.ack_sub.receive()? {
+            let slot = a.slot;
+            if slot as usize >= MAX_PARTICIPANTS {
+                continue;
+            }
+            match AckKind::from_u32(a.kind) {
+                Some(AckKind::Join) => {
+                    let src = a.header().source;
+                    let s = &mut self.sources[slot as usize];
+                    if *s != 0 && *s != src {
+                        return Err(LockstepError::SlotTaken { slot });
+                    }
+                    *s = src;
+                    if self.next_tick == 0 && self.expected & bit(slot) != 0 {
+                        self.live |= bit(slot);
+                    }
+                }
+                Some(AckKind::Done) if Some(a.tick) == tick => done |= bit(slot),
+                Some(AckKind::Leave) => {
+                    if self.live & bit(slot) != 0 {
+                        self.live &= !bit(slot);
+                        self.departures.push(Departure {
+                            slot,
+                            tick: self.next_tick,
+                            died: false,
+                        });
+                    }
+                }
+                _ => {}
+            }
+        }
+        Ok(done)
+    }
+
+    /// Publishes the next tick; the master then does its own work for it.
+    pub fn begin(&mut self) -> Result<ClockTick, LockstepError> {
+        self.publish(0)
+    }
+
+    fn publish(&mut self, flags: u64) -> Result<ClockTick, LockstepError> {
+        let k = self.next_tick;
+        let t = ClockTick {
+            tick: k,
+            time_ns: k.saturating_mul(self.dt_ns),
+            dt_ns: self.dt_ns,
+            live_mask: self.live,
+            flags,
+        };
+        self.tick_pub.send(
+            Stamp {
+                tick: k,
+                time_ns: t.time_ns,
+            },
+            &t,
+        )?;
+        Ok(t)
+    }
+
+    /// Waits until every live participant finished the current tick, then advances.
+    /// Participants found dead meanwhile are dropped and cleaned; see [`Self::departures`].
+    pub fn end(&mut self, shutdown: &Shutdown) -> Result<(), LockstepError> {
+        let k = self.next_tick;
+        let mut done = 0u64;
+        let mut idle = Monotonic::start();
+        loop {
+            done |= self.read_acks(Some(k))?;
+            if done & self.live == self.live {
+                break;
+            }
+            if shutdown.requested() {
+                return Err(LockstepError::Interrupted);
+            }
+            let progressed = match self.mode {
+                WaitMode::Event => self.ack_sub.wait(DEAD_CHECK)?,
+                WaitMode::Poll => {
+                    std::thread::yield_now();
+                    idle.elapsed() < DEAD_CHECK
+                }
+            };
+            if !progressed || idle.elapsed() >= DEAD_CHECK {
+                self.check_dead(k)?;
+                idle = Monotonic::start();
+            }
+        }
+        self.next_tick += 1;
+        Ok(())
+    }
+
+    fn check_dead(&mut self, k: u64) -> Result<(), LockstepError> {
+        for d in reap_dead_nodes(&self.config)? {
+            for slot in slots_of(self.live) {
+                if self.sources[slot as usize] == d.source && d.source != 0 {
+                    self.live &= !bit(slot);
+                    self.departures.push(Departure {
+                        slot,
+                        tick: k,
+                        died: true,
+                    });
+                    tracing::warn!(slot, tick = k, name = ?d.name, "lockstep participant died; dropped");
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Ends the run: publishes a stop tick and waits (bounded) for participants to leave.
+    pub fn finish(&mut self, timeout: Duration) -> Result<(), LockstepError> {
+        self.publish(TICK_FLAG_STOP)?;
+        let clock = Monotonic::start();
+        while self.live != 0 && clock.elapsed() < timeout {
+            self.read_acks(None)?;
+            if self.live == 0 {
+                break;
+            }
+            if !self.ack_sub.wait(DEAD_CHECK)? {
+                let k = self.next_tick;
+                self.check_dead(k)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Participants that left or died, in order.
+    pub fn departures(&self) -> &[Departure] {
+        &self.departures
+    }
+
+    /// Live participant slots.
+    pub fn live_mask(&self) -> u64 {
+        self.live
+    }
+
+    /// The tick that `begin` will publish next.
+    pub fn next_tick(&self) -> u64 {
+        self.next_tick
+    }
+}
+
+/// A lockstep participant.
+pub struct Participant {
+    tick_sub: Subscriber<ClockTick>,
+    ack_pub: Publisher<ClockAck>,
+    config: iceoryx2::config::Config,
+    mode: WaitMode,
+    slot: u32,
+    current: Option<u64>,
+    master_source: u64,
+    left: bool,
+}
+
+impl Participant {
+    /// Joins the run's lockstep in `slot`.
+    pub fn join(bus: &Bus, slot: u32) -> Result<Self, LockstepError> {
+        Self::join_with(bus, slot, WaitMode::Event)
+    }
+
+    /// Joins with an explicit wait mode.
+    pub fn join_with(bus: &Bus, slot: u32, mode: WaitMode) -> Result<Self, LockstepError> {
+        if slot as usize >= MAX_PARTICIPANTS {
+            return Err(LockstepError::BadSlot { slot });
+        }
+        let tick_sub = bus.subscriber(&CLOCK_TICK)?;
+        let mut ack_pub = bus.publisher(&CLOCK_ACK)?;
+        ack_pub.set_notify(mode == WaitMode::Event);
+        let mut p = Self {
+            tick_sub,
+            ack_pub,
+            config: bus.config().clone(),
+            mode,
+            slot,
+            current: None,
+            master_source: 0,
+            left: false,
+        };
+        p.send(AckKind::Join, 0)?;
+        Ok(p)
+    }
+
+    fn send(&mut self, kind: AckKind, tick: u64) -> Result<(), LockstepError> {
+        let a = ClockAck {
+            tick,
+            slot: self.slot,
+            kind: kind as u32,
+        };
+        self.ack_pub.send(Stamp { tick, time_ns: 0 }, &a)?;
+        Ok(())
+    }
+
+    /// Waits for the next tick; `None` when the master stops the run or on shutdown.
+    pub fn next_tick(&mut self, shutdown: &Shutdown) -> Result<Option<ClockTick>, LockstepError> {
+        let mut since = Monotonic::start();
+        let mut since_join = Monotonic::start();
+        loop {
+            while let Some(s) = self.tick_sub.receive()? {
+                let t = *s.payload();
+                if self.current.is_some_and(|c| t.tick <= c) && t.flags & TICK_FLAG_STOP == 0 {
+                    continue;
+                }
+                self.master_source = s.header().source;
+                if t.flags & TICK_FLAG_STOP != 0 {
+                    self.leave()?;
+                    return Ok(None);
+                }
+                self.current = Some(t.tick);
+                return Ok(Some(t));
+            }
+            if shutdown.requested() {
+                self.leave()?;
+                return Ok(None);
+            }
+            if self.current.is_none() && since_join.elapsed() >= JOIN_REPEAT {
+                self.send(AckKind::Join, 0)?;
+                since_join = Monotonic::start();
+            }
+            match self.mode {
+                WaitMode::Event => {
+                    self.tick_sub.wait(JOIN_REPEAT)?;
+                }
+                WaitMode::Poll => std::thread::yield_now(),
+            }
+            if self.master_source != 0 && since.elapsed() >= MASTER_CHECK {
+                let alive = live_node_names(&self.config)?
+                    .iter()
+                    .any(|n| source_id(n) == self.master_source);
+                if !alive {
+                    let _ = reap_dead_nodes(&self.config);
+                    return Err(LockstepError::MasterGone);
+                }
+                since = Monotonic::start();
+            }
+        }
+    }
+
+    /// Acknowledges the current tick.
+    pub fn done(&mut self) -> Result<(), LockstepError> {
+        if let Some(k) = self.current {
+            self.send(AckKind::Done, k)?;
+        }
+        Ok(())
+    }
+
+    /// Leaves the run (also done on stop ticks and shutdown).
+    pub fn leave(&mut self) -> Result<(), LockstepError> {
+        if !self.left {
+            self.left = true;
+            let k = self.current.unwrap_or(0);
+            self.send(AckKind::Leave, k)?;
+        }
+        Ok(())
+    }
+
+    /// This participant's slot.
+    pub fn slot(&self) -> u32 {
+        self.slot
+    }
+
+    /// The current tick, once one arrived.
+    pub fn current(&self) -> Option<u64> {
+        self.current
+    }
+}

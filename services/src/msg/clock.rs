@@ -1,0 +1,85 @@
+//! Lockstep clock messages: the master's ticks and the participants' acknowledgements.
+
+use iceoryx2::prelude::ZeroCopySend;
+use serde::{Deserialize, Serialize};
+
+/// Flag in [`ClockTick::flags`]: the run ends after this tick; participants leave.
+pub const TICK_FLAG_STOP: u64 = 1;
+
+/// One lockstep tick: simulated time advances to `time_ns` for everybody.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    ZeroCopySend,
+    bytemuck::Pod,
+    bytemuck::Zeroable,
+    Serialize,
+    Deserialize,
+)]
+#[repr(C)]
+#[type_name("rop.ClockTick.v1")]
+pub struct ClockTick {
+    /// Tick number, from 0.
+    pub tick: u64,
+    /// Simulated time at the start of the tick, ns.
+    pub time_ns: u64,
+    /// Tick length, ns.
+    pub dt_ns: u64,
+    /// Bit set of participant slots still alive (bit i = slot i).
+    pub live_mask: u64,
+    /// `TICK_FLAG_*` bits.
+    pub flags: u64,
+}
+
+/// What a [`ClockAck`] says.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[repr(u32)]
+pub enum AckKind {
+    /// The participant is ready for tick 0.
+    Join = 1,
+    /// The participant finished `tick`.
+    Done = 2,
+    /// The participant leaves the run.
+    Leave = 3,
+}
+
+impl AckKind {
+    /// Decodes the wire value.
+    pub fn from_u32(v: u32) -> Option<Self> {
+        match v {
+            1 => Some(Self::Join),
+            2 => Some(Self::Done),
+            3 => Some(Self::Leave),
+            _ => None,
+        }
+    }
+}
+
+/// A participant's answer to a tick.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    ZeroCopySend,
+    bytemuck::Pod,
+    bytemuck::Zeroable,
+    Serialize,
+    Deserialize,
+)]
+#[repr(C)]
+#[type_name("rop.ClockAck.v1")]
+pub struct ClockAck {
+    /// Tick acknowledged (for `Join`, the first tick expected).
+    pub tick: u64,
+    /// Participant slot, 0..64.
+    pub slot: u32,
+    /// [`AckKind`] as `u32`.
+    pub kind: u32,
+}

@@ -1,0 +1,182 @@
+//! Messages of the planner and the mission: planned segments, replan requests, waypoints.
+
+use iceoryx2::prelude::ZeroCopySend;
+use serde::{Deserialize, Serialize};
+use serde_big_array::BigArray;
+
+/// Most trajectory points one [`PlannedSegment`] carries (0.1 s spacing covers 51 s).
+pub const MAX_TRAJ_POINTS: usize = 512;
+/// Most waypoints in one [`Mission`].
+pub const MAX_WAYPOINTS: usize = 64;
+
+/// One sample of a planned trajectory.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    bytemuck::Pod,
+    bytemuck::Zeroable,
+    Serialize,
+    Deserialize,
+)]
+#[repr(C)]
+#[type_name("rop.TrajPoint.v1")]
+pub struct TrajPoint {
+    /// Time from the segment's start, s.
+    pub t_s: f64,
+    /// North, m.
+    pub north_m: f64,
+    /// East, m.
+    pub east_m: f64,
+    /// Altitude above mean sea level (terrain + clearance), m.
+    pub alt_m: f64,
+    /// Heading (course), rad.
+    pub heading_rad: f64,
+    /// Heading rate, rad/s.
+    pub heading_rate_radps: f64,
+    /// Ground speed, m/s.
+    pub speed_mps: f64,
+    /// Climb rate (positive up), m/s.
+    pub climb_mps: f64,
+}
+
+/// A whole planned segment in one sample.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    ZeroCopySend,
+    bytemuck::Pod,
+    bytemuck::Zeroable,
+    Serialize,
+    Deserialize,
+)]
+#[repr(C)]
+#[type_name("rop.PlannedSegment.v1")]
+pub struct PlannedSegment {
+    /// Request id this answers (see [`ReplanRequest::request_id`]).
+    pub request_id: u64,
+    /// Mission segment index.
+    pub segment: u32,
+    /// 1 if the plan is valid (solved, meets the target, necessary conditions hold).
+    pub valid: u32,
+    /// Number of points used in `points`.
+    pub n_points: u32,
+    /// Formulation code used (planner-defined).
+    pub formulation: u32,
+    /// Optimal cost in the scenario's unit.
+    pub cost: f64,
+    /// Final time of the segment, s.
+    pub tf_s: f64,
+    /// Miss distance at the end, m.
+    pub miss_m: f64,
+    /// Wall time the solve took, ms (information only; never used for control).
+    pub solve_wall_ms: f64,
+    /// Trajectory samples; only the first `n_points` are meaningful.
+    #[serde(with = "BigArray")]
+    pub points: [TrajPoint; MAX_TRAJ_POINTS],
+}
+
+impl Default for PlannedSegment {
+    fn default() -> Self {
+        bytemuck::Zeroable::zeroed()
+    }
+}
+
+impl PlannedSegment {
+    /// The meaningful points (at most [`MAX_TRAJ_POINTS`] even if `n_points` says more).
+    pub fn points(&self) -> &[TrajPoint] {
+        let n = (self.n_points as usize).min(MAX_TRAJ_POINTS);
+        &self.points[..n]
+    }
+}
+
+/// A request to replan one segment.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    bytemuck::Pod,
+    bytemuck::Zeroable,
+    Serialize,
+    Deserialize,
+)]
+#[repr(C)]
+#[type_name("rop.ReplanRequest.v1")]
+pub struct ReplanRequest {
+    /// Unique id, echoed by the answer.
+    pub request_id: u64,
+    /// Segment to replan.
+    pub segment: u32,
+    /// Why: 0 operator, 1 world change, 2 startup.
+    pub reason: u32,
+}
+
+/// One mission waypoint.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    bytemuck::Pod,
+    bytemuck::Zeroable,
+    Serialize,
+    Deserialize,
+)]
+#[repr(C)]
+#[type_name("rop.Waypoint.v1")]
+pub struct Waypoint {
+    /// North, m.
+    pub north_m: f64,
+    /// East, m.
+    pub east_m: f64,
+    /// Height above the terrain, m.
+    pub agl_m: f64,
+    /// Airspeed, m/s.
+    pub speed_mps: f64,
+    /// Waypoint type (mission-defined code).
+    pub kind: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+}
+
+/// The mission: an ordered waypoint list (segment i goes from waypoint i to i+1).
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    ZeroCopySend,
+    bytemuck::Pod,
+    bytemuck::Zeroable,
+    Serialize,
+    Deserialize,
+)]
+#[repr(C)]
+#[type_name("rop.Mission.v1")]
+pub struct Mission {
+    /// Revision, increases with every upload.
+    pub revision: u64,
+    /// Number of waypoints used.
+    pub n_waypoints: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Waypoints; only the first `n_waypoints` are meaningful.
+    #[serde(with = "BigArray")]
+    pub waypoints: [Waypoint; MAX_WAYPOINTS],
+}
+
+impl Default for Mission {
+    fn default() -> Self {
+        bytemuck::Zeroable::zeroed()
+    }
+}

@@ -1,0 +1,145 @@
+//! Every service of rop in one place: its name, its message type and its quality of service.
+//!
+//! All processes open services through these constants, so the creator's and the openers'
+//! settings always agree (iceoryx2 refuses an `open` that asks for more than was created).
+//! Each pub-sub service has a companion event service of the same name that publishers
+//! notify after `send()`, so subscribers can sleep in a `WaitSet` or on the `Listener`.
+
+use std::marker::PhantomData;
+
+use crate::msg::{
+    ActuatorCmd, ClockAck, ClockTick, ExtMan0, ExtMan1, GcsCommand, Heartbeat, Message, Mission,
+    PlannedSegment, ReplanRequest, SensorState, WorldEvent,
+};
+
+/// Quality of service of one publish-subscribe service.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Qos {
+    /// Samples a late subscriber gets on connect (0: none).
+    pub history: usize,
+    /// Per-subscriber queue length; with safe overflow the oldest sample is overwritten
+    /// (and the subscriber counts the sequence gap as lost).
+    pub buffer: usize,
+    /// Most publishers.
+    pub publishers: usize,
+    /// Most subscribers.
+    pub subscribers: usize,
+    /// Most nodes that may open the service.
+    pub nodes: usize,
+}
+
+impl Qos {
+    /// A state stream: one writer, many readers, the newest sample is what matters.
+    pub const fn stream(buffer: usize) -> Self {
+        Self {
+            history: 1,
+            buffer,
+            publishers: 2,
+            subscribers: 16,
+            nodes: 24,
+        }
+    }
+    /// Many writers, one reader (the clock master's acknowledgements).
+    pub const fn fan_in(writers: usize, buffer: usize) -> Self {
+        Self {
+            history: 0,
+            buffer,
+            publishers: writers,
+            subscribers: 4,
+            nodes: 80,
+        }
+    }
+}
+
+/// A typed service: name plus message type plus QoS.
+#[derive(Debug)]
+pub struct Topic<T: Message> {
+    /// Service name inside the run's namespace.
+    pub name: &'static str,
+    /// Settings every process uses for it.
+    pub qos: Qos,
+    _t: PhantomData<fn() -> T>,
+}
+
+impl<T: Message> Clone for Topic<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<T: Message> Copy for Topic<T> {}
+
+impl<T: Message> Topic<T> {
+    /// Declares a topic.
+    pub const fn new(name: &'static str, qos: Qos) -> Self {
+        Self {
+            name,
+            qos,
+            _t: PhantomData,
+        }
+    }
+}
+
+/// Most lockstep participants (slots in [`crate::msg::ClockTick::live_mask`]).
+pub const MAX_PARTICIPANTS: usize = 64;
+
+/// `extman0`: vehicle state as flown (autopilot → interp, planner, gcs, record).
+pub const EXTMAN0: Topic<ExtMan0> = Topic::new("rop/vehicle/extman0", Qos::stream(64));
+/// `extman1`: trajectory command (interp → autopilot).
+pub const EXTMAN1: Topic<ExtMan1> = Topic::new("rop/vehicle/extman1", Qos::stream(64));
+/// Plant sensor outputs (sitl → autopilot).
+pub const SENSORS: Topic<SensorState> = Topic::new("rop/vehicle/sensors", Qos::stream(64));
+/// Surface and throttle commands (autopilot → sitl).
+pub const ACTUATORS: Topic<ActuatorCmd> = Topic::new("rop/vehicle/actuators", Qos::stream(64));
+/// Planned segments (planner → interp, gcs).
+pub const PLANNED_SEGMENT: Topic<PlannedSegment> = Topic::new("rop/plan/segment", Qos::stream(8));
+/// Replan requests (gcs, wdb-watchers → planner).
+pub const REPLAN: Topic<ReplanRequest> = Topic::new(
+    "rop/plan/replan",
+    Qos {
+        history: 0,
+        buffer: 16,
+        publishers: 4,
+        subscribers: 8,
+        nodes: 24,
+    },
+);
+/// The mission (gcs → planner, interp).
+pub const MISSION: Topic<Mission> = Topic::new("rop/plan/mission", Qos::stream(4));
+/// World database changes (wdb → planner, interp, record).
+pub const WORLD_EVENTS: Topic<WorldEvent> = Topic::new(
+    "rop/world/events",
+    Qos {
+        history: 16,
+        buffer: 64,
+        publishers: 2,
+        subscribers: 16,
+        nodes: 24,
+    },
+);
+/// Operator commands (gcs → planner, interp).
+pub const GCS_COMMANDS: Topic<GcsCommand> = Topic::new(
+    "rop/gcs/commands",
+    Qos {
+        history: 0,
+        buffer: 32,
+        publishers: 2,
+        subscribers: 16,
+        nodes: 24,
+    },
+);
+/// Lockstep ticks (clock master → every participant).
+pub const CLOCK_TICK: Topic<ClockTick> = Topic::new(
+    "rop/clock/tick",
+    Qos {
+        history: 0,
+        buffer: 4,
+        publishers: 1,
+        subscribers: MAX_PARTICIPANTS,
+        nodes: 80,
+    },
+);
+/// Lockstep acknowledgements (every participant → clock master).
+pub const CLOCK_ACK: Topic<ClockAck> =
+    Topic::new("rop/clock/ack", Qos::fan_in(MAX_PARTICIPANTS, 256));
+/// Heartbeats (every process → supervisors).
+pub const HEARTBEAT: Topic<Heartbeat> = Topic::new("rop/health/heartbeat", Qos::fan_in(32, 64));
