@@ -1,0 +1,73 @@
+//! Servo model: position limit, rate limit and first-order lag. The plant uses it for the
+//! real surfaces; the autopilot runs its own copy as the hedge's actuator estimate.
+
+use crate::params::ActuatorParams;
+
+/// One servo's state and limits (SI).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Actuator {
+    /// Position limit, ± rad.
+    pub limit_rad: f64,
+    /// Rate limit, rad/s.
+    pub rate_limit_rps: f64,
+    /// Lag time constant, s.
+    pub time_constant_s: f64,
+    /// Current position, rad.
+    pub position_rad: f64,
+}
+
+impl Actuator {
+    /// A servo at a position (clamped to its limit).
+    pub fn new(p: &ActuatorParams, position_rad: f64) -> Self {
+        let limit_rad = p.limit_deg.to_radians();
+        Self {
+            limit_rad,
+            rate_limit_rps: p.rate_limit_dps.to_radians(),
+            time_constant_s: p.time_constant_s,
+            position_rad: position_rad.clamp(-limit_rad, limit_rad),
+        }
+    }
+
+    /// Advances the servo by `dt` toward a command; returns the new position. A non-finite
+    /// command holds the position.
+    #[inline]
+    pub fn step(&mut self, dt: f64, command_rad: f64) -> f64 {
+        if !(command_rad.is_finite() && dt.is_finite() && dt > 0.0) {
+            return self.position_rad;
+        }
+        let target = command_rad.clamp(-self.limit_rad, self.limit_rad);
+        let err = target - self.position_rad;
+        let lag_step = if self.time_constant_s > 1e-9 {
+            err * (1.0 - (-dt / self.time_constant_s).exp())
+        } else {
+            err
+        };
+        let max_step = self.rate_limit_rps * dt;
+        self.position_rad = (self.position_rad + lag_step.clamp(-max_step, max_step))
+            .clamp(-self.limit_rad, self.limit_rad);
+        self.position_rad
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn limits_and_rate() {
+        let p = ActuatorParams {
+            limit_deg: 20.0,
+            rate_limit_dps: 100.0,
+            time_constant_s: 0.0,
+        };
+        let mut a = Actuator::new(&p, 0.0);
+        a.step(0.01, 1.0);
+        assert!((a.position_rad - 1.0_f64.to_radians()).abs() < 1e-12);
+        for _ in 0..100 {
+            a.step(0.01, 1.0);
+        }
+        assert!((a.position_rad - 20f64.to_radians()).abs() < 1e-12);
+        a.step(0.01, f64::NAN);
+        assert!((a.position_rad - 20f64.to_radians()).abs() < 1e-12);
+    }
+}
