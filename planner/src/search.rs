@@ -1,0 +1,439 @@
+//! The search over initial conditions (report section 4.1), independent of the equations:
+//! a sweep with bracketing for one unknown, the report's genetic algorithm for several,
+//! and a Levenberg-Marquardt refinement of the terminal residual.
+//!
+//! Anything that maps a vector of unknowns to a [`Shot`] can be searched, so waypoint
+//! multipliers, 3-D flight-path angles or several vehicles add unknowns, not machinery.
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// The outcome of one shot, as the search sees it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Shot {
+    /// Whether the run ended at its terminal condition (closest approach), so that its
+    /// residual means something.
+    pub reached: bool,
+    /// Terminal residuals, one per unknown, scaled to be comparable to one another.
+    pub residual: Vec<f64>,
+    /// Cost J of the run.
+    pub cost: f64,
+    /// The GA's figure of merit (the report's J + miss, plus penalties).
+    pub fitness: f64,
+}
+
+/// A problem the search can solve.
+pub trait ShootingProblem {
+    /// Lower and upper bound of each unknown.
+    fn bounds(&self) -> &[(f64, f64)];
+    /// Runs one shot.
+    fn shoot(&mut self, p: &[f64]) -> Shot;
+    /// Whether a shot meets the terminal conditions to tolerance.
+    fn converged(&self, s: &Shot) -> bool;
+}
+
+/// A point of the search with its shot.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Candidate {
+    /// Unknowns.
+    pub p: Vec<f64>,
+    /// Its shot.
+    pub shot: Shot,
+}
+
+/// Sweeps the single unknown over its bounds at `points` values, then brackets every sign
+/// change of the residual between two reached shots and refines it (Brent's method).
+/// Returns the converged candidates.
+pub fn sweep_1d(
+    prob: &mut dyn ShootingProblem,
+    points: usize,
+    max_refine: usize,
+) -> Vec<Candidate> {
+    let Some(&(lo, hi)) = prob.bounds().first() else {
+        return Vec::new();
+    };
+    let n = points.max(2);
+    let grid: Vec<f64> = (0..n)
+        .map(|i| lo + (hi - lo) * i as f64 / (n - 1) as f64)
+        .collect();
+    let shots: Vec<Shot> = grid.iter().map(|&p| prob.shoot(&[p])).collect();
+    let mut out = Vec::new();
+    for i in 0..n {
+        if shots[i].reached && prob.converged(&shots[i]) {
+            out.push(Candidate {
+                p: vec![grid[i]],
+                shot: shots[i].clone(),
+            });
+        }
+    }
+    for i in 0..n - 1 {
+        let (a, b) = (&shots[i], &shots[i + 1]);
+        if !(a.reached && b.reached) {
+            continue;
+        }
+        let (fa, fb) = (a.residual[0], b.residual[0]);
+        if fa == 0.0 || fb == 0.0 || fa.signum() == fb.signum() {
+            continue;
+        }
+        if let Some(c) = brent(prob, grid[i], fa, grid[i + 1], fb, max_refine) {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// Brent's root finder on the residual of a one-unknown problem, from a bracket.
+fn brent(
+    prob: &mut dyn ShootingProblem,
+    mut a: f64,
+    mut fa: f64,
+    mut b: f64,
+    mut fb: f64,
+    max_iter: usize,
+) -> Option<Candidate> {
+    if fa.abs() < fb.abs() {
+        std::mem::swap(&mut a, &mut b);
+        std::mem::swap(&mut fa, &mut fb);
+    }
+    let (mut c, mut fc) = (a, fa);
+    let mut d = b - a;
+    let mut mflag = true;
+    for _ in 0..max_iter {
+        let mut s = if fa != fc && fb != fc {
+            a * fb * fc / ((fa - fb) * (fa - fc))
+                + b * fa * fc / ((fb - fa) * (fb - fc))
+                + c * fa * fb / ((fc - fa) * (fc - fb))
+        } else {
+            b - fb * (b - a) / (fb - fa)
+        };
+        let q = (3.0 * a + b) / 4.0;
+        let cond1 = !((s > q.min(b)) && (s < q.max(b)));
+        let cond2 = mflag && (s - b).abs() >= (b - c).abs() / 2.0;
+        let cond3 = !mflag && (s - b).abs() >= (c - d).abs() / 2.0;
+        if cond1 || cond2 || cond3 {
+            s = 0.5 * (a + b);
+            mflag = true;
+        } else {
+            mflag = false;
+        }
+        let shot = prob.shoot(&[s]);
+        if !shot.reached {
+            return None;
+        }
+        if prob.converged(&shot) {
+            return Some(Candidate { p: vec![s], shot });
+        }
+        let fs = shot.residual[0];
+        d = c;
+        c = b;
+        fc = fb;
+        if fa.signum() == fs.signum() {
+            a = s;
+            fa = fs;
+        } else {
+            b = s;
+            fb = fs;
+        }
+        if fa.abs() < fb.abs() {
+            std::mem::swap(&mut a, &mut b);
+            std::mem::swap(&mut fa, &mut fb);
+        }
+        if (b - a).abs() < 1e-15 * (1.0 + b.abs()) {
+            break;
+        }
+    }
+    None
+}
+
+/// Settings of the genetic algorithm (report section 4.1).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GaParams {
+    /// Chromosomes per generation (report: 48).
+    pub population: usize,
+    /// Chromosomes kept after the tournament (report: 24).
+    pub keep: usize,
+    /// Decimal digits of each gene's magnitude (report: five decimal places); each
+    /// gene also has one sign digit.
+    pub digits: usize,
+    /// Largest number of generations.
+    pub generations: usize,
+    /// Stop after this many generations without a better best fitness.
+    pub stall_generations: usize,
+    /// Seed of the random generator (ChaCha8), for reproducible searches.
+    pub seed: u64,
+}
+
+impl Default for GaParams {
+    fn default() -> Self {
+        GaParams {
+            population: 48,
+            keep: 24,
+            digits: 5,
+            generations: 40,
+            stall_generations: 10,
+            seed: 1,
+        }
+    }
+}
+
+/// One chromosome: per gene a sign digit then `digits` magnitude digits.
+#[derive(Clone, Debug, PartialEq)]
+struct Chromosome {
+    digits: Vec<u8>,
+    fitness: f64,
+    shot: Option<Shot>,
+}
+
+fn decode(ch: &[u8], bounds: &[(f64, f64)], digits: usize) -> Vec<f64> {
+    bounds
+        .iter()
+        .enumerate()
+        .map(|(g, &(lo, hi))| {
+            let seg = &ch[g * (digits + 1)..(g + 1) * (digits + 1)];
+            let sign = if seg[0] < 5 { 1.0 } else { -1.0 };
+            // magnitude 0.d1d2…dD scaled so that all nines reach the bound
+            let mut frac = 0.0;
+            let mut scale = 0.1;
+            for &d in &seg[1..] {
+                frac += f64::from(d) * scale;
+                scale *= 0.1;
+            }
+            let frac = frac / (1.0 - scale * 10.0);
+            let mid = 0.5 * (lo + hi);
+            let half = 0.5 * (hi - lo);
+            (mid + sign * frac.min(1.0) * half).clamp(lo, hi)
+        })
+        .collect()
+}
+
+/// Ranks by the report's tournament: two random members of the pool meet, the costlier
+/// takes the last free place of the ranking and leaves the pool, the other goes back.
+fn tournament(pop: &mut Vec<Chromosome>, rng: &mut ChaCha8Rng) {
+    let n = pop.len();
+    let mut pool: Vec<usize> = (0..n).collect();
+    let mut ranking = vec![0usize; n];
+    let mut place = n;
+    while pool.len() > 1 {
+        let i = rng.random_range(0..pool.len());
+        let mut j = rng.random_range(0..pool.len() - 1);
+        if j >= i {
+            j += 1;
+        }
+        let (a, b) = (pool[i], pool[j]);
+        let loser_slot = if pop[a].fitness > pop[b].fitness {
+            i
+        } else {
+            j
+        };
+        place -= 1;
+        ranking[place] = pool[loser_slot];
+        pool.swap_remove(loser_slot);
+    }
+    if let Some(&w) = pool.first() {
+        ranking[0] = w;
+    }
+    let old = std::mem::take(pop);
+    let mut slots: Vec<Option<Chromosome>> = old.into_iter().map(Some).collect();
+    for r in ranking {
+        if let Some(c) = slots[r].take() {
+            pop.push(c);
+        }
+    }
+}
+
+/// Runs the genetic algorithm and returns the final population, best first by the
+/// tournament (each with its unknowns, fitness and shot). Also returns the generations run.
+pub fn genetic(prob: &mut dyn ShootingProblem, ga: &GaParams) -> (Vec<Candidate>, usize) {
+    let bounds = prob.bounds().to_vec();
+    let genes = bounds.len();
+    let len = genes * (ga.digits + 1);
+    let pop_n = ga.population.max(2);
+    let keep = ga.keep.clamp(1, pop_n);
+    let mut rng = ChaCha8Rng::seed_from_u64(ga.seed);
+    let eval = |digits: Vec<u8>, prob: &mut dyn ShootingProblem| {
+        let p = decode(&digits, &bounds, ga.digits);
+        let shot = prob.shoot(&p);
+        Chromosome {
+            digits,
+            fitness: if shot.fitness.is_finite() {
+                shot.fitness
+            } else {
+                f64::MAX
+            },
+            shot: Some(shot),
+        }
+    };
+    let mut pop: Vec<Chromosome> = (0..pop_n)
+        .map(|_| {
+            let d: Vec<u8> = (0..len).map(|_| rng.random_range(0..10u8)).collect();
+            eval(d, prob)
+        })
+        .collect();
+    let mut best = f64::MAX;
+    let mut stall = 0;
+    let mut gens = 0;
+    for _ in 0..ga.generations {
+        gens += 1;
+        tournament(&mut pop, &mut rng);
+        pop.truncate(keep);
+        let b = pop.iter().map(|c| c.fitness).fold(f64::MAX, f64::min);
+        if b < best * (1.0 - 1e-9) {
+            best = b;
+            stall = 0;
+        } else {
+            stall += 1;
+            if stall >= ga.stall_generations {
+                break;
+            }
+        }
+        let mut children = Vec::with_capacity(pop_n - keep);
+        let mut i = 0;
+        while children.len() < pop_n - keep {
+            let pa = &pop[i % keep].digits;
+            let pb = &pop[(i + 1) % keep].digits;
+            let mut ca = pa.clone();
+            let mut cb = pb.clone();
+            for g in 0..genes {
+                if rng.random_bool(0.5) {
+                    let r = g * (ga.digits + 1)..(g + 1) * (ga.digits + 1);
+                    ca[r.clone()].copy_from_slice(&pb[r.clone()]);
+                    cb[r.clone()].copy_from_slice(&pa[r]);
+                }
+            }
+            for c in [&mut ca, &mut cb] {
+                let m = rng.random_range(0..=len.div_ceil(3));
+                for _ in 0..m {
+                    let k = rng.random_range(0..len);
+                    c[k] = rng.random_range(0..10u8);
+                }
+            }
+            children.push(ca);
+            if children.len() < pop_n - keep {
+                children.push(cb);
+            }
+            i += 2;
+        }
+        for c in children {
+            pop.push(eval(c, prob));
+        }
+    }
+    tournament(&mut pop, &mut rng);
+    let out = pop
+        .into_iter()
+        .filter_map(|c| {
+            let shot = c.shot?;
+            Some(Candidate {
+                p: decode(&c.digits, &bounds, ga.digits),
+                shot,
+            })
+        })
+        .collect();
+    (out, gens)
+}
+
+/// Levenberg-Marquardt on the terminal residual from `p0`, with a forward-difference
+/// Jacobian. Returns the converged candidate, if any.
+pub fn refine_lm(prob: &mut dyn ShootingProblem, p0: &[f64], max_iter: usize) -> Option<Candidate> {
+    let bounds = prob.bounds().to_vec();
+    let n = bounds.len();
+    let mut p = p0.to_vec();
+    let mut shot = prob.shoot(&p);
+    if !shot.reached {
+        return None;
+    }
+    let norm = |s: &Shot| s.residual.iter().map(|r| r * r).sum::<f64>();
+    let mut mu = 1e-3;
+    for _ in 0..max_iter {
+        if prob.converged(&shot) {
+            return Some(Candidate { p, shot });
+        }
+        let m = shot.residual.len();
+        // Jacobian m x n
+        let mut jac = vec![0.0; m * n];
+        for j in 0..n {
+            let (lo, hi) = bounds[j];
+            let h = 1e-7 * (hi - lo).max(1e-9);
+            let mut q = p.clone();
+            q[j] = if q[j] + h <= hi { q[j] + h } else { q[j] - h };
+            let dq = q[j] - p[j];
+            let s = prob.shoot(&q);
+            if !s.reached {
+                return None;
+            }
+            for i in 0..m {
+                jac[i * n + j] = (s.residual[i] - shot.residual[i]) / dq;
+            }
+        }
+        let mut improved = false;
+        for _ in 0..8 {
+            // (JᵀJ + μ diag(JᵀJ)) Δ = −Jᵀ r
+            let mut a = vec![0.0; n * n];
+            let mut g = vec![0.0; n];
+            for r in 0..n {
+                for c in 0..n {
+                    a[r * n + c] = (0..m).map(|i| jac[i * n + r] * jac[i * n + c]).sum();
+                }
+                g[r] = -(0..m)
+                    .map(|i| jac[i * n + r] * shot.residual[i])
+                    .sum::<f64>();
+            }
+            for r in 0..n {
+                a[r * n + r] *= 1.0 + mu;
+                a[r * n + r] += 1e-300;
+            }
+            let Some(delta) = solve_dense(a, g, n) else {
+                mu *= 10.0;
+                continue;
+            };
+            let q: Vec<f64> = p
+                .iter()
+                .zip(&delta)
+                .zip(&bounds)
+                .map(|((x, d), (lo, hi))| (x + d).clamp(*lo, *hi))
+                .collect();
+            let s = prob.shoot(&q);
+            if s.reached && norm(&s) < norm(&shot) {
+                p = q;
+                shot = s;
+                mu = (mu / 3.0).max(1e-12);
+                improved = true;
+                break;
+            }
+            mu *= 4.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    prob.converged(&shot).then_some(Candidate { p, shot })
+}
+
+/// Gaussian elimination with partial pivoting on a small dense system.
+fn solve_dense(mut a: Vec<f64>, mut b: Vec<f64>, n: usize) -> Option<Vec<f64>> {
+    for col in 0..n {
+        let piv =
+            (col..n).max_by(|&i, &j| a[i * n + col].abs().total_cmp(&a[j * n + col].abs()))?;
+        if a[piv * n + col].abs() < 1e-300 || !a[piv * n + col].is_finite() {
+            return None;
+        }
+        if piv != col {
+            for k in 0..n {
+                a.swap(piv * n + k, col * n + k);
+            }
+            b.swap(piv, col);
+        }
+        for r in col + 1..n {
+            let f = a[r * n + col] / a[col * n + col];
+            for k in col..n {
+                a[r * n + k] -= f * a[col * n + k];
+            }
+            b[r] -= f * b[col];
+        }
+    }
+    let mut x = vec![0.0; n];
+    for r in (0..n).rev() {
+        let s: f64 = (r + 1..n).map(|k| a[r * n + k] * x[k]).sum();
+        x[r] = (b[r] - s) / a[r * n + r];
+    }
+    x.iter().all(|v| v.is_finite()).then_some(x)
+}

@@ -1,0 +1,474 @@
+//! Solving a planning problem: choose the unknowns, search them, refine, and return the
+//! cheapest extremal that meets the target together with the others found.
+
+use std::collections::BTreeMap;
+
+use crate::formulation::Formulation;
+use crate::search::{self, Candidate, GaParams, ShootingProblem, Shot};
+use crate::shoot::{EndReason, Problem, Run};
+use crate::trajectory::{Sample, Trajectory, unwrap_near};
+
+/// Settings of the search over initial conditions.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SearchParams {
+    /// Smallest initial heading searched, rad, relative to the bearing from the start to
+    /// the target's initial position.
+    pub heading_offset_min_rad: f64,
+    /// Largest initial heading searched, rad, relative to that bearing.
+    pub heading_offset_max_rad: f64,
+    /// Headings of the coarse sweep (one unknown).
+    pub sweep_points: usize,
+    /// Bounds of H0 when it is unknown; `None`: ±h_scale·(1 + 2 V_Tg/(V − V_Tg)) with
+    /// h_scale = A4 at the start plus K times the threats' peak penalty.
+    pub h0_bounds: Option<(f64, f64)>,
+    /// Distance from the target that counts as meeting it, m.
+    pub miss_tolerance_m: f64,
+    /// |H(t_f) − H_f| that counts as meeting the Hamiltonian's terminal condition,
+    /// relative to h_scale.
+    pub h_tolerance: f64,
+    /// The genetic algorithm (two or more unknowns).
+    pub ga: GaParams,
+    /// GA members (distinct ones, best first) handed to the refinement.
+    pub refine_candidates: usize,
+    /// Iterations of Brent's method or of Levenberg-Marquardt per candidate.
+    pub refine_iterations: usize,
+}
+
+impl Default for SearchParams {
+    fn default() -> Self {
+        SearchParams {
+            heading_offset_min_rad: -85f64.to_radians(),
+            heading_offset_max_rad: 85f64.to_radians(),
+            sweep_points: 35,
+            h0_bounds: None,
+            miss_tolerance_m: 1e-3,
+            h_tolerance: 1e-6,
+            ga: GaParams::default(),
+            refine_candidates: 6,
+            refine_iterations: 40,
+        }
+    }
+}
+
+/// A problem that cannot be solved as posed.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ProblemError {
+    /// Airspeed must be positive and finite.
+    #[error("airspeed must be positive and finite, got {0} m/s")]
+    Airspeed(f64),
+    /// K must lie in [0, 1].
+    #[error("weight K must lie in [0, 1], got {0}")]
+    Weight(f64),
+    /// A number of the problem is not finite.
+    #[error("{0} is not finite")]
+    NotFinite(&'static str),
+    /// The start is already at the target.
+    #[error("the start is at the target")]
+    StartAtTarget,
+    /// The target is at least as fast as the vehicle.
+    #[error("the target ({target_mps} m/s) is not slower than the vehicle ({vehicle_mps} m/s)")]
+    TargetTooFast {
+        /// Target speed, m/s.
+        target_mps: f64,
+        /// Airspeed, m/s.
+        vehicle_mps: f64,
+    },
+    /// The search settings are inconsistent.
+    #[error("search settings: {0}")]
+    Search(&'static str),
+}
+
+/// Why a solve found no extremal meeting the target.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SolveFailure {
+    /// No shot reached a closest approach at all (every run ended early).
+    NoRunReachedTarget,
+    /// Shots reached closest approaches, but none converged onto the target.
+    NotConverged {
+        /// The smallest miss among the shots, m.
+        closest_miss_m: f64,
+    },
+}
+
+/// How the unknowns were searched.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// Sweep and Brent's method over ψ0.
+    Sweep,
+    /// Genetic algorithm then Levenberg-Marquardt over (ψ0, H0).
+    GeneticThenLm,
+}
+
+/// What the solve did.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Diagnostics {
+    /// Search method.
+    pub method: Method,
+    /// Unknowns searched.
+    pub unknowns: usize,
+    /// Shots integrated.
+    pub shots: usize,
+    /// Shots that ended before a closest approach, by reason (Legendre-Clebsch,
+    /// Weierstrass, time limit, …).
+    pub rejected_runs: BTreeMap<EndReason, usize>,
+    /// GA generations run (0 for a sweep).
+    pub generations: usize,
+    /// Extremals found that meet the target.
+    pub extremals: usize,
+    /// Why no extremal met the target, if none did.
+    pub failure: Option<SolveFailure>,
+}
+
+/// One extremal: a run from initial conditions that satisfies the necessary conditions.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Extremal {
+    /// Initial heading, rad from north toward east.
+    pub heading0_rad: f64,
+    /// Initial Hamiltonian.
+    pub h0: f64,
+    /// Cost J, in the problem's penalty units × s.
+    pub cost: f64,
+    /// Final time, s.
+    pub tf_s: f64,
+    /// Distance to the target at t_f, m.
+    pub miss_m: f64,
+    /// H(t_f) − H_f.
+    pub h_residual: f64,
+    /// The run with its nodes (state, costates, rates).
+    pub run: Run,
+    /// Trajectory samples at the integration nodes.
+    pub trajectory: Trajectory,
+}
+
+/// The result of a solve. `best` is the cheapest extremal meeting the target; when none
+/// does, `fallback` is the shot that came closest, for display, and `valid` is false.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Solution {
+    /// Whether `best` is an extremal that meets the target.
+    pub valid: bool,
+    /// The cheapest extremal meeting the target.
+    pub best: Option<Extremal>,
+    /// The other extremals meeting the target, cheapest first.
+    pub others: Vec<Extremal>,
+    /// The closest shot when nothing converged.
+    pub fallback: Option<Extremal>,
+    /// What the solve did.
+    pub diagnostics: Diagnostics,
+}
+
+struct Adapter<'p, 'a> {
+    problem: &'p Problem<'a>,
+    bounds: Vec<(f64, f64)>,
+    bearing: f64,
+    unknown_h: bool,
+    len_scale: f64,
+    h_scale: f64,
+    miss_tol: f64,
+    h_tol: f64,
+    shots: usize,
+    rejected: BTreeMap<EndReason, usize>,
+    closest: Option<(f64, Vec<f64>)>,
+}
+
+impl Adapter<'_, '_> {
+    fn unpack(&self, p: &[f64]) -> (f64, f64) {
+        let h0 = if self.unknown_h {
+            p.get(1).copied().unwrap_or(0.0)
+        } else {
+            0.0
+        };
+        (self.bearing + p.first().copied().unwrap_or(0.0), h0)
+    }
+}
+
+impl ShootingProblem for Adapter<'_, '_> {
+    fn bounds(&self) -> &[(f64, f64)] {
+        &self.bounds
+    }
+
+    fn shoot(&mut self, p: &[f64]) -> Shot {
+        let (heading, h0) = self.unpack(p);
+        let run = self.problem.shoot(heading, h0, false);
+        self.shots += 1;
+        let reached = run.end == EndReason::ClosestApproach;
+        if !reached {
+            *self.rejected.entry(run.end).or_insert(0) += 1;
+        } else if self.closest.as_ref().is_none_or(|(m, _)| run.miss_m < *m) {
+            self.closest = Some((run.miss_m, p.to_vec()));
+        }
+        let mut residual = vec![run.signed_miss_m / self.len_scale];
+        if self.unknown_h {
+            residual.push(run.h_residual / self.h_scale);
+        }
+        let miss_units = run.miss_m * self.problem.cost.penalty_per_m;
+        let mut fitness = run.cost + miss_units;
+        if self.unknown_h {
+            fitness += run.h_residual.abs() / self.h_scale
+                * self.len_scale
+                * self.problem.cost.penalty_per_m;
+        }
+        if !reached {
+            fitness += 10.0 * self.len_scale * self.problem.cost.penalty_per_m;
+        }
+        Shot {
+            reached,
+            residual,
+            cost: run.cost,
+            fitness,
+        }
+    }
+
+    fn converged(&self, s: &Shot) -> bool {
+        s.reached
+            && (s.residual[0] * self.len_scale).abs() <= self.miss_tol
+            && s.residual.get(1).is_none_or(|r| r.abs() <= self.h_tol)
+    }
+}
+
+fn check_finite(v: f64, name: &'static str) -> Result<(), ProblemError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(ProblemError::NotFinite(name))
+    }
+}
+
+/// Solves the problem: sweep (one unknown) or GA + Levenberg-Marquardt (two), then
+/// returns the cheapest extremal that meets the target and the others found.
+///
+/// # Errors
+/// [`ProblemError`] when the problem is ill-posed (bad airspeed or K, start at the
+/// target, a target not slower than the vehicle, inconsistent search bounds). A
+/// well-posed problem that finds no solution is not an error: see [`Solution::valid`]
+/// and [`Diagnostics::failure`].
+pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, ProblemError> {
+    let cp = &problem.cost;
+    if !(cp.airspeed_mps > 0.0 && cp.airspeed_mps.is_finite()) {
+        return Err(ProblemError::Airspeed(cp.airspeed_mps));
+    }
+    if !(0.0..=1.0).contains(&cp.k) {
+        return Err(ProblemError::Weight(cp.k));
+    }
+    check_finite(cp.penalty_per_m, "penalty_per_m")?;
+    check_finite(problem.start_north_m, "start north")?;
+    check_finite(problem.start_east_m, "start east")?;
+    check_finite(problem.target.north_m, "target north")?;
+    check_finite(problem.target.east_m, "target east")?;
+    check_finite(problem.target.speed_mps, "target speed")?;
+    check_finite(problem.target.heading_rad, "target heading")?;
+    if problem.target.speed_mps.abs() >= cp.airspeed_mps {
+        return Err(ProblemError::TargetTooFast {
+            target_mps: problem.target.speed_mps,
+            vehicle_mps: cp.airspeed_mps,
+        });
+    }
+    let dn = problem.target.north_m - problem.start_north_m;
+    let de = problem.target.east_m - problem.start_east_m;
+    let len = dn.hypot(de);
+    if len <= search.miss_tolerance_m {
+        return Err(ProblemError::StartAtTarget);
+    }
+    if !(search.heading_offset_min_rad < search.heading_offset_max_rad) {
+        return Err(ProblemError::Search("heading offset min must be below max"));
+    }
+    if !(search.miss_tolerance_m > 0.0) {
+        return Err(ProblemError::Search("miss tolerance must be positive"));
+    }
+    let unknown_h = problem.hamiltonian_unknown();
+    let fl0 = problem.fields(problem.start_north_m, problem.start_east_m, 0.0);
+    let peak_threat: f64 = problem.threats.iter().map(|t| t.height_m.abs()).sum();
+    let h_scale = (cp.a4(fl0.g) + cp.kg() * peak_threat).abs().max(1e-6);
+    let vt = problem.target.speed_mps.abs();
+    let h_max = h_scale * (1.0 + 2.0 * vt / (cp.airspeed_mps - vt));
+    let mut bounds = vec![(search.heading_offset_min_rad, search.heading_offset_max_rad)];
+    if unknown_h {
+        let hb = search.h0_bounds.unwrap_or((-h_max, h_max));
+        if !(hb.0 < hb.1) {
+            return Err(ProblemError::Search("h0 bounds min must be below max"));
+        }
+        bounds.push(hb);
+    }
+    let mut ad = Adapter {
+        problem,
+        bounds,
+        bearing: de.atan2(dn),
+        unknown_h,
+        len_scale: len,
+        h_scale,
+        miss_tol: search.miss_tolerance_m,
+        h_tol: search.h_tolerance,
+        shots: 0,
+        rejected: BTreeMap::new(),
+        closest: None,
+    };
+    let (found, method, generations) = if unknown_h {
+        let (pop, gens) = search::genetic(&mut ad, &search.ga);
+        let mut picked: Vec<Vec<f64>> = Vec::new();
+        let spans: Vec<f64> = ad.bounds.iter().map(|(lo, hi)| hi - lo).collect();
+        for c in &pop {
+            if picked.len() >= search.refine_candidates {
+                break;
+            }
+            let distinct = picked.iter().all(|q| {
+                q.iter()
+                    .zip(&c.p)
+                    .zip(&spans)
+                    .any(|((a, b), s)| (a - b).abs() > 0.02 * s)
+            });
+            if distinct {
+                picked.push(c.p.clone());
+            }
+        }
+        let mut found = Vec::new();
+        for p in picked {
+            if let Some(c) = search::refine_lm(&mut ad, &p, search.refine_iterations) {
+                found.push(c);
+            }
+        }
+        (found, Method::GeneticThenLm, gens)
+    } else {
+        let found = search::sweep_1d(&mut ad, search.sweep_points, search.refine_iterations);
+        (found, Method::Sweep, 0)
+    };
+    let mut found: Vec<Candidate> = found;
+    found.sort_by(|a, b| a.shot.cost.total_cmp(&b.shot.cost));
+    let mut distinct: Vec<Candidate> = Vec::new();
+    for c in found {
+        let dup = distinct.iter().any(|d| {
+            (d.p[0] - c.p[0]).abs() < 1e-6
+                && d.p
+                    .get(1)
+                    .zip(c.p.get(1))
+                    .is_none_or(|(a, b)| (a - b).abs() < 1e-6 * h_scale)
+        });
+        if !dup {
+            distinct.push(c);
+        }
+    }
+    let extremal = |ad: &Adapter, p: &[f64]| {
+        let (heading, h0) = ad.unpack(p);
+        let run = problem.shoot(heading, h0, true);
+        to_extremal(problem, run)
+    };
+    let mut exts: Vec<Extremal> = distinct.iter().map(|c| extremal(&ad, &c.p)).collect();
+    let best = if exts.is_empty() {
+        None
+    } else {
+        Some(exts.remove(0))
+    };
+    let failure = if best.is_some() {
+        None
+    } else if let Some((m, _)) = &ad.closest {
+        Some(SolveFailure::NotConverged { closest_miss_m: *m })
+    } else {
+        Some(SolveFailure::NoRunReachedTarget)
+    };
+    let fallback = match (&best, &ad.closest) {
+        (None, Some((_, p))) => Some(extremal(&ad, p)),
+        _ => None,
+    };
+    let diagnostics = Diagnostics {
+        method,
+        unknowns: ad.bounds.len(),
+        shots: ad.shots,
+        rejected_runs: ad.rejected.clone(),
+        generations,
+        extremals: usize::from(best.is_some()) + exts.len(),
+        failure,
+    };
+    Ok(Solution {
+        valid: best.is_some(),
+        best,
+        others: exts,
+        fallback,
+        diagnostics,
+    })
+}
+
+fn to_extremal(problem: &Problem, run: Run) -> Extremal {
+    let trajectory = trajectory_of(problem, &run);
+    Extremal {
+        heading0_rad: run.heading0_rad,
+        h0: run.h0,
+        cost: run.cost,
+        tf_s: run.tf_s,
+        miss_m: run.miss_m,
+        h_residual: run.h_residual,
+        run,
+        trajectory,
+    }
+}
+
+/// Trajectory samples at the nodes of a recorded run.
+#[must_use]
+pub fn trajectory_of(problem: &Problem, run: &Run) -> Trajectory {
+    let mut samples: Vec<Sample> = Vec::with_capacity(run.nodes.len());
+    let mut prev_heading = problem
+        .formulation
+        .heading_from_internal(run.nodes.first().map_or(0.0, |n| n.state[2]));
+    for nd in &run.nodes {
+        let (n, e) = (nd.state[0], nd.state[1]);
+        let ts = problem.terrain.sample(n, e);
+        let w = problem.wind.sample(n, e);
+        let (vn, ve) = (nd.rate[0], nd.rate[1]);
+        let va = vn * ts.fx + ve * ts.fy;
+        let heading = unwrap_near((ve - w.v).atan2(vn - w.u), prev_heading);
+        prev_heading = heading;
+        if samples.last().is_some_and(|s: &Sample| nd.t_s <= s.t_s) {
+            continue;
+        }
+        samples.push(Sample {
+            t_s: nd.t_s,
+            north_m: n,
+            east_m: e,
+            altitude_m: ts.f + problem.clearance_m,
+            heading_rad: heading,
+            speed_mps: (vn * vn + ve * ve + va * va).sqrt(),
+            north_rate_mps: vn,
+            east_rate_mps: ve,
+            altitude_rate_mps: va,
+        });
+    }
+    Trajectory { samples }
+}
+
+/// Cost, time and threat exposure of flying any polyline at the problem's airspeed in
+/// calm air (for comparing extremals with other paths). Each leg is split into pieces
+/// of at most `step_m`; time advances by piece length / V in the simplified formulation
+/// and by the length along the terrain surface / V in the local tangent plane.
+/// Returns (cost, time s, ∫ f_T dt in m·s).
+#[must_use]
+pub fn polyline_cost(problem: &Problem, points: &[(f64, f64)], step_m: f64) -> (f64, f64, f64) {
+    let v = problem.cost.airspeed_mps;
+    let step = if step_m > 0.0 { step_m } else { 1.0 };
+    let mut t = 0.0;
+    let mut cost = 0.0;
+    let mut exposure = 0.0;
+    for w in points.windows(2) {
+        let ((n0, e0), (n1, e1)) = (w[0], w[1]);
+        let l = (n1 - n0).hypot(e1 - e0);
+        let k = (l / step).ceil().max(1.0) as usize;
+        for i in 0..k {
+            // midpoint rule on each piece
+            let s0 = i as f64 / k as f64;
+            let s1 = (i + 1) as f64 / k as f64;
+            let sm = 0.5 * (s0 + s1);
+            let (n, e) = (n0 + sm * (n1 - n0), e0 + sm * (e1 - e0));
+            let mut ds = l / k as f64;
+            if problem.formulation == Formulation::LocalTangentPlane {
+                let (na, ea) = (n0 + s0 * (n1 - n0), e0 + s0 * (e1 - e0));
+                let (nb, eb) = (n0 + s1 * (n1 - n0), e0 + s1 * (e1 - e0));
+                let dz = problem.terrain.sample(nb, eb).f - problem.terrain.sample(na, ea).f;
+                ds = (ds * ds + dz * dz).sqrt();
+            }
+            let dt = ds / v;
+            let fl = problem.fields(n, e, t + 0.5 * dt);
+            cost += problem.cost.a4(fl.g) * dt;
+            exposure += (fl.g - fl.terrain.f) * dt;
+            t += dt;
+        }
+    }
+    (cost, t, exposure)
+}
