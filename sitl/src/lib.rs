@@ -5,6 +5,7 @@ pub mod atmosphere;
 pub mod autopilot;
 pub mod dynamics;
 pub mod math;
+pub mod openloop;
 pub mod params;
 pub mod plant;
 pub mod sensors;

@@ -14,7 +14,7 @@ use crate::autopilot::AutopilotParams;
 pub enum ParamsError {
     /// The text is not valid TOML, or a field is missing, unknown or of the wrong type.
     /// The message carries the line and column.
-    #[error("aircraft parameters: {0}")]
+    #[error("aircraft parameters: not valid TOML, or a field is missing, unknown or mistyped")]
     Toml(#[from] toml::de::Error),
     /// A field parsed but its value is out of its physical range.
     #[error("aircraft parameter `{field}` = {value}: {reason}")]
