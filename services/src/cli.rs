@@ -21,6 +21,9 @@ pub enum Command {
     Trim(cmd::trim::Args),
     /// Fly the plant open loop from trim with surface/throttle increments from a CSV.
     Sim(cmd::sim::Args),
+    /// Test fixtures started by the multi-process tests and benchmarks.
+    #[command(hide = true)]
+    Selftest(cmd::selftest::Args),
 }
 
 /// Parses the command line, runs the subcommand, and maps errors to exit codes.
@@ -31,6 +34,7 @@ pub fn main() -> ExitCode {
         Command::Plan(a) => cmd::plan::run(a),
         Command::Trim(a) => cmd::trim::run(a),
         Command::Sim(a) => cmd::sim::run(a),
+        Command::Selftest(a) => cmd::selftest::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -72,3 +72,57 @@ pub fn live_node_names(config: &Config) -> Result<Vec<String>, HealthError> {
     names.sort();
     Ok(names)
 }
+
+/// Removes the last file of a run's iceoryx2 domain (its node counter segment), once every
+/// process of the run has ended. Refuses while any node of the run is alive.
+pub fn remove_run_domain(config: &Config) -> Result<(), DomainError> {
+    reap_dead_nodes(config)?;
+    let alive = live_node_names(config)?;
+    if !alive.is_empty() {
+        return Err(DomainError::StillAlive { nodes: alive });
+    }
+    // SAFETY: no process of this run's domain (its own prefix) is alive, checked just above;
+    // the run id is unique, so no later process can have opened it meanwhile.
+    unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(config) }
+        .map_err(|e| DomainError::Remove(format!("{e:?}")))?;
+    Ok(())
+}
+
+/// Errors of [`remove_run_domain`].
+#[derive(Debug, thiserror::Error)]
+pub enum DomainError {
+    /// Liveness check failed.
+    #[error(transparent)]
+    Health(#[from] HealthError),
+    /// Processes of the run are still alive.
+    #[error("processes of the run are still alive: {nodes:?}")]
+    StillAlive {
+        /// Their names.
+        nodes: Vec<String>,
+    },
+    /// The segment could not be removed.
+    #[error("cannot remove the run's management segment: {0}")]
+    Remove(String),
+}
+
+/// Every file a run (by its iceoryx2 file prefix) still has in `/dev/shm` or under
+/// iceoryx2's root directory. Empty after a clean run.
+pub fn leftovers(config: &Config) -> Vec<std::path::PathBuf> {
+    let prefix = config.global.prefix.to_string();
+    let root = std::path::PathBuf::from(config.global.root_path().to_string());
+    let mut found = Vec::new();
+    let mut stack = vec![std::path::PathBuf::from("/dev/shm"), root];
+    while let Some(dir) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&dir) else { continue };
+        for e in entries.flatten() {
+            let path = e.path();
+            if e.file_type().is_ok_and(|t| t.is_dir()) {
+                stack.push(path);
+            } else if e.file_name().to_string_lossy().contains(&prefix) {
+                found.push(path);
+            }
+        }
+    }
+    found.sort();
+    found
+}

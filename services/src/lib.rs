@@ -20,3 +20,6 @@ pub mod msg;
 pub mod names;
 pub mod runtime;
 pub mod wire;
+
+/// The iceoryx2 version rop is built on, for code that needs its types (tests, tools).
+pub use iceoryx2;

@@ -67,6 +67,31 @@ impl_message! {
     Header => "rop.Header.v1",
 }
 
+/// Something done with a message type chosen by name at run time (echo, record, tests).
+pub trait TypeVisitor {
+    /// The result.
+    type Out;
+    /// Called with the type whose name matched.
+    fn visit<T: Message>(self) -> Self::Out;
+}
+
+/// Calls `v` with the message type named `name`: a full type name (`rop.ExtMan0.v1`) or
+/// its short form (`ExtMan0`). `None` if no type has that name.
+pub fn visit_type<V: TypeVisitor>(name: &str, v: V) -> Option<V::Out> {
+    macro_rules! arms {
+        ($($t:ident),*) => {
+            $(if name == <$t as Message>::TYPE_NAME || name == stringify!($t) {
+                return Some(v.visit::<$t>());
+            })*
+        };
+    }
+    arms!(
+        ExtMan0, ExtMan1, SensorState, ActuatorCmd, PlannedSegment, Mission, ReplanRequest,
+        WorldEvent, GcsCommand, ClockTick, ClockAck, Heartbeat
+    );
+    None
+}
+
 /// The user header that rop puts in front of every sample.
 ///
 /// `tick` is the lockstep tick in which the sample was published (in real-time mode, the

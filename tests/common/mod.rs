@@ -1,0 +1,107 @@
+//! Shared helpers of the multi-process tests: the real `rop` binary, a unique run namespace
+//! per test, hard time bounds on every child, and the leftover check.
+#![allow(dead_code)]
+
+use std::collections::hash_map::RandomState;
+use std::hash::{BuildHasher, Hasher};
+use std::io::Read;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::Duration;
+
+use rop_services::bus::RunId;
+use rop_services::health;
+use wait_timeout::ChildExt;
+
+/// The `rop` binary built by cargo for this test run.
+pub fn rop() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_rop"));
+    c.stdin(Stdio::null());
+    c
+}
+
+/// A unique, isolated run namespace for one test.
+pub struct Run {
+    pub id: String,
+}
+
+impl Run {
+    pub fn new(test: &str) -> Self {
+        let mut h = RandomState::new().build_hasher();
+        h.write_u32(std::process::id());
+        let id = format!("t{}-{:08x}", test, h.finish() as u32);
+        assert!(id.len() <= RunId::MAX_LEN, "test run id too long: {id}");
+        Self { id }
+    }
+
+    pub fn config(&self) -> rop_services::iceoryx2::config::Config {
+        RunId::new(&self.id).expect("valid run id").config().expect("config")
+    }
+
+    /// Removes the run's domain and asserts that nothing of the run is left anywhere.
+    pub fn assert_clean(&self) {
+        let config = self.config();
+        health::remove_run_domain(&config).expect("no process of the run may be alive");
+        let left = health::leftovers(&config);
+        assert!(left.is_empty(), "run {} left files behind: {left:?}", self.id);
+    }
+}
+
+/// A child with captured output.
+pub struct Proc {
+    pub name: String,
+    pub child: Child,
+}
+
+pub struct Done {
+    pub status: ExitStatus,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+pub fn spawn(name: &str, args: &[&str]) -> Proc {
+    let child = rop()
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+    Proc { name: name.to_owned(), child }
+}
+
+impl Proc {
+    /// Waits at most `limit`; a child still running then is killed and the test fails.
+    pub fn wait(mut self, limit: Duration) -> Done {
+        let status = match self.child.wait_timeout(limit).expect("wait") {
+            Some(s) => s,
+            None => {
+                let _ = self.child.kill();
+                let _ = self.child.wait();
+                let mut err = String::new();
+                if let Some(mut e) = self.child.stderr.take() {
+                    let _ = e.read_to_string(&mut err);
+                }
+                panic!("{} did not finish within {limit:?}; stderr:\n{err}", self.name);
+            }
+        };
+        let mut stdout = String::new();
+        let mut stderr = String::new();
+        if let Some(mut o) = self.child.stdout.take() {
+            let _ = o.read_to_string(&mut stdout);
+        }
+        if let Some(mut e) = self.child.stderr.take() {
+            let _ = e.read_to_string(&mut stderr);
+        }
+        Done { status, stdout, stderr }
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+}
+
+impl Done {
+    pub fn ok(self, name: &str) -> Self {
+        assert!(self.status.success(), "{name} failed ({}); stderr:\n{}", self.status, self.stderr);
+        self
+    }
+}
