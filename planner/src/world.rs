@@ -160,8 +160,8 @@ impl Vortex {
     fn sample(&self, north_m: f64, east_m: f64) -> WindSample {
         let rc2 = self.core_radius_m * self.core_radius_m;
         // peak |∇Ψ| = 2 S r / rc² · e^{-r²/rc²} at r = rc/√2 → S = peak · rc · √e / √2
-        let s = self.peak_speed_mps * self.core_radius_m * (0.5f64).exp().sqrt()
-            / std::f64::consts::SQRT_2;
+        let s =
+            self.peak_speed_mps * self.core_radius_m * (0.5f64).exp() / std::f64::consts::SQRT_2;
         let dx = north_m - self.north_m;
         let dy = east_m - self.east_m;
         let e = s * (-(dx * dx + dy * dy) / rc2).exp();

@@ -1,0 +1,538 @@
+//! Planning scenario files (TOML): the format documented in `config/README.md`, parsed
+//! with `deny_unknown_fields`, in the scenario's own length unit, converted to SI here.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context as _;
+use rop_planner::grid::{AsciiGrid, GeoReference, GridOptions, GridTerrain};
+use rop_planner::search::GaParams;
+use rop_planner::terrain::Extent;
+use rop_planner::{
+    CostParams, Formulation, Hill, Hills, IntegrationParams, SearchParams, Target, Terrain, Threat,
+    Vortex, Wind,
+};
+use serde::Deserialize;
+
+/// The length unit of a scenario: every `*_lu` field is in it, and so is the penalty g
+/// in the cost.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum LengthUnit {
+    /// Metres.
+    M,
+    /// International feet (0.3048 m).
+    Ft,
+}
+
+impl LengthUnit {
+    /// Metres per unit.
+    #[must_use]
+    pub fn metres(self) -> f64 {
+        match self {
+            LengthUnit::M => 1.0,
+            LengthUnit::Ft => 0.3048,
+        }
+    }
+
+    /// The unit's symbol.
+    #[must_use]
+    pub fn symbol(self) -> &'static str {
+        match self {
+            LengthUnit::M => "m",
+            LengthUnit::Ft => "ft",
+        }
+    }
+}
+
+/// K in [0, 1], refused with the file's line when out of range.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Weight(pub f64);
+
+impl<'de> Deserialize<'de> for Weight {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let v = f64::deserialize(d)?;
+        if (0.0..=1.0).contains(&v) {
+            Ok(Weight(v))
+        } else {
+            Err(serde::de::Error::custom(format!(
+                "k must lie in [0, 1], got {v}"
+            )))
+        }
+    }
+}
+
+/// A positive finite number, refused with the file's line otherwise.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Positive(pub f64);
+
+impl<'de> Deserialize<'de> for Positive {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let v = f64::deserialize(d)?;
+        if v > 0.0 && v.is_finite() {
+            Ok(Positive(v))
+        } else {
+            Err(serde::de::Error::custom(format!(
+                "must be a positive number, got {v}"
+            )))
+        }
+    }
+}
+
+/// A point of the local frame.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Point {
+    /// North of the origin, lu.
+    pub north_lu: f64,
+    /// East of the origin, lu.
+    pub east_lu: f64,
+}
+
+/// The target; a speed makes it move (eq. 2.10).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TargetSpec {
+    /// Position at t = 0, lu north.
+    pub north_lu: f64,
+    /// Position at t = 0, lu east.
+    pub east_lu: f64,
+    /// Speed, lu/s (default 0: fixed).
+    #[serde(default)]
+    pub speed_lu_per_s: f64,
+    /// Heading, deg from north toward east.
+    #[serde(default)]
+    pub heading_deg: f64,
+}
+
+/// One Gaussian hill A·exp(−r²/b).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct HillSpec {
+    /// Centre, lu north.
+    pub north_lu: f64,
+    /// Centre, lu east.
+    pub east_lu: f64,
+    /// Height A, lu.
+    pub height_lu: f64,
+    /// Width b, lu².
+    pub width_b_lu2: Positive,
+}
+
+/// A DEM in ESRI ASCII grid form.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DemSpec {
+    /// The grid file, relative to the scenario file.
+    pub file: PathBuf,
+    /// Origin of the local frame, deg latitude (geographic grids).
+    pub origin_lat_deg: f64,
+    /// Origin of the local frame, deg longitude.
+    pub origin_lon_deg: f64,
+    /// Keep the part within these north bounds of the origin, lu.
+    #[serde(default)]
+    pub crop_north_lu: Option<[f64; 2]>,
+    /// Keep the part within these east bounds, lu.
+    #[serde(default)]
+    pub crop_east_lu: Option<[f64; 2]>,
+    /// Gaussian smoothing sigma, lu (default 0).
+    #[serde(default)]
+    pub smoothing_sigma_lu: f64,
+    /// Unit of the grid's values (default m).
+    #[serde(default = "default_metres")]
+    pub value_unit: LengthUnit,
+}
+
+fn default_metres() -> LengthUnit {
+    LengthUnit::M
+}
+
+/// The terrain: hills on a plane, or a DEM.
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TerrainSpec {
+    /// Height of the plane under the hills, lu.
+    #[serde(default)]
+    pub base_height_lu: f64,
+    /// Gaussian hills (eq. 5.1).
+    #[serde(default)]
+    pub hills: Vec<HillSpec>,
+    /// A DEM instead of hills.
+    #[serde(default)]
+    pub dem: Option<DemSpec>,
+}
+
+/// A moving threat (eq. 2.9).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ThreatSpec {
+    /// Centre at t = 0, lu north.
+    pub north_lu: f64,
+    /// Centre at t = 0, lu east.
+    pub east_lu: f64,
+    /// Peak penalty, lu.
+    pub height_lu: f64,
+    /// Width b, lu².
+    pub width_b_lu2: Positive,
+    /// Speed, lu/s.
+    #[serde(default)]
+    pub speed_lu_per_s: f64,
+    /// Heading, deg.
+    #[serde(default)]
+    pub heading_deg: f64,
+}
+
+/// A Gaussian vortex in the wind.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct VortexSpec {
+    /// Centre, lu north.
+    pub north_lu: f64,
+    /// Centre, lu east.
+    pub east_lu: f64,
+    /// Core radius, lu.
+    pub core_radius_lu: Positive,
+    /// Peak wind speed, lu/s (sign: sense of rotation).
+    pub peak_speed_lu_per_s: f64,
+}
+
+/// Wind: uniform + constant gradient + vortices.
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct WindSpec {
+    /// North component, lu/s.
+    #[serde(default)]
+    pub north_lu_per_s: f64,
+    /// East component, lu/s.
+    #[serde(default)]
+    pub east_lu_per_s: f64,
+    /// [[∂u/∂north, ∂u/∂east], [∂v/∂north, ∂v/∂east]], 1/s.
+    #[serde(default)]
+    pub gradient_per_s: [[f64; 2]; 2],
+    /// Vortices.
+    #[serde(default)]
+    pub vortices: Vec<VortexSpec>,
+}
+
+/// Search settings; every field has the library's default.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SearchSpec {
+    /// Lowest initial heading, deg relative to the bearing to the target.
+    pub heading_offset_min_deg: Option<f64>,
+    /// Highest initial heading, deg relative to the bearing.
+    pub heading_offset_max_deg: Option<f64>,
+    /// Coarse sweep points.
+    pub sweep_points: Option<usize>,
+    /// Bounds of H0 when searched.
+    pub h0_bounds: Option<[f64; 2]>,
+    /// Miss that counts as meeting the target, lu.
+    pub miss_tolerance_lu: Option<Positive>,
+    /// Tolerance on the Hamiltonian's terminal condition (relative).
+    pub h_tolerance: Option<Positive>,
+    /// GA seed.
+    pub seed: Option<u64>,
+    /// GA population.
+    pub population: Option<usize>,
+    /// GA members kept per generation.
+    pub keep: Option<usize>,
+    /// GA generations.
+    pub generations: Option<usize>,
+    /// GA generations without improvement before stopping.
+    pub stall_generations: Option<usize>,
+    /// GA members refined.
+    pub refine_candidates: Option<usize>,
+    /// Refinement iterations.
+    pub refine_iterations: Option<usize>,
+}
+
+/// Integration settings.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct IntegrationSpec {
+    /// Step far from the target, s.
+    pub dt_far_s: Option<Positive>,
+    /// Step near the target, s.
+    pub dt_near_s: Option<Positive>,
+    /// Distance of the fine step, lu.
+    pub near_distance_lu: Option<Positive>,
+    /// Longest run, s.
+    pub tf_max_s: Option<Positive>,
+}
+
+/// Output settings of `rop plan --out`.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct OutputSpec {
+    /// Resampling step of the CSV, s.
+    #[serde(default = "default_dt")]
+    pub resample_dt_s: Positive,
+    /// Moving-average half window (samples) applied after resampling; 0 for none.
+    #[serde(default)]
+    pub smoothing_half_window: usize,
+}
+
+fn default_dt() -> Positive {
+    Positive(0.1)
+}
+
+impl Default for OutputSpec {
+    fn default() -> Self {
+        OutputSpec {
+            resample_dt_s: default_dt(),
+            smoothing_half_window: 0,
+        }
+    }
+}
+
+/// A whole scenario file.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// A short name.
+    pub name: String,
+    /// What it is for.
+    #[serde(default)]
+    pub description: String,
+    /// Unit of every `*_lu` field and of the penalty in the cost.
+    pub length_unit: LengthUnit,
+    /// Equations of motion.
+    pub formulation: Formulation,
+    /// Weight K: 0 minimum time, 1 minimum exposure.
+    pub k: Weight,
+    /// Airspeed, lu/s.
+    pub airspeed_lu_per_s: Positive,
+    /// Flight height above the terrain, lu (output altitude only).
+    #[serde(default)]
+    pub clearance_lu: f64,
+    /// Start.
+    pub start: Point,
+    /// Target.
+    pub target: TargetSpec,
+    /// Terrain.
+    #[serde(default)]
+    pub terrain: TerrainSpec,
+    /// Threats.
+    #[serde(default)]
+    pub threats: Vec<ThreatSpec>,
+    /// Wind.
+    #[serde(default)]
+    pub wind: WindSpec,
+    /// Search.
+    #[serde(default)]
+    pub search: SearchSpec,
+    /// Integration.
+    #[serde(default)]
+    pub integration: IntegrationSpec,
+    /// Output.
+    #[serde(default)]
+    pub output: OutputSpec,
+}
+
+/// A scenario with its terrain loaded and everything in SI.
+pub struct Loaded {
+    /// The scenario as written.
+    pub scenario: Scenario,
+    /// Terrain.
+    pub terrain: Box<dyn Terrain>,
+    /// Hills (for the plot), m.
+    pub hills: Vec<Hill>,
+    /// Threats, SI.
+    pub threats: Vec<Threat>,
+    /// Wind, SI.
+    pub wind: Wind,
+    /// Cost parameters.
+    pub cost: CostParams,
+    /// Start, m.
+    pub start_m: (f64, f64),
+    /// Target, SI.
+    pub target: Target,
+    /// Clearance, m.
+    pub clearance_m: f64,
+    /// Integration, SI.
+    pub integration: IntegrationParams,
+    /// Search, SI.
+    pub search: SearchParams,
+}
+
+impl Scenario {
+    /// Parses scenario text; errors carry the line and column (toml's spans).
+    ///
+    /// # Errors
+    /// The TOML or a value is invalid.
+    pub fn parse(text: &str) -> Result<Scenario, toml::de::Error> {
+        toml::from_str(text)
+    }
+}
+
+/// Reads, parses and loads a scenario file (and its DEM).
+///
+/// # Errors
+/// The file cannot be read, does not parse, or its DEM is refused; the message names
+/// the file, the line and the problem.
+pub fn load(path: &Path) -> anyhow::Result<Loaded> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading scenario {}", path.display()))?;
+    let scenario =
+        Scenario::parse(&text).map_err(|e| anyhow::anyhow!("scenario {}: {e}", path.display()))?;
+    let base = path.parent().unwrap_or_else(|| Path::new("."));
+    let dem = match &scenario.terrain.dem {
+        Some(d) => {
+            let p = base.join(&d.file);
+            let t = std::fs::read_to_string(&p)
+                .with_context(|| format!("reading DEM {}", p.display()))?;
+            Some((p, t))
+        }
+        None => None,
+    };
+    resolve(
+        scenario,
+        dem.as_ref().map(|(p, t)| (p.as_path(), t.as_str())),
+    )
+}
+
+/// Converts a parsed scenario into SI planner inputs; `dem` is the DEM's path and text.
+///
+/// # Errors
+/// The DEM is refused or the scenario is inconsistent.
+pub fn resolve(scenario: Scenario, dem: Option<(&Path, &str)>) -> anyhow::Result<Loaded> {
+    let lu = scenario.length_unit.metres();
+    let hills: Vec<Hill> = scenario
+        .terrain
+        .hills
+        .iter()
+        .map(|h| Hill {
+            north_m: h.north_lu * lu,
+            east_m: h.east_lu * lu,
+            height_m: h.height_lu * lu,
+            width_b_m2: h.width_b_lu2.0 * lu * lu,
+        })
+        .collect();
+    let terrain: Box<dyn Terrain> = match (&scenario.terrain.dem, dem) {
+        (Some(d), Some((path, text))) => {
+            if !scenario.terrain.hills.is_empty() {
+                anyhow::bail!("terrain: give either hills or a dem, not both");
+            }
+            let grid = AsciiGrid::parse(text)
+                .map_err(|e| anyhow::anyhow!("DEM {}: {e}", path.display()))?;
+            let crop = match (d.crop_north_lu, d.crop_east_lu) {
+                (None, None) => None,
+                (n, e) => {
+                    let n = n.unwrap_or([f64::NEG_INFINITY, f64::INFINITY]);
+                    let e = e.unwrap_or([f64::NEG_INFINITY, f64::INFINITY]);
+                    Some(Extent {
+                        north_min_m: n[0] * lu,
+                        north_max_m: n[1] * lu,
+                        east_min_m: e[0] * lu,
+                        east_max_m: e[1] * lu,
+                    })
+                }
+            };
+            let opt = GridOptions {
+                crop,
+                smoothing_sigma_m: d.smoothing_sigma_lu * lu,
+                value_unit_m: d.value_unit.metres(),
+            };
+            let geo = GeoReference::Geographic {
+                origin_lat_deg: d.origin_lat_deg,
+                origin_lon_deg: d.origin_lon_deg,
+            };
+            Box::new(
+                GridTerrain::new(&grid, geo, &opt)
+                    .map_err(|e| anyhow::anyhow!("DEM {}: {e}", path.display()))?,
+            )
+        }
+        (Some(_), None) => anyhow::bail!("terrain.dem given but its text was not supplied"),
+        _ => Box::new(Hills {
+            base_height_m: scenario.terrain.base_height_lu * lu,
+            hills: hills.clone(),
+        }),
+    };
+    let threats = scenario
+        .threats
+        .iter()
+        .map(|t| Threat {
+            north_m: t.north_lu * lu,
+            east_m: t.east_lu * lu,
+            height_m: t.height_lu * lu,
+            width_b_m2: t.width_b_lu2.0 * lu * lu,
+            speed_mps: t.speed_lu_per_s * lu,
+            heading_rad: t.heading_deg.to_radians(),
+        })
+        .collect();
+    let w = &scenario.wind;
+    let wind = Wind {
+        north_mps: w.north_lu_per_s * lu,
+        east_mps: w.east_lu_per_s * lu,
+        gradient_per_s: w.gradient_per_s,
+        vortices: w
+            .vortices
+            .iter()
+            .map(|v| Vortex {
+                north_m: v.north_lu * lu,
+                east_m: v.east_lu * lu,
+                core_radius_m: v.core_radius_lu.0 * lu,
+                peak_speed_mps: v.peak_speed_lu_per_s * lu,
+            })
+            .collect(),
+    };
+    let cost = CostParams {
+        k: scenario.k.0,
+        airspeed_mps: scenario.airspeed_lu_per_s.0 * lu,
+        penalty_per_m: 1.0 / lu,
+    };
+    let t = &scenario.target;
+    let target = Target {
+        north_m: t.north_lu * lu,
+        east_m: t.east_lu * lu,
+        speed_mps: t.speed_lu_per_s * lu,
+        heading_rad: t.heading_deg.to_radians(),
+    };
+    let i = &scenario.integration;
+    let d = IntegrationParams::default();
+    let integration = IntegrationParams {
+        dt_far_s: i.dt_far_s.map_or(d.dt_far_s, |p| p.0),
+        dt_near_s: i.dt_near_s.map_or(d.dt_near_s, |p| p.0),
+        near_distance_m: i.near_distance_lu.map(|p| p.0 * lu),
+        tf_max_s: i.tf_max_s.map_or(d.tf_max_s, |p| p.0),
+    };
+    let s = &scenario.search;
+    let sd = SearchParams::default();
+    let gd = GaParams::default();
+    let search = SearchParams {
+        heading_offset_min_rad: s
+            .heading_offset_min_deg
+            .map_or(sd.heading_offset_min_rad, f64::to_radians),
+        heading_offset_max_rad: s
+            .heading_offset_max_deg
+            .map_or(sd.heading_offset_max_rad, f64::to_radians),
+        sweep_points: s.sweep_points.unwrap_or(sd.sweep_points),
+        h0_bounds: s.h0_bounds.map(|b| (b[0], b[1])),
+        miss_tolerance_m: s
+            .miss_tolerance_lu
+            .map_or(sd.miss_tolerance_m, |p| p.0 * lu),
+        h_tolerance: s.h_tolerance.map_or(sd.h_tolerance, |p| p.0),
+        ga: GaParams {
+            population: s.population.unwrap_or(gd.population),
+            keep: s.keep.unwrap_or(gd.keep),
+            digits: gd.digits,
+            generations: s.generations.unwrap_or(gd.generations),
+            stall_generations: s.stall_generations.unwrap_or(gd.stall_generations),
+            seed: s.seed.unwrap_or(gd.seed),
+        },
+        refine_candidates: s.refine_candidates.unwrap_or(sd.refine_candidates),
+        refine_iterations: s.refine_iterations.unwrap_or(sd.refine_iterations),
+    };
+    Ok(Loaded {
+        start_m: (scenario.start.north_lu * lu, scenario.start.east_lu * lu),
+        clearance_m: scenario.clearance_lu * lu,
+        scenario,
+        terrain,
+        hills,
+        threats,
+        wind,
+        cost,
+        target,
+        integration,
+        search,
+    })
+}
