@@ -3,6 +3,7 @@
 pub mod actuator;
 pub mod atmosphere;
 pub mod autopilot;
+pub mod closed_loop;
 pub mod dynamics;
 pub mod math;
 pub mod openloop;
