@@ -96,6 +96,9 @@ pub struct AutopilotParams {
     pub along_track_gain_rps: f64,
     /// Largest airspeed correction for along-track error, m/s. Default 3.
     pub along_track_speed_limit_mps: f64,
+    /// Airspeed reduction while the course error is large (full at 90° and beyond), m/s:
+    /// tightens the turns that recover from a sharp command. Default 3.
+    pub turn_slowdown_mps: f64,
     /// Inner network output-layer rate Γ_W. Default 10.
     pub inner_gamma_w: f64,
     /// Inner network hidden-layer rate Γ_V. Default 2.
@@ -143,6 +146,7 @@ impl Default for AutopilotParams {
             intercept_angle_deg: 60.0,
             along_track_gain_rps: 0.05,
             along_track_speed_limit_mps: 3.0,
+            turn_slowdown_mps: 3.0,
             inner_gamma_w: 10.0,
             inner_gamma_v: 2.0,
             inner_kappa: 0.1,
@@ -207,7 +211,8 @@ impl AutopilotParams {
                 });
             }
         }
-        let nonneg: [(&'static str, f64); 8] = [
+        let nonneg: [(&'static str, f64); 9] = [
+            ("autopilot.turn_slowdown_mps", self.turn_slowdown_mps),
             ("autopilot.sideslip_gain_rps", self.sideslip_gain_rps),
             ("autopilot.along_track_gain_rps", self.along_track_gain_rps),
             ("autopilot.inner_gamma_w", self.inner_gamma_w),
@@ -609,16 +614,23 @@ impl Autopilot {
                     let corr = p.intercept_angle_deg.to_radians()
                         * (2.0 / std::f64::consts::PI)
                         * (cross / p.cross_track_scale_m).atan();
+                    // Keep pace with the command point, but only when on the path and
+                    // heading along it: far off the path a speed-up only widens the turns.
+                    let on_path = 1.0 / (1.0 + (cross / p.cross_track_scale_m).powi(2));
+                    let aligned = wrap_pi(chi - chi_p).cos().max(0.0);
                     let v_corr = (-p.along_track_gain_rps * along).clamp(
                         -p.along_track_speed_limit_mps,
                         p.along_track_speed_limit_mps,
-                    );
+                    ) * on_path
+                        * aligned;
                     (
                         wrap_pi(chi_p - corr),
                         cmd.heading_rate_rps,
                         -pc.z,
                         -vc.z,
-                        cmd.airspeed_mps + v_corr,
+                        cmd.airspeed_mps + v_corr
+                            - p.turn_slowdown_mps
+                                * (1.0 - wrap_pi(chi_p - corr - chi).cos()).min(1.0),
                         cross,
                     )
                 }
@@ -671,7 +683,9 @@ impl Autopilot {
         let alpha_c =
             ((cl_req - m.lift0_eff) / m.lift_slope_eff).clamp(amin.to_radians(), amax.to_radians());
         let pitch_lim = p.pitch_limit_deg.to_radians();
-        let theta_c = (gamma + alpha_c * cphi).clamp(-pitch_lim, pitch_lim);
+        // Pitch by the angle-of-attack deficit against the measured α (so a vertical gust
+        // is inverted at once rather than left to the PD).
+        let theta_c = (theta + (alpha_c - est.alpha_rad) * cphi).clamp(-pitch_lim, pitch_lim);
         let cl_est = m.lift0_eff + m.lift_slope_eff * alpha_c;
         let drag_est = qs * (m.aero.drag_0 + m.aero.drag_induced_k * cl_est * cl_est);
         let thrust_c = m.mass_kg * (nu_v + g * sg) + drag_est;
@@ -687,11 +701,15 @@ impl Autopilot {
             1.0
         };
         self.thrust_est_n += (throttle * tmax - self.thrust_est_n) * lag;
-        // Outer hedge: model at the achieved bank, pitch, thrust.
-        let chi_dot_hat = g * phi.tan() / v_air;
-        let alpha_hat = ((theta - gamma) / cphi_g).clamp(-0.4, 0.4);
+        // Outer hedge: the outer model evaluated at the bank and pitch the inner loop
+        // achieves (its hedged reference model: what the inner loop can deliver given the
+        // servo limits, free of measurement noise) and the modelled engine thrust.
+        let (phi_a, theta_a) = (self.roll.y, self.pitch.y);
+        let cphi_a = phi_a.cos();
+        let chi_dot_hat = g * phi_a.tan() / v_air;
+        let alpha_hat = (est.alpha_rad + (theta_a - theta) * cphi_a).clamp(-0.4, 0.4);
         let cl_hat = m.lift0_eff + m.lift_slope_eff * alpha_hat;
-        let hddot_hat = qs * cl_hat * cphi * cg / m.mass_kg - g;
+        let hddot_hat = qs * cl_hat * cphi_a * cg / m.mass_kg - g;
         let drag_hat = qs * (m.aero.drag_0 + m.aero.drag_induced_k * cl_hat * cl_hat);
         let vdot_hat = (self.thrust_est_n - drag_hat) / m.mass_kg - g * sg;
         let hedge_o = [nu_chi - chi_dot_hat, nu_h - hddot_hat, nu_v - vdot_hat];
