@@ -23,6 +23,12 @@ pub struct IntegrationParams {
     pub near_distance_m: Option<f64>,
     /// Longest run, s; a run that reaches it ends without meeting the target.
     pub tf_max_s: f64,
+    /// Largest heading change per step, rad: in tight turns the step shrinks to
+    /// `max_heading_step_rad / |ψ̇|` (an improvement on the report's two fixed steps,
+    /// which under-resolve turns of several rad/s).
+    pub max_heading_step_rad: f64,
+    /// Smallest step the turn limit may choose, s.
+    pub dt_min_s: f64,
 }
 
 impl Default for IntegrationParams {
@@ -32,6 +38,8 @@ impl Default for IntegrationParams {
             dt_near_s: 0.01,
             near_distance_m: None,
             tf_max_s: 600.0,
+            max_heading_step_rad: 0.05,
+            dt_min_s: 0.001,
         }
     }
 }
@@ -240,11 +248,15 @@ impl<'a> Problem<'a> {
             }
             let (tn, te) = self.target.position(t);
             let dist = (y[IX] - tn).hypot(y[IY] - te);
-            let h = if dist < near {
+            let mut h = if dist < near {
                 ip.dt_near_s
             } else {
                 ip.dt_far_s
             };
+            let turn = dy[IPSI].abs();
+            if turn * h > ip.max_heading_step_rad {
+                h = (ip.max_heading_step_rad / turn).max(ip.dt_min_s);
+            }
             // RK4 with k1 = dy
             let k1 = dy;
             let y2 = axpy(&y, 0.5 * h, &k1);
@@ -400,9 +412,6 @@ fn drift(y: &[f64; NS], lam: [f64; 2]) -> f64 {
 }
 
 fn check(r: &Rates, y: &[f64; NS], dy: &[f64; NS]) -> Option<EndReason> {
-    if !(y.iter().all(|v| v.is_finite()) && dy.iter().all(|v| v.is_finite())) {
-        return Some(EndReason::NonFinite);
-    }
     if r.den <= 0.0 {
         return Some(EndReason::WindTooStrong);
     }
@@ -411,6 +420,9 @@ fn check(r: &Rates, y: &[f64; NS], dy: &[f64; NS]) -> Option<EndReason> {
     }
     if r.weierstrass < 0.0 {
         return Some(EndReason::Weierstrass);
+    }
+    if !(y.iter().all(|v| v.is_finite()) && dy.iter().all(|v| v.is_finite())) {
+        return Some(EndReason::NonFinite);
     }
     None
 }

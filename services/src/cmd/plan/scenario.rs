@@ -257,6 +257,10 @@ pub struct IntegrationSpec {
     pub near_distance_lu: Option<Positive>,
     /// Longest run, s.
     pub tf_max_s: Option<Positive>,
+    /// Largest heading change per step, deg.
+    pub max_heading_step_deg: Option<Positive>,
+    /// Smallest step in tight turns, s.
+    pub dt_min_s: Option<Positive>,
 }
 
 /// Output settings of `rop plan --out`.
@@ -494,6 +498,10 @@ pub fn resolve(scenario: Scenario, dem: Option<(&Path, &str)>) -> anyhow::Result
         dt_near_s: i.dt_near_s.map_or(d.dt_near_s, |p| p.0),
         near_distance_m: i.near_distance_lu.map(|p| p.0 * lu),
         tf_max_s: i.tf_max_s.map_or(d.tf_max_s, |p| p.0),
+        max_heading_step_rad: i
+            .max_heading_step_deg
+            .map_or(d.max_heading_step_rad, |p| p.0.to_radians()),
+        dt_min_s: i.dt_min_s.map_or(d.dt_min_s, |p| p.0),
     };
     let s = &scenario.search;
     let sd = SearchParams::default();
