@@ -99,6 +99,9 @@ pub struct AutopilotParams {
     /// Airspeed reduction while the course error is large (full at 90° and beyond), m/s:
     /// tightens the turns that recover from a sharp command. Default 3.
     pub turn_slowdown_mps: f64,
+    /// Outer hedge from the measured attitude (true) or from the inner loop's hedged
+    /// reference model (false). Default true.
+    pub outer_hedge_measured_attitude: bool,
     /// Inner network output-layer rate Γ_W. Default 10.
     pub inner_gamma_w: f64,
     /// Inner network hidden-layer rate Γ_V. Default 2.
@@ -147,6 +150,7 @@ impl Default for AutopilotParams {
             along_track_gain_rps: 0.05,
             along_track_speed_limit_mps: 3.0,
             turn_slowdown_mps: 3.0,
+            outer_hedge_measured_attitude: true,
             inner_gamma_w: 10.0,
             inner_gamma_v: 2.0,
             inner_kappa: 0.1,
@@ -704,7 +708,11 @@ impl Autopilot {
         // Outer hedge: the outer model evaluated at the bank and pitch the inner loop
         // achieves (its hedged reference model: what the inner loop can deliver given the
         // servo limits, free of measurement noise) and the modelled engine thrust.
-        let (phi_a, theta_a) = (self.roll.y, self.pitch.y);
+        let (phi_a, theta_a) = if p.outer_hedge_measured_attitude {
+            (phi, theta)
+        } else {
+            (self.roll.y, self.pitch.y)
+        };
         let cphi_a = phi_a.cos();
         let chi_dot_hat = g * phi_a.tan() / v_air;
         let alpha_hat = (est.alpha_rad + (theta_a - theta) * cphi_a).clamp(-0.4, 0.4);
