@@ -98,6 +98,11 @@ pub struct Fields {
 #[must_use]
 pub fn air_velocity(form: Formulation, ts: &TerrainSample, v: f64, psi: f64) -> [f64; 2] {
     let (s, c) = psi.sin_cos();
+    air_velocity_sc(form, ts, v, s, c)
+}
+
+/// [`air_velocity`] from (sin ψ, cos ψ).
+fn air_velocity_sc(form: Formulation, ts: &TerrainSample, v: f64, s: f64, c: f64) -> [f64; 2] {
     match form {
         Formulation::Simplified => [v * c, v * s],
         Formulation::LocalTangentPlane => {
@@ -142,10 +147,21 @@ pub fn air_velocity_gradient(
     v: f64,
     psi: f64,
 ) -> ([f64; 2], [f64; 2]) {
+    let (s, c) = psi.sin_cos();
+    air_velocity_gradient_sc(form, ts, v, s, c)
+}
+
+/// [`air_velocity_gradient`] from (sin ψ, cos ψ).
+fn air_velocity_gradient_sc(
+    form: Formulation,
+    ts: &TerrainSample,
+    v: f64,
+    s: f64,
+    c: f64,
+) -> ([f64; 2], [f64; 2]) {
     match form {
         Formulation::Simplified => ([0.0; 2], [0.0; 2]),
         Formulation::LocalTangentPlane => {
-            let (s, c) = psi.sin_cos();
             let [d1, d2, d3, d4, d5, d6, d7] = d_terms(ts, v);
             (
                 [(d2 * c + d3 * s) / d1, d4 * s / d1],
@@ -166,6 +182,18 @@ pub fn costate_direction(
     psi: f64,
 ) -> ([f64; 2], f64) {
     let (s, c) = psi.sin_cos();
+    costate_direction_sc(form, ts, w, v, s, c)
+}
+
+/// [`costate_direction`] from (sin ψ, cos ψ).
+fn costate_direction_sc(
+    form: Formulation,
+    ts: &TerrainSample,
+    w: &WindSample,
+    v: f64,
+    s: f64,
+    c: f64,
+) -> ([f64; 2], f64) {
     match form {
         Formulation::Simplified => ([c, s], v + w.u * c + w.v * s),
         Formulation::LocalTangentPlane => {
@@ -214,7 +242,19 @@ pub fn hamiltonian_gradient(
     psi: f64,
     lam: [f64; 2],
 ) -> [f64; 2] {
-    let (fx, fy) = air_velocity_gradient(form, &fl.terrain, cp.airspeed_mps, psi);
+    let (s, c) = psi.sin_cos();
+    hamiltonian_gradient_sc(form, cp, fl, s, c, lam)
+}
+
+fn hamiltonian_gradient_sc(
+    form: Formulation,
+    cp: &CostParams,
+    fl: &Fields,
+    s: f64,
+    c: f64,
+    lam: [f64; 2],
+) -> [f64; 2] {
+    let (fx, fy) = air_velocity_gradient_sc(form, &fl.terrain, cp.airspeed_mps, s, c);
     let w = &fl.wind;
     let kg = cp.kg();
     [
@@ -245,6 +285,8 @@ pub struct Rates {
     pub weierstrass: f64,
     /// Den of the costates (airspeed along the heading plus wind): must stay > 0.
     pub den: f64,
+    /// The algebraic costates λ = −(A4 − H)/Den · N.
+    pub costates: [f64; 2],
 }
 
 /// Rates of the state (x, y, ψ, H, λ_int, J) at time t.
@@ -262,16 +304,18 @@ pub fn rates(
     let w = a4 - h;
     let kg = cp.kg();
     let wind = &fl.wind;
-    let (lam, den) = costates(form, cp, fl, psi, h);
-    let f = air_velocity(form, &fl.terrain, v, psi);
+    let (s, c) = psi.sin_cos();
+    let (n, den) = costate_direction_sc(form, &fl.terrain, wind, v, s, c);
+    let la = -w / den;
+    let lam = [la * n[0], la * n[1]];
+    let f = air_velocity_sc(form, &fl.terrain, v, s, c);
     let north_dot = f[0] + wind.u;
     let east_dot = f[1] + wind.v;
     let h_psi_psi = -(lam[0] * f[0] + lam[1] * f[1]);
-    let fo = air_velocity(form, &fl.terrain, v, psi + std::f64::consts::PI);
-    let weierstrass = lam[0] * (fo[0] - f[0]) + lam[1] * (fo[1] - f[1]);
+    // F(ψ° + π) = −F(ψ°) since F is linear in (cos ψ, sin ψ)
+    let weierstrass = lam[0] * (-f[0] - f[0]) + lam[1] * (-f[1] - f[1]);
     let psi_dot = match form {
         Formulation::Simplified => {
-            let (s, c) = psi.sin_cos();
             // eq. 2.70–2.77, with K g_x read as K·penalty_per_m·g_x
             let r1 = kg * v * (fl.gy * c - fl.gx * s);
             let r2 = kg * (fl.gy * c - fl.gx * s) * c;
@@ -288,12 +332,12 @@ pub fn rates(
                 / r7
         }
         Formulation::LocalTangentPlane => {
-            let hx = hamiltonian_gradient(form, cp, fl, psi, lam);
+            let hx = hamiltonian_gradient_sc(form, cp, fl, s, c, lam);
             let lam_dot = [-hx[0], -hx[1]];
-            // F_ψ(ψ) = F(ψ + π/2) and its gradient likewise, since F is linear in (cos, sin)
-            let q = psi + std::f64::consts::FRAC_PI_2;
-            let fp = air_velocity(form, &fl.terrain, v, q);
-            let (fpx, fpy) = air_velocity_gradient(form, &fl.terrain, v, q);
+            // F_ψ(ψ) = F(ψ + π/2) and its gradient likewise, since F is linear in (cos, sin):
+            // (sin, cos)(ψ + π/2) = (cos ψ, −sin ψ)
+            let fp = air_velocity_sc(form, &fl.terrain, v, c, -s);
+            let (fpx, fpy) = air_velocity_gradient_sc(form, &fl.terrain, v, c, -s);
             let num = lam[0] * (fpx[0] * north_dot + fpy[0] * east_dot)
                 + lam[1] * (fpx[1] * north_dot + fpy[1] * east_dot)
                 + fp[0] * lam_dot[0]
@@ -301,7 +345,7 @@ pub fn rates(
             -num / h_psi_psi
         }
     };
-    let hx_int = hamiltonian_gradient(form, cp, fl, psi, lam_int);
+    let hx_int = hamiltonian_gradient_sc(form, cp, fl, s, c, lam_int);
     Rates {
         north_dot,
         east_dot,
@@ -312,9 +356,9 @@ pub fn rates(
         h_psi_psi,
         weierstrass,
         den,
+        costates: lam,
     }
 }
-
 /// The Hamiltonian's final value for a moving target (eq. 2.21, 2.67), from
 /// H(t_f) = V_Tg (λ_x cos ψ_Tg + λ_y sin ψ_Tg) (eq. 2.12) with the algebraic costates:
 /// H_f = V_Tg A4 (N·e) / (V_Tg N·e − Den), e = (cos ψ_Tg, sin ψ_Tg).

@@ -18,8 +18,9 @@ pub struct IntegrationParams {
     pub dt_far_s: f64,
     /// RK4 step near the target, s (report: 0.01 s).
     pub dt_near_s: f64,
-    /// Distance to the target under which the fine step is used, m. `None`: three
-    /// coarse steps of flight, 3·V·dt_far.
+    /// Distance to the target under which the fine step is used, m. `None`: one and
+    /// a half coarse steps of flight, 1.5·V·dt_far (the terminal point is located on
+    /// the Hermite interpolant, so the fine step only needs to cover the last step).
     pub near_distance_m: Option<f64>,
     /// Longest run, s; a run that reaches it ends without meeting the target.
     pub tf_max_s: f64,
@@ -170,7 +171,7 @@ impl<'a> Problem<'a> {
     fn near_distance(&self) -> f64 {
         self.integration
             .near_distance_m
-            .unwrap_or(3.0 * self.cost.airspeed_mps * self.integration.dt_far_s)
+            .unwrap_or(1.5 * self.cost.airspeed_mps * self.integration.dt_far_s)
     }
 
     fn eval(&self, t: f64, y: &[f64; NS]) -> (Rates, [f64; NS], [f64; 2]) {
@@ -183,7 +184,7 @@ impl<'a> Problem<'a> {
             y[IH],
             [y[ILX], y[ILY]],
         );
-        let (lam, _) = formulation::costates(self.formulation, &self.cost, &fl, y[IPSI], y[IH]);
+        let lam = r.costates;
         let d = [
             r.north_dot,
             r.east_dot,

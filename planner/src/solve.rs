@@ -337,11 +337,15 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
     let mut distinct: Vec<Candidate> = Vec::new();
     for c in found {
         let dup = distinct.iter().any(|d| {
-            (d.p[0] - c.p[0]).abs() < 1e-6
+            let same_p = (d.p[0] - c.p[0]).abs() < 1e-6
                 && d.p
                     .get(1)
                     .zip(c.p.get(1))
-                    .is_none_or(|(a, b)| (a - b).abs() < 1e-6 * h_scale)
+                    .is_none_or(|(a, b)| (a - b).abs() < 1e-6 * h_scale);
+            // the same extremal reached from two starts, to the refinement's tolerance
+            let same_cost = (d.shot.cost - c.shot.cost).abs() <= 1e-7 * d.shot.cost.abs().max(1e-9)
+                && (d.p[0] - c.p[0]).abs() < 1e-3;
+            same_p || same_cost
         });
         if !dup {
             distinct.push(c);

@@ -161,7 +161,9 @@ fn k1_single_hill_path_independent_of_height_cost_proportional() {
 fn k1_extremals_conserve_moment_arm_invariant() {
     let wind = Wind::calm();
     let hill = report_hill(40.0, 0.0);
-    let p = problem(Formulation::Simplified, &hill, &[], &wind, 1.0);
+    let mut p = problem(Formulation::Simplified, &hill, &[], &wind, 1.0);
+    p.integration.max_heading_step_rad = 0.01;
+    p.integration.dt_far_s = 0.02;
     let b = 10_000.0 * FT * FT;
     let (hn, he) = (350.0 * FT, 0.0);
     for psi0 in [0.2f64, 0.6, 1.2] {
@@ -172,7 +174,9 @@ fn k1_extremals_conserve_moment_arm_invariant() {
             (dx * s - dy * c) * (-(dx * dx + dy * dy) / b).exp()
         };
         let i0 = inv(&run.nodes[0]);
-        for nd in run.nodes.iter().take(run.nodes.len() * 3 / 10) {
+        // on the approach, until 2 √b from the top (where p itself is ~C and round-off dominates)
+        let approach = run.nodes.iter().take_while(|nd| (nd.state[0] - hn).hypot(nd.state[1] - he) > 2.0 * b.sqrt());
+        for nd in approach {
             assert!(
                 (inv(nd) - i0).abs() < 5e-4 * i0.abs(),
                 "invariant drifts: {} vs {i0}",
