@@ -174,7 +174,7 @@ struct Coefficients {
     yaw: f64,
     /// Stall blend factor σ in [0, 1].
     blend: f64,
-    alpha: f64,
+    sin_alpha: f64,
 }
 
 impl Model {
@@ -236,9 +236,12 @@ impl Model {
     }
 
     #[inline]
+    #[allow(clippy::too_many_arguments)]
     fn coefficients(
         &self,
         alpha: f64,
+        sa: f64,
+        ca: f64,
         beta: f64,
         v: f64,
         w: &Vector3<f64>,
@@ -252,7 +255,6 @@ impl Model {
         let (p, q, r) = (w.x, w.y, w.z);
         let blend = self.stall_blend(alpha);
         let attached = a.lift_0 + a.lift_alpha_per_rad * alpha + a.lift_de_per_rad * e.elevator_rad;
-        let (sa, ca) = alpha.sin_cos();
         let flat = 2.0 * sa.signum() * sa * sa * ca;
         let lift = (1.0 - blend) * (attached + a.lift_q_per_rad * q * kc) + blend * flat;
         Coefficients {
@@ -279,7 +281,7 @@ impl Model {
                 + a.yaw_da_per_rad * e.aileron_rad
                 + a.yaw_dr_per_rad * e.rudder_rad,
             blend,
-            alpha,
+            sin_alpha: sa,
         }
     }
 
@@ -287,13 +289,32 @@ impl Model {
     #[inline]
     fn drag(&self, c: &Coefficients, lift: f64) -> f64 {
         let a = &self.params.aero;
-        let sa = c.alpha.sin();
+        let sa = c.sin_alpha;
         (1.0 - c.blend) * (a.drag_0 + a.drag_induced_k * lift * lift)
             + c.blend * (a.drag_0 + 2.0 * sa * sa)
     }
 
     /// State derivative and air data at a state, with effectors and air motion held.
     pub fn derivatives(&self, x: &State, e: &Effectors, air: &AirMotion) -> (State, AirData) {
+        let rho = self.density(x.altitude_m());
+        self.derivatives_at_density(x, e, air, rho)
+    }
+
+    /// Density and its altitude gradient at an altitude (for one integration step).
+    #[inline]
+    fn density_and_gradient(&self, altitude_m: f64) -> (f64, f64) {
+        let r0 = self.density(altitude_m);
+        let r1 = self.density(altitude_m + 1.0);
+        (r0, r1 - r0)
+    }
+
+    fn derivatives_at_density(
+        &self,
+        x: &State,
+        e: &Effectors,
+        air: &AirMotion,
+        rho: f64,
+    ) -> (State, AirData) {
         let mass = self.params.mass.mass_kg;
         let r_bn = quat_to_dcm(&x.attitude);
         let w = x.rates_body_rps;
@@ -306,7 +327,6 @@ impl Model {
         } else {
             0.0
         };
-        let rho = self.density(x.altitude_m());
         let qbar = 0.5 * rho * speed * speed;
         let g = &self.params.geometry;
         let qs = qbar * g.wing_area_m2;
@@ -317,10 +337,15 @@ impl Model {
         };
         let thrust = Vector3::new(x.thrust_n, 0.0, 0.0);
         let coriolis = w.cross(&vb);
-        let (sa, ca) = alpha.sin_cos();
+        let uw = v_air.x.hypot(v_air.z);
+        let (sa, ca) = if uw > 1e-12 {
+            (v_air.z / uw, v_air.x / uw)
+        } else {
+            (0.0, 1.0)
+        };
 
         let (force, moment, alpha_dot, cl) = if self.switches.aerodynamics && qbar > 0.0 {
-            let c = self.coefficients(alpha, beta, speed, &w, e);
+            let c = self.coefficients(alpha, sa, ca, beta, speed, &w, e);
             // Accelerations with α̇ = 0.
             let drag0 = self.drag(&c, c.lift);
             let f0 = Vector3::new(
@@ -402,10 +427,17 @@ impl Model {
         if self.params.propulsion.thrust_time_constant_s <= 1e-9 {
             x0.thrust_n = e.thrust_command_n;
         }
-        let (k1, _) = self.derivatives(&x0, e, air);
-        let (k2, _) = self.derivatives(&x0.add_scaled(&k1, 0.5 * dt), e, air);
-        let (k3, _) = self.derivatives(&x0.add_scaled(&k2, 0.5 * dt), e, air);
-        let (k4, _) = self.derivatives(&x0.add_scaled(&k3, dt), e, air);
+        // Density once per step, linear in altitude within it (error ~1e-11 relative).
+        let h0 = x0.altitude_m();
+        let (rho0, drho) = self.density_and_gradient(h0);
+        let rho_at = |s: &State| rho0 + drho * (s.altitude_m() - h0);
+        let (k1, _) = self.derivatives_at_density(&x0, e, air, rho0);
+        let x1 = x0.add_scaled(&k1, 0.5 * dt);
+        let (k2, _) = self.derivatives_at_density(&x1, e, air, rho_at(&x1));
+        let x2 = x0.add_scaled(&k2, 0.5 * dt);
+        let (k3, _) = self.derivatives_at_density(&x2, e, air, rho_at(&x2));
+        let x3 = x0.add_scaled(&k3, dt);
+        let (k4, _) = self.derivatives_at_density(&x3, e, air, rho_at(&x3));
         let mut out = State {
             position_ned_m: x0.position_ned_m
                 + (k1.position_ned_m

@@ -70,6 +70,9 @@ pub fn dryden_scales(p: &TurbulenceParams, altitude_m: f64) -> DrydenScales {
 pub struct Dryden {
     params: TurbulenceParams,
     rng: ChaCha8Rng,
+    spare: Option<f64>,
+    scales: DrydenScales,
+    scales_altitude_m: f64,
     u: f64,
     v1: f64,
     v2: f64,
@@ -83,6 +86,9 @@ impl Dryden {
         Self {
             params,
             rng: ChaCha8Rng::seed_from_u64(seed),
+            spare: None,
+            scales: dryden_scales(&params, 0.0),
+            scales_altitude_m: f64::NAN,
             u: 0.0,
             v1: 0.0,
             v2: 0.0,
@@ -98,10 +104,16 @@ impl Dryden {
 
     #[inline]
     fn normal(&mut self) -> f64 {
-        // Box–Muller from two uniforms in (0, 1].
+        if let Some(z) = self.spare.take() {
+            return z;
+        }
+        // Box–Muller from two uniforms (first in (0, 1]); both outputs used.
         let a: f64 = 1.0 - self.rng.random::<f64>();
         let b: f64 = self.rng.random::<f64>();
-        (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+        let r = (-2.0 * a.ln()).sqrt();
+        let (s, c) = (std::f64::consts::TAU * b).sin_cos();
+        self.spare = Some(r * s);
+        r * c
     }
 
     /// Advances by `dt` at an airspeed and altitude; returns the body-axis gust, m/s.
@@ -114,19 +126,23 @@ impl Dryden {
         } else {
             1.0
         };
-        let s = dryden_scales(&self.params, altitude_m);
+        // Scales change slowly with altitude: refresh when it moved by 1 m.
+        if !((altitude_m - self.scales_altitude_m).abs() < 1.0) {
+            self.scales = dryden_scales(&self.params, altitude_m);
+            self.scales_altitude_m = altitude_m;
+        }
+        let s = self.scales;
         let n_u = self.normal();
         let n_v = self.normal();
         let n_w = self.normal();
-        // u: exact AR(1) with stationary σ_u.
+        // u: exact AR(1) with stationary σ_u (L_v = L_u: the v channel shares `au`).
         let au = (-dt * v / s.length_m[0]).exp();
         self.u = au * self.u + s.sigma_mps[0] * (1.0 - au * au).sqrt() * n_u;
         // v, w: (1 + √3τs)/(1 + τs)² = √3 + (1 − √3)/(1 + τs) applied after 1/(1 + τs):
         // x1 = lag(noise), x2 = lag(x1), gust = √3·x1 + (1 − √3)·x2. Driving noise of
         // intensity τσ² gives the output variance σ² (x1 then has variance σ²/2).
         let sqrt3 = 3f64.sqrt();
-        let second = |x1: &mut f64, x2: &mut f64, sigma: f64, length: f64, n: f64| -> f64 {
-            let a = (-dt * v / length).exp();
+        let second = |x1: &mut f64, x2: &mut f64, sigma: f64, a: f64, n: f64| -> f64 {
             let x1_old = *x1;
             // White noise of intensity N = τσ² through 1/(1+τs): stationary variance σ²/2.
             *x1 = a * *x1 + sigma * (0.5 * (1.0 - a * a)).sqrt() * n;
@@ -134,8 +150,9 @@ impl Dryden {
             sqrt3 * *x1 + (1.0 - sqrt3) * *x2
         };
         let (mut v1, mut v2, mut w1, mut w2) = (self.v1, self.v2, self.w1, self.w2);
-        let gv = second(&mut v1, &mut v2, s.sigma_mps[1], s.length_m[1], n_v);
-        let gw = second(&mut w1, &mut w2, s.sigma_mps[2], s.length_m[2], n_w);
+        let aw = (-dt * v / s.length_m[2]).exp();
+        let gv = second(&mut v1, &mut v2, s.sigma_mps[1], au, n_v);
+        let gw = second(&mut w1, &mut w2, s.sigma_mps[2], aw, n_w);
         self.v1 = v1;
         self.v2 = v2;
         self.w1 = w1;

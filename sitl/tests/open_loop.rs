@@ -69,6 +69,18 @@ const TABLE: [Row; 3] = [
     },
 ];
 
+/// The error and its whole source chain, as a user would read it.
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cur = e.source();
+    while let Some(c) = cur {
+        s.push_str(": ");
+        s.push_str(&c.to_string());
+        cur = c.source();
+    }
+    s
+}
+
 fn rel(a: f64, b: f64) -> f64 {
     ((a - b) / b).abs()
 }
@@ -345,11 +357,11 @@ fn bad_aircraft_files_are_refused_with_the_reason() {
     let missing = PIONEER.replace("mass_kg = 65.4\n", "");
     let e = AircraftParams::from_toml_str(&missing).expect_err("missing mass");
     assert!(matches!(e, ParamsError::Toml(_)));
-    assert!(e.to_string().contains("mass_kg"), "{e}");
+    assert!(chain(&e).contains("mass_kg"), "{e}");
     let unknown = PIONEER.replace("mass_kg = 65.4", "mass_kg = 65.4\nmass_lb = 144.0");
     let e = AircraftParams::from_toml_str(&unknown).expect_err("unknown field");
-    assert!(e.to_string().contains("mass_lb"), "{e}");
-    assert!(e.to_string().contains("line"), "{e}");
+    assert!(chain(&e).contains("mass_lb"), "{e}");
+    assert!(chain(&e).contains("line"), "{e}");
     let negative = PIONEER.replace("mass_kg = 65.4", "mass_kg = -65.4");
     let e = AircraftParams::from_toml_str(&negative).expect_err("negative mass");
     assert!(
