@@ -13,6 +13,7 @@ use rop_planner::{
 
 const FT: f64 = 0.3048;
 
+#[allow(clippy::too_many_arguments)]
 fn problem<'a>(
     form: Formulation,
     terrain: &'a dyn Terrain,

@@ -23,6 +23,9 @@
 //! penalty scale ([`formulation::CostParams::penalty_per_m`]) so that a scenario written
 //! in feet gets its cost in feet.
 
+// Checks are written `!(x > 0.0)` on purpose: a NaN must fail them.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod formulation;
 pub mod grid;
 pub mod search;

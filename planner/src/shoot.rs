@@ -296,12 +296,11 @@ impl<'a> Problem<'a> {
             run.min_h_psi_psi = run.min_h_psi_psi.min(r.h_psi_psi);
             run.max_costate_drift = run.max_costate_drift.max(drift(&y, lam));
             let mut end = check(&r, &y, &dy);
-            if end.is_none() {
-                if let Some(ex) = extent {
-                    if !ex.contains(y[IX], y[IY]) {
-                        end = Some(EndReason::LeftTerrain);
-                    }
-                }
+            if end.is_none()
+                && let Some(ex) = extent
+                && !ex.contains(y[IX], y[IY])
+            {
+                end = Some(EndReason::LeftTerrain);
             }
             if end.is_none() && t >= ip.tf_max_s {
                 end = Some(EndReason::TimeLimit);

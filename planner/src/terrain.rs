@@ -27,7 +27,7 @@ pub struct TerrainSample {
 impl TerrainSample {
     /// Sum of two samples (superposition of fields).
     #[must_use]
-    pub fn add(self, o: TerrainSample) -> TerrainSample {
+    pub fn plus(self, o: TerrainSample) -> TerrainSample {
         TerrainSample {
             f: self.f + o.f,
             fx: self.fx + o.fx,
@@ -150,7 +150,7 @@ impl Terrain for Hills {
         };
         self.hills
             .iter()
-            .fold(base, |acc, h| acc.add(h.sample(north_m, east_m)))
+            .fold(base, |acc, h| acc.plus(h.sample(north_m, east_m)))
     }
 }
 

@@ -104,10 +104,10 @@ impl Trajectory {
         let mut out: Vec<Sample> = (0..=n)
             .filter_map(|i| self.eval(first.t_s + i as f64 * dt_s))
             .collect();
-        if let Some(l) = out.last() {
-            if last.t_s - l.t_s > 1e-9 {
-                out.push(*last);
-            }
+        if let Some(l) = out.last()
+            && last.t_s - l.t_s > 1e-9
+        {
+            out.push(*last);
         }
         Trajectory { samples: out }
     }

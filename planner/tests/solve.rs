@@ -175,7 +175,10 @@ fn k1_extremals_conserve_moment_arm_invariant() {
         };
         let i0 = inv(&run.nodes[0]);
         // on the approach, until 2 √b from the top (where p itself is ~C and round-off dominates)
-        let approach = run.nodes.iter().take_while(|nd| (nd.state[0] - hn).hypot(nd.state[1] - he) > 2.0 * b.sqrt());
+        let approach = run
+            .nodes
+            .iter()
+            .take_while(|nd| (nd.state[0] - hn).hypot(nd.state[1] - he) > 2.0 * b.sqrt());
         for nd in approach {
             assert!(
                 (inv(nd) - i0).abs() < 5e-4 * i0.abs(),

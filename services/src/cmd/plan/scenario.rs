@@ -544,3 +544,111 @@ pub fn resolve(scenario: Scenario, dem: Option<(&Path, &str)>) -> anyhow::Result
         search,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scenarios_dir() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/scenarios")
+    }
+
+    /// Every scenario shipped in config/scenarios parses and loads (with its DEM).
+    #[test]
+    fn every_shipped_scenario_loads() {
+        let mut n = 0;
+        for entry in std::fs::read_dir(scenarios_dir()).unwrap_or_else(|e| panic!("{e}")) {
+            let path = entry.unwrap_or_else(|e| panic!("{e}")).path();
+            if path.extension().is_some_and(|x| x == "toml") {
+                let l = load(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+                assert_eq!(
+                    l.scenario.name,
+                    path.file_stem().and_then(|s| s.to_str()).unwrap_or("")
+                );
+                // the weight is the only key named k, written `k = …`
+                let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{e}"));
+                let k_lines = text
+                    .lines()
+                    .filter(|l| l.trim_start().starts_with("k ="))
+                    .count();
+                assert_eq!(k_lines, 1, "{}", path.display());
+                n += 1;
+            }
+        }
+        assert!(n >= 12, "only {n} scenarios");
+    }
+
+    #[test]
+    fn the_twelve_hill_cases_are_the_reports() {
+        for k in [0, 1] {
+            for a in [30, 40, 50] {
+                for f in ["simplified", "ltp"] {
+                    let path = scenarios_dir().join(format!("hill_k{k}_a{a}_{f}.toml"));
+                    let l = load(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+                    let s = &l.scenario;
+                    assert_eq!(s.length_unit, LengthUnit::Ft);
+                    assert_eq!(s.k.0, f64::from(k));
+                    assert_eq!(s.airspeed_lu_per_s.0, 100.0);
+                    assert_eq!((s.target.north_lu, s.target.east_lu), (700.0, 0.0));
+                    assert_eq!(s.terrain.hills.len(), 1);
+                    let h = s.terrain.hills[0];
+                    assert_eq!(
+                        (h.north_lu, h.east_lu, h.height_lu, h.width_b_lu2.0),
+                        (350.0, 0.0, f64::from(a), 10_000.0)
+                    );
+                    let want = if f == "ltp" {
+                        Formulation::LocalTangentPlane
+                    } else {
+                        Formulation::Simplified
+                    };
+                    assert_eq!(s.formulation, want);
+                }
+            }
+        }
+    }
+
+    /// Bad input is refused with the line and the problem.
+    #[test]
+    fn bad_scenarios_name_line_and_problem() {
+        let good = std::fs::read_to_string(scenarios_dir().join("hill_k1_a30_simplified.toml"))
+            .unwrap_or_else(|e| panic!("{e}"));
+        let line_of = |needle: &str| {
+            good.lines()
+                .position(|l| l.starts_with(needle))
+                .map_or(0, |i| i + 1)
+        };
+        let cases = [
+            (
+                good.replace("k = 1.0", "k = 1.5"),
+                line_of("k ="),
+                "k must lie in [0, 1]",
+            ),
+            (
+                good.replace("length_unit = \"ft\"", "length_unit = \"yd\""),
+                line_of("length_unit"),
+                "unknown variant",
+            ),
+            (
+                good.replace("airspeed_lu_per_s = 100.0", "airspeed_lu_per_s = -3.0"),
+                line_of("airspeed"),
+                "positive",
+            ),
+            (
+                good.replace("airspeed_lu_per_s = 100.0", "airspeed = 100.0"),
+                line_of("airspeed"),
+                "unknown field",
+            ),
+        ];
+        for (text, line, what) in cases {
+            let e = Scenario::parse(&text)
+                .err()
+                .unwrap_or_else(|| panic!("accepted: {what}"));
+            let msg = e.to_string();
+            assert!(
+                msg.contains(&format!("line {line}")),
+                "{msg} (wanted line {line})"
+            );
+            assert!(msg.contains(what), "{msg} (wanted {what})");
+        }
+    }
+}
