@@ -23,7 +23,10 @@ impl TypeVisitor for Expected {
 fn every_message_type_crosses_from_one_process_to_another_intact() {
     let run = Run::new("types");
     let recv = spawn("recv", &["selftest", "recv", "--run", &run.id]);
-    let send = spawn("send", &["selftest", "send", "--run", &run.id, "--seed", "1"]);
+    let send = spawn(
+        "send",
+        &["selftest", "send", "--run", &run.id, "--seed", "1"],
+    );
     let recv = recv.wait(LIMIT).ok("recv");
     send.wait(LIMIT).ok("send");
     let lines: Vec<&str> = recv.stdout.lines().collect();
@@ -32,9 +35,18 @@ fn every_message_type_crosses_from_one_process_to_another_intact() {
         .filter(|(n, _)| *n != msg::Header::TYPE_NAME)
         .map(|(n, _)| msg::visit_type(n, Expected).expect("known type"))
         .collect();
-    assert_eq!(lines.len(), expected.len(), "one line per type:\n{}", recv.stdout);
+    assert_eq!(
+        lines.len(),
+        expected.len(),
+        "one line per type:\n{}",
+        recv.stdout
+    );
     for e in &expected {
-        assert!(lines.contains(&e.as_str()), "missing or altered: {e}\ngot:\n{}", recv.stdout);
+        assert!(
+            lines.contains(&e.as_str()),
+            "missing or altered: {e}\ngot:\n{}",
+            recv.stdout
+        );
     }
     run.assert_clean();
 }
@@ -43,36 +55,65 @@ fn every_message_type_crosses_from_one_process_to_another_intact() {
 fn a_service_of_another_type_is_refused_with_a_clear_error() {
     let run = Run::new("mismatch");
     let svc = "rop/selftest/mismatch";
-    let hold = spawn(
+    let mut hold = spawn(
         "hold",
-        &["selftest", "hold", "--run", &run.id, "--service", svc, "--type", "ExtMan0", "--secs", "30"],
+        &[
+            "selftest",
+            "hold",
+            "--run",
+            &run.id,
+            "--service",
+            svc,
+            "--type",
+            "ExtMan0",
+            "--secs",
+            "30",
+        ],
     );
-    // Wait until the holder created the service (it prints once it holds it).
-    let mut opened = None;
-    for _ in 0..200 {
-        let out = rop()
-            .args(["selftest", "open", "--run", &run.id, "--service", svc, "--type", "ExtMan1"])
-            .output()
-            .expect("run open");
-        let err = String::from_utf8_lossy(&out.stderr).into_owned();
-        if err.contains("refused") {
-            opened = Some((out.status, err));
-            break;
-        }
-        assert!(!out.status.success() || err.is_empty(), "unexpected: {err}");
-        std::hint::black_box(());
-    }
-    let (status, err) = opened.expect("the mismatch was never reported");
+    hold.wait_for_line("holding", LIMIT);
+    let out = rop()
+        .args([
+            "selftest",
+            "open",
+            "--run",
+            &run.id,
+            "--service",
+            svc,
+            "--type",
+            "ExtMan1",
+        ])
+        .output()
+        .expect("run open");
+    let (status, err) = (
+        out.status,
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    );
     assert!(!status.success(), "opening with the wrong type must fail");
     assert!(err.contains(svc), "names the service: {err}");
-    assert!(err.contains("rop.ExtMan1.v1") && err.contains("rop.ExtMan0.v1"), "names both types: {err}");
+    assert!(
+        err.contains("rop.ExtMan1.v1") && err.contains("rop.ExtMan0.v1"),
+        "names both types: {err}"
+    );
     assert!(err.contains("136 bytes"), "names the size found: {err}");
     // The right type opens fine.
     let ok = rop()
-        .args(["selftest", "open", "--run", &run.id, "--service", svc, "--type", "ExtMan0"])
+        .args([
+            "selftest",
+            "open",
+            "--run",
+            &run.id,
+            "--service",
+            svc,
+            "--type",
+            "ExtMan0",
+        ])
         .output()
         .expect("run open");
-    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
     unsafe_kill(hold.pid(), 15);
     hold.wait(LIMIT).ok("hold");
     run.assert_clean();
@@ -101,15 +142,36 @@ fn lockstep_run(tag: &str, ticks: u64, jitter_us: u64) -> Vec<String> {
             spawn(
                 &format!("node{slot}"),
                 &[
-                    "selftest", "lockstep-node", "--run", &run.id, "--slot", &slot.to_string(),
-                    "--jitter-us", &jit, "--seed", &seed, "--log", log.to_str().expect("utf8"),
+                    "selftest",
+                    "lockstep-node",
+                    "--run",
+                    &run.id,
+                    "--slot",
+                    &slot.to_string(),
+                    "--jitter-us",
+                    &jit,
+                    "--seed",
+                    &seed,
+                    "--log",
+                    log.to_str().expect("utf8"),
                 ],
             ),
         ));
     }
     let master = spawn(
         "master",
-        &["selftest", "lockstep-master", "--run", &run.id, "--participants", "3", "--ticks", &ticks_s, "--jitter-us", &jit],
+        &[
+            "selftest",
+            "lockstep-master",
+            "--run",
+            &run.id,
+            "--participants",
+            "3",
+            "--ticks",
+            &ticks_s,
+            "--jitter-us",
+            &jit,
+        ],
     );
     master.wait(LIMIT).ok("master");
     let mut logs = Vec::new();
@@ -154,20 +216,43 @@ fn a_killed_participant_is_detected_the_others_go_on_and_it_is_cleaned() {
             spawn(
                 &format!("node{slot}"),
                 &[
-                    "selftest", "lockstep-node", "--run", &run.id, "--slot", &slot.to_string(),
-                    "--jitter-us", "100", "--log", log.to_str().expect("utf8"),
+                    "selftest",
+                    "lockstep-node",
+                    "--run",
+                    &run.id,
+                    "--slot",
+                    &slot.to_string(),
+                    "--jitter-us",
+                    "100",
+                    "--log",
+                    log.to_str().expect("utf8"),
                 ],
             ),
         ));
     }
     let master = spawn(
         "master",
-        &["selftest", "lockstep-master", "--run", &run.id, "--participants", "3", "--ticks", "6000", "--json"],
+        &[
+            "selftest",
+            "lockstep-master",
+            "--run",
+            &run.id,
+            "--participants",
+            "3",
+            "--ticks",
+            "6000",
+            "--json",
+        ],
     );
     // Let the run get going, then kill slot 1 hard.
     let victim = nodes.remove(1);
     let mut waited = 0;
-    while waited < 100 && rop_services::health::live_node_names(&run.config()).map(|n| n.len()).unwrap_or(0) < 4 {
+    while waited < 100
+        && rop_services::health::live_node_names(&run.config())
+            .map(|n| n.len())
+            .unwrap_or(0)
+            < 4
+    {
         rop_services::clock::sleep(Duration::from_millis(50));
         waited += 1;
     }
@@ -181,7 +266,13 @@ fn a_killed_participant_is_detected_the_others_go_on_and_it_is_cleaned() {
     let deps: Vec<_> = all.iter().filter(|d| d["died"] == true).collect();
     assert_eq!(deps.len(), 1, "exactly one death: {report}");
     // The survivors left normally at the stop tick.
-    assert_eq!(all.iter().filter(|d| d["died"] == false && d["tick"] == 6000).count(), 2, "{report}");
+    assert_eq!(
+        all.iter()
+            .filter(|d| d["died"] == false && d["tick"] == 6000)
+            .count(),
+        2,
+        "{report}"
+    );
     assert_eq!(deps[0]["slot"], 1);
     assert_eq!(deps[0]["died"], true);
     let died_at = deps[0]["tick"].as_u64().expect("tick");
@@ -190,8 +281,15 @@ fn a_killed_participant_is_detected_the_others_go_on_and_it_is_cleaned() {
         p.wait(LIMIT).ok("survivor");
         let text = std::fs::read_to_string(&log).expect("log");
         // The survivors ran to the end and saw slot 1 leave the live set.
-        assert!(text.lines().any(|l| l.starts_with("5999 ")), "survivor did not finish");
-        assert!(text.contains("live_mask 0x5"), "survivor did not see the death:\n{}", &text[..200.min(text.len())]);
+        assert!(
+            text.lines().any(|l| l.starts_with("5999 ")),
+            "survivor did not finish"
+        );
+        assert!(
+            text.contains("live_mask 0x5"),
+            "survivor did not see the death:\n{}",
+            &text[..200.min(text.len())]
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
     run.assert_clean();
@@ -199,7 +297,11 @@ fn a_killed_participant_is_detected_the_others_go_on_and_it_is_cleaned() {
 
 #[test]
 fn an_unknown_subcommand_or_option_prints_usage() {
-    for args in [&["fly-to-the-moon"][..], &["plan", "--no-such-option"][..], &[][..]] {
+    for args in [
+        &["fly-to-the-moon"][..],
+        &["plan", "--no-such-option"][..],
+        &[][..],
+    ] {
         let out = rop().args(args).output().expect("run rop");
         assert!(!out.status.success(), "{args:?} must fail");
         let err = String::from_utf8_lossy(&out.stderr);

@@ -6,7 +6,6 @@
 //! and notifies the companion event service; [`Subscriber`] counts sequence gaps as lost
 //! samples and can sleep on the event until data arrives.
 
-use std::collections::HashMap;
 use std::time::Duration;
 
 use iceoryx2::config::Config;
@@ -371,7 +370,7 @@ impl Bus {
             port,
             listener,
             topic: topic.name,
-            last_seq: HashMap::new(),
+            last_seq: Vec::new(),
             lost: 0,
             received: 0,
             pending: Vec::new(),
@@ -497,7 +496,8 @@ pub struct Subscriber<T: Message> {
     port: IoxSubscriber<ipc::Service, T, Header>,
     listener: Listener<ipc::Service>,
     topic: &'static str,
-    last_seq: HashMap<u64, u64>,
+    /// Last sequence number per source (few sources per service: a linear scan beats hashing).
+    last_seq: Vec<(u64, u64)>,
     lost: u64,
     received: u64,
     pending: Vec<(Header, T)>,
@@ -529,8 +529,14 @@ impl<T: Message> Subscriber<T> {
 
     fn account(&mut self, h: &Header) {
         self.received += 1;
-        let last = self.last_seq.entry(h.source).or_insert(0);
-        if h.seq > *last + 1 && *last != 0 {
+        let last = match self.last_seq.iter_mut().find(|(s, _)| *s == h.source) {
+            Some((_, last)) => last,
+            None => {
+                self.last_seq.push((h.source, 0));
+                &mut self.last_seq.last_mut().expect("just pushed").1
+            }
+        };
+        if *last != 0 && h.seq > *last + 1 {
             self.lost += h.seq - *last - 1;
         }
         if h.seq > *last {
@@ -576,6 +582,19 @@ impl<T: Message> Subscriber<T> {
             .timed_wait(|_| {}, timeout)
             .map_err(|e| self.io("wait", e))?;
         Ok(n > 0)
+    }
+
+    /// Polls for up to `spin` (yielding the core between polls), then sleeps on the event
+    /// for up to `timeout`. True if data is there or a publisher notified.
+    pub fn wait_hybrid(&self, spin: Duration, timeout: Duration) -> Result<bool, BusError> {
+        let clock = crate::clock::Monotonic::start();
+        while clock.elapsed() < spin {
+            if self.port.has_samples().map_err(|e| self.io("poll", e))? {
+                return Ok(true);
+            }
+            std::thread::yield_now();
+        }
+        self.wait(timeout)
     }
 
     /// Drops pending notifications without waiting.

@@ -21,6 +21,8 @@ pub enum Command {
     Trim(cmd::trim::Args),
     /// Fly the plant open loop from trim with surface/throttle increments from a CSV.
     Sim(cmd::sim::Args),
+    /// Measure the bus and the lockstep runtime between real processes.
+    Bench(cmd::bench::Args),
     /// Test fixtures started by the multi-process tests and benchmarks.
     #[command(hide = true)]
     Selftest(cmd::selftest::Args),
@@ -34,6 +36,7 @@ pub fn main() -> ExitCode {
         Command::Plan(a) => cmd::plan::run(a),
         Command::Trim(a) => cmd::trim::run(a),
         Command::Sim(a) => cmd::sim::run(a),
+        Command::Bench(a) => cmd::bench::run(a),
         Command::Selftest(a) => cmd::selftest::run(a),
     };
     match result {

@@ -22,6 +22,8 @@ use crate::msg::{AckKind, ClockAck, ClockTick, source_id};
 use crate::names::{CLOCK_ACK, CLOCK_TICK, MAX_PARTICIPANTS};
 use crate::runtime::Shutdown;
 
+/// How long a hybrid wait polls before it sleeps on the event.
+pub const HYBRID_SPIN: Duration = Duration::from_micros(50);
 /// How long the master waits without progress before it checks for dead participants.
 pub const DEAD_CHECK: Duration = Duration::from_millis(20);
 /// How often a participant repeats `Join` until the first tick comes.
@@ -32,9 +34,12 @@ const MASTER_CHECK: Duration = Duration::from_millis(250);
 /// How a lockstep process waits for the others.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum WaitMode {
-    /// Sleep on iceoryx2 event notifications (default).
-    #[default]
+    /// Sleep on iceoryx2 event notifications.
     Event,
+    /// Poll for up to [`HYBRID_SPIN`] (yielding the core), then sleep on the event
+    /// (default: near-polling latency when the others answer quickly, no busy CPU otherwise).
+    #[default]
+    Hybrid,
     /// Spin on the subscriber, yielding the core between polls (lowest latency; burns CPU).
     Poll,
 }
@@ -130,7 +135,7 @@ impl Master {
         let mut tick_pub = bus.publisher(&CLOCK_TICK)?;
         // In polling runs nobody sleeps on the event, so nobody must be notified (an
         // unread notification queue would only fill up).
-        tick_pub.set_notify(mode == WaitMode::Event);
+        tick_pub.set_notify(mode != WaitMode::Poll);
         Ok(Self {
             tick_pub,
             ack_sub: bus.subscriber(&CLOCK_ACK)?,
@@ -192,15 +197,13 @@ impl Master {
                     }
                 }
                 Some(AckKind::Done) if Some(a.tick) == tick => done |= bit(slot),
-                Some(AckKind::Leave) => {
-                    if self.live & bit(slot) != 0 {
-                        self.live &= !bit(slot);
-                        self.departures.push(Departure {
-                            slot,
-                            tick: self.next_tick,
-                            died: false,
-                        });
-                    }
+                Some(AckKind::Leave) if self.live & bit(slot) != 0 => {
+                    self.live &= !bit(slot);
+                    self.departures.push(Departure {
+                        slot,
+                        tick: self.next_tick,
+                        died: false,
+                    });
                 }
                 _ => {}
             }
@@ -248,6 +251,7 @@ impl Master {
             }
             let progressed = match self.mode {
                 WaitMode::Event => self.ack_sub.wait(DEAD_CHECK)?,
+                WaitMode::Hybrid => self.ack_sub.wait_hybrid(HYBRID_SPIN, DEAD_CHECK)?,
                 WaitMode::Poll => {
                     std::thread::yield_now();
                     idle.elapsed() < DEAD_CHECK
@@ -337,7 +341,7 @@ impl Participant {
         }
         let tick_sub = bus.subscriber(&CLOCK_TICK)?;
         let mut ack_pub = bus.publisher(&CLOCK_ACK)?;
-        ack_pub.set_notify(mode == WaitMode::Event);
+        ack_pub.set_notify(mode != WaitMode::Poll);
         let mut p = Self {
             tick_sub,
             ack_pub,
@@ -391,6 +395,9 @@ impl Participant {
             match self.mode {
                 WaitMode::Event => {
                     self.tick_sub.wait(JOIN_REPEAT)?;
+                }
+                WaitMode::Hybrid => {
+                    self.tick_sub.wait_hybrid(HYBRID_SPIN, JOIN_REPEAT)?;
                 }
                 WaitMode::Poll => std::thread::yield_now(),
             }

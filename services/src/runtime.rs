@@ -100,7 +100,7 @@ impl Tick {
 /// Where a process's ticks come from.
 pub enum Ticker {
     /// From the lockstep clock master; the process acknowledges each tick.
-    Lockstep(Participant),
+    Lockstep(Box<Participant>),
     /// From the monotonic clock at a fixed period.
     Realtime {
         /// The pacer.
@@ -124,7 +124,7 @@ pub enum TickError {
 impl Ticker {
     /// A lockstep ticker in slot `slot` of the run.
     pub fn lockstep(bus: &Bus, slot: u32) -> Result<Self, TickError> {
-        Ok(Self::Lockstep(Participant::join(bus, slot)?))
+        Ok(Self::Lockstep(Box::new(Participant::join(bus, slot)?)))
     }
 
     /// A real-time ticker with period `period`.

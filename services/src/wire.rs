@@ -78,7 +78,10 @@ pub fn peek_type(frame: &[u8]) -> Result<String, WireError> {
     Ok(String::from_utf8_lossy(name).into_owned())
 }
 
-fn split(frame: &[u8]) -> Result<(&[u8], &[u8], &[u8]), WireError> {
+/// Name, header and payload bytes of a frame.
+type Parts<'a> = (&'a [u8], &'a [u8], &'a [u8]);
+
+fn split(frame: &[u8]) -> Result<Parts<'_>, WireError> {
     if frame.len() < FIXED {
         return Err(WireError::Truncated {
             len: frame.len(),

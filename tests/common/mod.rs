@@ -34,7 +34,10 @@ impl Run {
     }
 
     pub fn config(&self) -> rop_services::iceoryx2::config::Config {
-        RunId::new(&self.id).expect("valid run id").config().expect("config")
+        RunId::new(&self.id)
+            .expect("valid run id")
+            .config()
+            .expect("config")
     }
 
     /// Removes the run's domain and asserts that nothing of the run is left anywhere.
@@ -42,7 +45,11 @@ impl Run {
         let config = self.config();
         health::remove_run_domain(&config).expect("no process of the run may be alive");
         let left = health::leftovers(&config);
-        assert!(left.is_empty(), "run {} left files behind: {left:?}", self.id);
+        assert!(
+            left.is_empty(),
+            "run {} left files behind: {left:?}",
+            self.id
+        );
     }
 }
 
@@ -65,7 +72,10 @@ pub fn spawn(name: &str, args: &[&str]) -> Proc {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
-    Proc { name: name.to_owned(), child }
+    Proc {
+        name: name.to_owned(),
+        child,
+    }
 }
 
 impl Proc {
@@ -80,7 +90,10 @@ impl Proc {
                 if let Some(mut e) = self.child.stderr.take() {
                     let _ = e.read_to_string(&mut err);
                 }
-                panic!("{} did not finish within {limit:?}; stderr:\n{err}", self.name);
+                panic!(
+                    "{} did not finish within {limit:?}; stderr:\n{err}",
+                    self.name
+                );
             }
         };
         let mut stdout = String::new();
@@ -91,7 +104,36 @@ impl Proc {
         if let Some(mut e) = self.child.stderr.take() {
             let _ = e.read_to_string(&mut stderr);
         }
-        Done { status, stdout, stderr }
+        Done {
+            status,
+            stdout,
+            stderr,
+        }
+    }
+
+    /// Waits until the child prints a stdout line starting with `prefix` (the line is
+    /// consumed); fails the test after `limit`.
+    pub fn wait_for_line(&mut self, prefix: &str, limit: Duration) -> String {
+        use std::io::BufRead;
+        let out = self.child.stdout.take().expect("stdout is piped");
+        let (tx, rx) = std::sync::mpsc::channel();
+        let want = prefix.to_owned();
+        std::thread::spawn(move || {
+            let mut r = std::io::BufReader::new(out);
+            let mut line = String::new();
+            while r.read_line(&mut line).unwrap_or(0) > 0 {
+                if line.starts_with(&want) {
+                    let _ = tx.send(line.clone());
+                    // Keep draining so the child never blocks on a full pipe.
+                    let mut sink = String::new();
+                    let _ = r.read_to_string(&mut sink);
+                    return;
+                }
+                line.clear();
+            }
+        });
+        rx.recv_timeout(limit)
+            .unwrap_or_else(|_| panic!("{} did not print {prefix:?} within {limit:?}", self.name))
     }
 
     pub fn pid(&self) -> u32 {
@@ -101,7 +143,12 @@ impl Proc {
 
 impl Done {
     pub fn ok(self, name: &str) -> Self {
-        assert!(self.status.success(), "{name} failed ({}); stderr:\n{}", self.status, self.stderr);
+        assert!(
+            self.status.success(),
+            "{name} failed ({}); stderr:\n{}",
+            self.status,
+            self.stderr
+        );
         self
     }
 }

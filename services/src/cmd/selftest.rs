@@ -70,7 +70,7 @@ enum Cmd {
         ticks: u64,
         #[arg(long, default_value_t = 0)]
         jitter_us: u64,
-        #[arg(long, value_enum, default_value_t = WaitMode::Event)]
+        #[arg(long, value_enum, default_value_t = WaitMode::Hybrid)]
         mode: WaitMode,
         /// Print `{"ticks":..,"wall_s":..,"ticks_per_s":..}` at the end.
         #[arg(long)]
@@ -86,7 +86,7 @@ enum Cmd {
         jitter_us: u64,
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        #[arg(long, value_enum, default_value_t = WaitMode::Event)]
+        #[arg(long, value_enum, default_value_t = WaitMode::Hybrid)]
         mode: WaitMode,
         /// Do nothing in a tick but acknowledge it (for the overhead benchmark).
         #[arg(long)]
@@ -102,24 +102,62 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match args.cmd {
         Cmd::Send { run, seed } => send_all(&RunId::new(&run)?, seed),
         Cmd::Recv { run, timeout_s } => recv_all(&RunId::new(&run)?, timeout_s),
-        Cmd::Hold { run, service, type_name, secs } => {
+        Cmd::Hold {
+            run,
+            service,
+            type_name,
+            secs,
+        } => {
             let run = RunId::new(&run)?;
-            let out = msg::visit_type(&type_name, Hold { run: &run, service: &service, secs })
-                .with_context(|| format!("unknown message type {type_name:?}"))?;
-            out
+            msg::visit_type(
+                &type_name,
+                Hold {
+                    run: &run,
+                    service: &service,
+                    secs,
+                },
+            )
+            .with_context(|| format!("unknown message type {type_name:?}"))?
         }
-        Cmd::Open { run, service, type_name } => {
+        Cmd::Open {
+            run,
+            service,
+            type_name,
+        } => {
             let run = RunId::new(&run)?;
-            let out = msg::visit_type(&type_name, Open { run: &run, service: &service })
-                .with_context(|| format!("unknown message type {type_name:?}"))?;
-            out
+            msg::visit_type(
+                &type_name,
+                Open {
+                    run: &run,
+                    service: &service,
+                },
+            )
+            .with_context(|| format!("unknown message type {type_name:?}"))?
         }
-        Cmd::LockstepMaster { run, participants, ticks, jitter_us, mode, json } => {
-            lockstep_master(&RunId::new(&run)?, participants, ticks, jitter_us, mode, json)
-        }
-        Cmd::LockstepNode { run, slot, jitter_us, seed, mode, idle, log } => {
-            lockstep_node(&RunId::new(&run)?, slot, jitter_us, seed, mode, idle, log)
-        }
+        Cmd::LockstepMaster {
+            run,
+            participants,
+            ticks,
+            jitter_us,
+            mode,
+            json,
+        } => lockstep_master(
+            &RunId::new(&run)?,
+            participants,
+            ticks,
+            jitter_us,
+            mode,
+            json,
+        ),
+        Cmd::LockstepNode {
+            run,
+            slot,
+            jitter_us,
+            seed,
+            mode,
+            idle,
+            log,
+        } => lockstep_node(&RunId::new(&run)?, slot, jitter_us, seed, mode, idle, log),
     }
 }
 
@@ -157,14 +195,23 @@ impl TypeVisitor for SendOne<'_> {
     fn visit<T: Message>(self) -> Self::Out {
         let mut p = self.bus.publisher(&test_topic::<T>())?;
         let v = pattern::<T>(self.seed);
-        p.send(Stamp { tick: 1, time_ns: 1 }, &v)?;
+        p.send(
+            Stamp {
+                tick: 1,
+                time_ns: 1,
+            },
+            &v,
+        )?;
         // The publisher owns the sample's memory: keep it until the receiver is done.
         Ok(Box::new(p))
     }
 }
 
 fn type_names() -> impl Iterator<Item = &'static str> {
-    msg::ALL_TYPES.iter().map(|(n, _)| *n).filter(|n| *n != msg::Header::TYPE_NAME)
+    msg::ALL_TYPES
+        .iter()
+        .map(|(n, _)| *n)
+        .filter(|n| *n != msg::Header::TYPE_NAME)
 }
 
 fn send_all(run: &RunId, seed: u64) -> anyhow::Result<()> {
@@ -205,7 +252,9 @@ impl TypeVisitor for RecvOne<'_> {
     type Out = anyhow::Result<Box<dyn FnMut() -> anyhow::Result<Option<String>> + 'static>>;
     fn visit<T: Message>(self) -> Self::Out {
         let mut s = self.bus.subscriber(&test_topic::<T>())?;
-        Ok(Box::new(move || Ok(s.receive()?.map(|r| digest_line::<T>(r.payload())))))
+        Ok(Box::new(move || {
+            Ok(s.receive()?.map(|r| digest_line::<T>(r.payload())))
+        }))
     }
 }
 
@@ -213,10 +262,17 @@ fn recv_all(run: &RunId, timeout_s: f64) -> anyhow::Result<()> {
     let bus = Bus::new(run, "selftest-recv")?;
     let mut subs = Vec::new();
     for name in type_names() {
-        subs.push((name, msg::visit_type(name, RecvOne { bus: &bus }).context("type list")??));
+        subs.push((
+            name,
+            msg::visit_type(name, RecvOne { bus: &bus }).context("type list")??,
+        ));
     }
     let mut ready = bus.publisher(&READY)?;
-    let hb = Heartbeat { name: name32("selftest-recv"), state: 1, ..Default::default() };
+    let hb = Heartbeat {
+        name: name32("selftest-recv"),
+        state: 1,
+        ..Default::default()
+    };
     ready.send(Stamp::default(), &hb)?;
     let mut got: Vec<Option<String>> = vec![None; subs.len()];
     let clock = Monotonic::start();
@@ -227,8 +283,12 @@ fn recv_all(run: &RunId, timeout_s: f64) -> anyhow::Result<()> {
             }
         }
         if clock.elapsed().as_secs_f64() > timeout_s {
-            let missing: Vec<_> =
-                subs.iter().zip(&got).filter(|(_, g)| g.is_none()).map(|((n, _), _)| *n).collect();
+            let missing: Vec<_> = subs
+                .iter()
+                .zip(&got)
+                .filter(|(_, g)| g.is_none())
+                .map(|((n, _), _)| *n)
+                .collect();
             bail!("timed out waiting for {missing:?}");
         }
         crate::clock::sleep(Duration::from_millis(1));
@@ -280,7 +340,13 @@ impl TypeVisitor for Open<'_> {
 /// The topic the lockstep test nodes exchange samples on.
 const LOCKSTEP_TOPIC: Topic<ExtMan0> = Topic::new(
     "rop/selftest/lockstep",
-    Qos { history: 0, buffer: 64, publishers: 16, subscribers: 16, nodes: 40 },
+    Qos {
+        history: 0,
+        buffer: 64,
+        publishers: 16,
+        subscribers: 16,
+        nodes: 40,
+    },
 );
 
 fn lockstep_master(
@@ -365,8 +431,18 @@ fn lockstep_node(
                 state = state.rotate_left(7) ^ h.source ^ m.pos_ned_m[0].to_bits() ^ h.tick;
             }
             writeln!(out, "{} {} {:016x}", t.tick, inbox.len(), state)?;
-            let m = ExtMan0 { time_s: t.tick as f64, pos_ned_m: [f64::from_bits(state >> 12), 0.0, 0.0], ..Default::default() };
-            p.send(Stamp { tick: t.tick, time_ns: t.time_ns }, &m)?;
+            let m = ExtMan0 {
+                time_s: t.tick as f64,
+                pos_ned_m: [f64::from_bits(state >> 12), 0.0, 0.0],
+                ..Default::default()
+            };
+            p.send(
+                Stamp {
+                    tick: t.tick,
+                    time_ns: t.time_ns,
+                },
+                &m,
+            )?;
             jitter.delay();
         }
         part.done()?;

@@ -12,7 +12,7 @@
 //! - [`world`]: world database events
 //! - [`gcs`]: operator commands
 //! - [`clock`]: lockstep ticks and acknowledgements
-//! - [`health`]: heartbeats
+//! - [`health`](mod@health): heartbeats
 
 pub mod clock;
 pub mod gcs;
@@ -86,8 +86,18 @@ pub fn visit_type<V: TypeVisitor>(name: &str, v: V) -> Option<V::Out> {
         };
     }
     arms!(
-        ExtMan0, ExtMan1, SensorState, ActuatorCmd, PlannedSegment, Mission, ReplanRequest,
-        WorldEvent, GcsCommand, ClockTick, ClockAck, Heartbeat
+        ExtMan0,
+        ExtMan1,
+        SensorState,
+        ActuatorCmd,
+        PlannedSegment,
+        Mission,
+        ReplanRequest,
+        WorldEvent,
+        GcsCommand,
+        ClockTick,
+        ClockAck,
+        Heartbeat
     );
     None
 }
