@@ -15,13 +15,49 @@
 //! - [`shoot`]: one extremal integrated to the closest approach.
 //! - [`search`]: sweep, genetic algorithm and Levenberg-Marquardt over the unknowns,
 //!   independent of the equations.
-//! - [`solve`]: the whole solve, its result and diagnostics.
+//! - [`mod@solve`]: the whole solve, its result and diagnostics.
 //! - [`trajectory`]: samples, evaluation at any time, resampling, smoothing.
 //!
 //! What it is not: no I/O (a DEM is parsed from a `&str` the caller read), no IPC, no
 //! threads, no clock. Everything is `f64` and SI inside; the only unit choice is the
 //! penalty scale ([`formulation::CostParams::penalty_per_m`]) so that a scenario written
 //! in feet gets its cost in feet.
+//!
+//! # What the tests found in the report's algebra
+//!
+//! Every closed form is checked against finite differences of the Hamiltonian alone
+//! (`tests/formulation.rs`): costates (2.18–2.20, 2.65–2.66), H_x and H_y with the D
+//! and B terms (2.23–2.35), the heading rates (R form 2.70–2.77, T/S form 2.36–2.54),
+//! H_ψψ and the final Hamiltonian (2.21, 2.67). They hold as printed, with these
+//! readings:
+//!
+//! - The local-tangent-plane heading of eq. 2.1–2.2 is measured toward the *west*
+//!   (ẏ = −V A1 sin ψ / A2: the second tangent axis is e₁ × n), the mirror of the
+//!   simplified heading. The code keeps the report's angle inside and converts at the
+//!   edges ([`formulation::Formulation::internal_from_heading`]).
+//! - Eq. 2.15 writes g_x, g_y; only the threat's part of g moves, so it is
+//!   Ḣ = −K V_T (f_T,x cos ψ_T + f_T,y sin ψ_T) (the terrain does not depend on t).
+//! - Eq. 2.58/2.80 give H_ψψ = A4 − H for the windless Hamiltonian; with wind it is
+//!   (A4 − H)·V·A1/Den (A1 = 1 simplified), same sign while Den > 0, which the
+//!   integrator also checks.
+//! - "K g" in every formula is K times g in the scenario's length unit
+//!   ([`formulation::CostParams::penalty_per_m`]): the trade between seconds and
+//!   exposure depends on that unit.
+//!
+//! # Table 5.2 (K = 1)
+//!
+//! With K = 1, H = 0 (the free-final-time condition for a fixed target) and one
+//! Gaussian hill, the simplified heading equation makes the path's moment arm about
+//! the hill's top, p = d × t̂, grow as p·exp(−r²/b) = const (tested in
+//! `k1_extremals_conserve_moment_arm_invariant`). From a start 3.5 √b from the top that
+//! constant is at most 350 ft · e^−12.25 ≈ 0.002 ft, so every H = 0 extremal aims at
+//! the top: within ±85° of the bearing the only one that meets the target is the
+//! straight line over the hill (tf = 7.00 s, cost/A = √(πb)/V = 1.7725). The report's
+//! tf = 8.42 s, cost/A = 0.878 is not an H = 0 extremal of these equations; the
+//! fixed-final-time extremals (H = const < 0) that meet the target reach tf = 8.42 s
+//! near H/A ≈ −0.099 with cost/A ≈ 0.036, so no member of either family reproduces
+//! both numbers. What Table 5.2 does confirm holds: tf and path independent of A,
+//! cost proportional to A.
 
 // Checks are written `!(x > 0.0)` on purpose: a NaN must fail them.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
