@@ -21,6 +21,16 @@ pub enum Command {
     Trim(cmd::trim::Args),
     /// Fly the plant open loop from trim with surface/throttle increments from a CSV.
     Sim(cmd::sim::Args),
+    /// Record every service of a run into an MCAP file.
+    Record(cmd::record::Args),
+    /// Publish a recording back onto the bus.
+    Replay(cmd::replay::Args),
+    /// Live table of the services of a running system.
+    Top(cmd::top::Args),
+    /// Print the samples of one service as JSON lines.
+    Echo(cmd::echo::Args),
+    /// Summarise a recording or export a channel to CSV.
+    Inspect(cmd::inspect::Args),
     /// Measure the bus and the lockstep runtime between real processes.
     Bench(cmd::bench::Args),
     /// Test fixtures started by the multi-process tests and benchmarks.
@@ -36,6 +46,11 @@ pub fn main() -> ExitCode {
         Command::Plan(a) => cmd::plan::run(a),
         Command::Trim(a) => cmd::trim::run(a),
         Command::Sim(a) => cmd::sim::run(a),
+        Command::Record(a) => cmd::record::run(a),
+        Command::Replay(a) => cmd::replay::run(a),
+        Command::Top(a) => cmd::top::run(a),
+        Command::Echo(a) => cmd::echo::run(a),
+        Command::Inspect(a) => cmd::inspect::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Selftest(a) => cmd::selftest::run(a),
     };
