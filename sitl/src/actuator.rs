@@ -14,6 +14,8 @@ pub struct Actuator {
     pub time_constant_s: f64,
     /// Current position, rad.
     pub position_rad: f64,
+    /// Lag factor `1 − exp(−dt/τ)` cached for the last (dt, τ).
+    lag_cache: (f64, f64, f64),
 }
 
 impl Actuator {
@@ -25,6 +27,7 @@ impl Actuator {
             rate_limit_rps: p.rate_limit_dps.to_radians(),
             time_constant_s: p.time_constant_s,
             position_rad: position_rad.clamp(-limit_rad, limit_rad),
+            lag_cache: (f64::NAN, f64::NAN, 1.0),
         }
     }
 
@@ -38,7 +41,11 @@ impl Actuator {
         let target = command_rad.clamp(-self.limit_rad, self.limit_rad);
         let err = target - self.position_rad;
         let lag_step = if self.time_constant_s > 1e-9 {
-            err * (1.0 - (-dt / self.time_constant_s).exp())
+            let tau = self.time_constant_s;
+            if self.lag_cache.0 != dt || self.lag_cache.1 != tau {
+                self.lag_cache = (dt, tau, 1.0 - (-dt / tau).exp());
+            }
+            err * self.lag_cache.2
         } else {
             err
         };

@@ -29,6 +29,23 @@ pub fn density_ratio(altitude_m: f64) -> f64 {
     }
 }
 
+/// Density ratio and its altitude derivative (1/m), one power evaluation.
+pub fn density_ratio_and_gradient(altitude_m: f64) -> (f64, f64) {
+    let h = if altitude_m.is_finite() {
+        altitude_m.clamp(-1000.0, 20_000.0)
+    } else {
+        0.0
+    };
+    if h <= TROPOPAUSE_M {
+        let base = 1.0 - LAPSE_KPM * h / T0_K;
+        let s = base.powf(DENSITY_EXPONENT);
+        (s, -s * DENSITY_EXPONENT * LAPSE_KPM / (T0_K * base))
+    } else {
+        let s = density_ratio(h);
+        (s, -s / 6341.6)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -41,5 +58,8 @@ mod tests {
         assert!((density_ratio(5000.0) * 1.225 - 0.7364).abs() < 2e-3);
         assert!(density_ratio(f64::NAN) > 0.0);
         assert!(density_ratio(1e9) > 0.0);
+        let (s, ds) = density_ratio_and_gradient(1500.0);
+        assert!((s - density_ratio(1500.0)).abs() < 1e-15);
+        assert!((ds - (density_ratio(1500.5) - density_ratio(1499.5))).abs() < 1e-9);
     }
 }

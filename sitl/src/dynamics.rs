@@ -158,6 +158,7 @@ pub struct Model {
     inertia: Matrix3<f64>,
     inertia_inv: Matrix3<f64>,
     stall_alpha_rad: f64,
+    stall_exp_product: f64,
 }
 
 /// Aerodynamic coefficients at one condition (α̇ contribution separate).
@@ -194,7 +195,9 @@ impl Model {
         );
         let inertia_inv = inertia.try_inverse().unwrap_or_else(Matrix3::identity);
         let stall_alpha_rad = params.aero.stall_alpha_deg.to_radians();
+        let stall_exp_product = (2.0 * params.aero.stall_blend_per_rad * stall_alpha_rad).exp();
         Self {
+            stall_exp_product,
             params,
             switches: ModelSwitches::default(),
             inertia,
@@ -230,8 +233,15 @@ impl Model {
     fn stall_blend(&self, alpha: f64) -> f64 {
         let m = self.params.aero.stall_blend_per_rad;
         let a0 = self.stall_alpha_rad;
-        let e1 = (-m * (alpha - a0)).clamp(-50.0, 50.0).exp();
-        let e2 = (m * (alpha + a0)).clamp(-50.0, 50.0).exp();
+        let x1 = -m * (alpha - a0);
+        let x2 = m * (alpha + a0);
+        let e1 = x1.clamp(-50.0, 50.0).exp();
+        // e1·e2 = exp(2·M·α0) while neither exponent is clamped: one exp instead of two.
+        let e2 = if x1.abs() < 50.0 && x2.abs() < 50.0 {
+            self.stall_exp_product / e1
+        } else {
+            x2.clamp(-50.0, 50.0).exp()
+        };
         (1.0 + e1 + e2) / ((1.0 + e1) * (1.0 + e2))
     }
 
@@ -249,9 +259,9 @@ impl Model {
     ) -> Coefficients {
         let a = &self.params.aero;
         let g = &self.params.geometry;
-        let vv = v.max(MIN_AIRSPEED_MPS);
-        let kc = g.chord_m / (2.0 * vv);
-        let kb = g.span_m / (2.0 * vv);
+        let half_inv_v = 0.5 / v.max(MIN_AIRSPEED_MPS);
+        let kc = g.chord_m * half_inv_v;
+        let kb = g.span_m * half_inv_v;
         let (p, q, r) = (w.x, w.y, w.z);
         let blend = self.stall_blend(alpha);
         let attached = a.lift_0 + a.lift_alpha_per_rad * alpha + a.lift_de_per_rad * e.elevator_rad;
@@ -302,10 +312,10 @@ impl Model {
 
     /// Density and its altitude gradient at an altitude (for one integration step).
     #[inline]
-    fn density_and_gradient(&self, altitude_m: f64) -> (f64, f64) {
-        let r0 = self.density(altitude_m);
-        let r1 = self.density(altitude_m + 1.0);
-        (r0, r1 - r0)
+    pub(crate) fn density_and_gradient(&self, altitude_m: f64) -> (f64, f64) {
+        let (s, ds) = crate::atmosphere::density_ratio_and_gradient(altitude_m);
+        let r = self.params.environment.sea_level_density_kgpm3;
+        (r * s, r * ds)
     }
 
     fn derivatives_at_density(
@@ -315,7 +325,7 @@ impl Model {
         air: &AirMotion,
         rho: f64,
     ) -> (State, AirData) {
-        let mass = self.params.mass.mass_kg;
+        let inv_mass = 1.0 / self.params.mass.mass_kg;
         let r_bn = quat_to_dcm(&x.attitude);
         let w = x.rates_body_rps;
         let vb = x.velocity_body_mps;
@@ -337,7 +347,8 @@ impl Model {
         };
         let thrust = Vector3::new(x.thrust_n, 0.0, 0.0);
         let coriolis = w.cross(&vb);
-        let uw = v_air.x.hypot(v_air.z);
+        let uw2 = v_air.x * v_air.x + v_air.z * v_air.z;
+        let uw = uw2.sqrt();
         let (sa, ca) = if uw > 1e-12 {
             (v_air.z / uw, v_air.x / uw)
         } else {
@@ -353,8 +364,7 @@ impl Model {
                 qs * c.side,
                 qs * (-drag0 * sa - c.lift * ca),
             );
-            let acc0 = (f0 + thrust) / mass + gravity_body - coriolis;
-            let uw2 = v_air.x * v_air.x + v_air.z * v_air.z;
+            let acc0 = (f0 + thrust) * inv_mass + gravity_body - coriolis;
             let alpha_dot = if uw2 > 1e-6 {
                 let ad0 = (v_air.x * acc0.z - v_air.z * acc0.x) / uw2;
                 // Sensitivity of the computed α̇ to the α̇ used in the coefficients.
@@ -365,8 +375,8 @@ impl Model {
                     * self.params.aero.drag_induced_k
                     * c.lift
                     * c.lift_per_alpha_dot;
-                let dax = (-dd * ca + dl * sa) / mass;
-                let daz = (-dd * sa - dl * ca) / mass;
+                let dax = (-dd * ca + dl * sa) * inv_mass;
+                let daz = (-dd * sa - dl * ca) * inv_mass;
                 let k = (v_air.x * daz - v_air.z * dax) / uw2;
                 let den = 1.0 - k;
                 if den.abs() > 0.1 { ad0 / den } else { ad0 }
@@ -391,7 +401,7 @@ impl Model {
             (Vector3::zeros(), Vector3::zeros(), 0.0, 0.0)
         };
 
-        let specific = (force + thrust) / mass;
+        let specific = (force + thrust) * inv_mass;
         let vdot = specific + gravity_body - coriolis;
         let wdot = self.inertia_inv * (moment - w.cross(&(self.inertia * w)));
         let tau = self.params.propulsion.thrust_time_constant_s;
@@ -423,13 +433,27 @@ impl Model {
     /// One classical RK4 step of length `dt`, s, then quaternion renormalisation. With a zero
     /// thrust time constant the thrust state jumps to the command.
     pub fn rk4_step(&self, x: &State, e: &Effectors, air: &AirMotion, dt: f64) -> State {
+        let (rho0, drho) = self.density_and_gradient(x.altitude_m());
+        self.rk4_step_at_density(x, e, air, dt, rho0, drho)
+    }
+
+    /// [`Model::rk4_step`] with the density and its altitude gradient at the step's start
+    /// already known.
+    pub(crate) fn rk4_step_at_density(
+        &self,
+        x: &State,
+        e: &Effectors,
+        air: &AirMotion,
+        dt: f64,
+        rho0: f64,
+        drho: f64,
+    ) -> State {
         let mut x0 = *x;
         if self.params.propulsion.thrust_time_constant_s <= 1e-9 {
             x0.thrust_n = e.thrust_command_n;
         }
         // Density once per step, linear in altitude within it (error ~1e-11 relative).
         let h0 = x0.altitude_m();
-        let (rho0, drho) = self.density_and_gradient(h0);
         let rho_at = |s: &State| rho0 + drho * (s.altitude_m() - h0);
         let (k1, _) = self.derivatives_at_density(&x0, e, air, rho0);
         let x1 = x0.add_scaled(&k1, 0.5 * dt);

@@ -79,6 +79,8 @@ pub struct Plant {
     dryden: Dryden,
     atmosphere: Atmosphere,
     gust_body_mps: Vector3<f64>,
+    /// (altitude m, density kg/m³, gradient kg/m⁴) at the density reference altitude.
+    density_ref: (f64, f64, f64),
     /// Injected failures; change at any time.
     pub failures: Failures,
 }
@@ -108,6 +110,7 @@ impl Plant {
             effectors,
             atmosphere,
             gust_body_mps: Vector3::zeros(),
+            density_ref: (f64::NAN, 0.0, 0.0),
             failures: Failures::default(),
         }
     }
@@ -206,10 +209,19 @@ impl Plant {
         } else {
             0.0
         };
+        // Density: exact at a reference altitude, linear within 1 m of it (relative error
+        // below 1e-8); the reference moves when the aircraft leaves that band.
+        if !((h - self.density_ref.0).abs() <= 1.0) {
+            let (r, dr) = self.model.density_and_gradient(h);
+            self.density_ref = (h, r, dr);
+        }
+        let (h_ref, r_ref, drho) = self.density_ref;
+        let rho0 = r_ref + drho * (h - h_ref);
+        let sea_level = self.model.params.environment.sea_level_density_kgpm3;
         let thrust_command_n = if self.failures.engine_out {
             0.0
         } else {
-            throttle * self.model.max_thrust(h)
+            throttle * self.model.params.propulsion.max_thrust_n * rho0 / sea_level
         };
         self.effectors = Effectors {
             elevator_rad: e,
@@ -226,7 +238,9 @@ impl Plant {
             wind_ned_mps: self.atmosphere.mean_wind_ned_mps,
             gust_body_mps: self.gust_body_mps,
         };
-        self.state = self.model.rk4_step(&self.state, &self.effectors, &air, dt);
+        self.state =
+            self.model
+                .rk4_step_at_density(&self.state, &self.effectors, &air, dt, rho0, drho);
         self.time_s += dt;
     }
 }

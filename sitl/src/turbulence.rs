@@ -65,6 +65,17 @@ pub fn dryden_scales(p: &TurbulenceParams, altitude_m: f64) -> DrydenScales {
     }
 }
 
+/// `exp(−x)`; for the tiny arguments of a plant step (x < 1e-3) a 4-term series, exact
+/// to double precision.
+#[inline]
+fn exp_neg(x: f64) -> f64 {
+    if (0.0..1e-3).contains(&x) {
+        1.0 - x * (1.0 - x * (0.5 - x / 6.0))
+    } else {
+        (-x).exp()
+    }
+}
+
 /// Dryden gust generator state.
 #[derive(Debug, Clone)]
 pub struct Dryden {
@@ -136,7 +147,7 @@ impl Dryden {
         let n_v = self.normal();
         let n_w = self.normal();
         // u: exact AR(1) with stationary σ_u (L_v = L_u: the v channel shares `au`).
-        let au = (-dt * v / s.length_m[0]).exp();
+        let au = exp_neg(dt * v / s.length_m[0]);
         self.u = au * self.u + s.sigma_mps[0] * (1.0 - au * au).sqrt() * n_u;
         // v, w: (1 + √3τs)/(1 + τs)² = √3 + (1 − √3)/(1 + τs) applied after 1/(1 + τs):
         // x1 = lag(noise), x2 = lag(x1), gust = √3·x1 + (1 − √3)·x2. Driving noise of
@@ -150,7 +161,7 @@ impl Dryden {
             sqrt3 * *x1 + (1.0 - sqrt3) * *x2
         };
         let (mut v1, mut v2, mut w1, mut w2) = (self.v1, self.v2, self.w1, self.w2);
-        let aw = (-dt * v / s.length_m[2]).exp();
+        let aw = exp_neg(dt * v / s.length_m[2]);
         let gv = second(&mut v1, &mut v2, s.sigma_mps[1], au, n_v);
         let gw = second(&mut w1, &mut w2, s.sigma_mps[2], aw, n_w);
         self.v1 = v1;
