@@ -211,7 +211,8 @@ impl Plant {
         };
         // Density: exact at a reference altitude, linear within 1 m of it (relative error
         // below 1e-8); the reference moves when the aircraft leaves that band.
-        if !((h - self.density_ref.0).abs() <= 1.0) {
+        let near = (h - self.density_ref.0).abs() <= 1.0; // false for the NaN start
+        if !near {
             let (r, dr) = self.model.density_and_gradient(h);
             self.density_ref = (h, r, dr);
         }

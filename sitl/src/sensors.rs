@@ -67,7 +67,8 @@ pub struct Measurements {
     pub imu: Option<ImuReading>,
     /// Air data, unless dropped out.
     pub air_data: Option<AirDataReading>,
-    /// A new GPS fix if one is due this sampling (and GPS has not dropped out).
+    /// A new GPS fix if one is due this sampling (none while GPS has dropped out, nor
+    /// before the receiver has been running for its latency).
     pub gps: Option<GpsFix>,
 }
 
@@ -165,7 +166,6 @@ impl Sensors {
                 .iter()
                 .rev()
                 .find(|s| s.t <= target + 1e-9)
-                .or(self.history.front())
                 .copied();
             match (self.dropouts.gps, truth) {
                 (false, Some(tr)) => {

@@ -138,7 +138,8 @@ impl Dryden {
             1.0
         };
         // Scales change slowly with altitude: refresh when it moved by 1 m.
-        if !((altitude_m - self.scales_altitude_m).abs() < 1.0) {
+        let near = (altitude_m - self.scales_altitude_m).abs() < 1.0; // false for NaN
+        if !near {
             self.scales = dryden_scales(&self.params, altitude_m);
             self.scales_altitude_m = altitude_m;
         }

@@ -580,7 +580,7 @@ impl Autopilot {
         cmd: &TrajectoryCommand,
         est: &VehicleEstimate,
     ) -> ActuatorCommands {
-        if !(dt.is_finite() && dt > 0.0) || !est.is_finite() || !command_is_finite(cmd) {
+        if !(dt.is_finite() && dt > 0.0 && est.is_finite() && command_is_finite(cmd)) {
             return self.last;
         }
         if !self.initialised {

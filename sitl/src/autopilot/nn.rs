@@ -86,8 +86,7 @@ impl<const NX: usize, const NS: usize, const NO: usize> Network<NX, NS, NO> {
     /// One adaptation step after [`Network::forward`] with training signal `r` and
     /// tracking-error norm `e_norm`.
     pub fn adapt(&mut self, dt: f64, r: &SVector<f64, NO>, e_norm: f64) {
-        if !(dt.is_finite() && dt > 0.0) || !r.iter().all(|x| x.is_finite()) || !e_norm.is_finite()
-        {
+        if !(dt.is_finite() && dt > 0.0 && r.iter().all(|x| x.is_finite()) && e_norm.is_finite()) {
             return;
         }
         let g = self.gains;
