@@ -1,11 +1,12 @@
 //! Plant and autopilot wired together at their own rates (plant steps per controller
-//! update), the measured state taken from the plant's truth. The test and benchmark
-//! harness, and the core a lockstep SITL process can wrap.
+//! update), the measured state taken from the plant's truth or from its sensor models.
+//! The test and benchmark harness, and the core a lockstep SITL process can wrap.
 
 use crate::autopilot::{Autopilot, TrajectoryCommand, VehicleEstimate};
 use crate::dynamics::Model;
 use crate::params::AircraftParams;
 use crate::plant::{Atmosphere, Plant, PlantInputs};
+use crate::sensors::Sensors;
 use crate::trim::Trim;
 
 /// A plant flown by an autopilot.
@@ -19,6 +20,9 @@ pub struct ClosedLoop {
     pub steps_per_update: usize,
     /// Last commands sent.
     pub commands: PlantInputs,
+    /// Sensors to fly on; `None` flies on the plant's true state.
+    pub sensors: Option<Sensors>,
+    estimate: VehicleEstimate,
 }
 
 impl ClosedLoop {
@@ -39,7 +43,8 @@ impl ClosedLoop {
             rudder_rad: 0.0,
             throttle: trim.throttle,
         };
-        autopilot.initialise(&VehicleEstimate::from_truth(&plant), &commands);
+        let estimate = VehicleEstimate::from_truth(&plant);
+        autopilot.initialise(&estimate, &commands);
         let ratio = (controller.simulation.rate_hz / controller.autopilot.rate_hz).round();
         let steps_per_update = if ratio.is_finite() && ratio >= 1.0 {
             ratio as usize
@@ -51,6 +56,8 @@ impl ClosedLoop {
             autopilot,
             steps_per_update,
             commands,
+            sensors: None,
+            estimate,
         }
     }
 
@@ -61,8 +68,15 @@ impl ClosedLoop {
 
     /// One controller update on the current state, then the plant steps until the next.
     pub fn tick(&mut self, cmd: &TrajectoryCommand) {
-        let est = VehicleEstimate::from_truth(&self.plant);
         let dt_c = self.update_dt();
+        let est = match self.sensors.as_mut() {
+            Some(s) => {
+                let m = s.measure(&self.plant);
+                self.estimate.update_from_measurements(&m, dt_c);
+                self.estimate
+            }
+            None => VehicleEstimate::from_truth(&self.plant),
+        };
         self.commands = self.autopilot.update(dt_c, cmd, &est);
         let dt = self.plant.default_dt();
         for _ in 0..self.steps_per_update {

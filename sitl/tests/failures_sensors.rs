@@ -243,3 +243,33 @@ fn heading_jump_of_170_degrees_is_hedged_not_chased_into_saturation() {
         final_err.to_degrees()
     );
 }
+
+#[test]
+fn heading_step_flown_on_noisy_sensors() {
+    let (p, t) = trimmed();
+    let mut cl = ClosedLoop::from_trim(&p, Model::new(p.clone()), &t, Atmosphere::default(), 1);
+    cl.sensors = Some(Sensors::new(p.sensors.clone(), 77));
+    let dt = cl.update_dt();
+    let target = 90f64.to_radians();
+    let mut max_dh: f64 = 0.0;
+    let mut max_beta: f64 = 0.0;
+    let mut settle = None;
+    for k in 0..(40.0 / dt) as usize {
+        cl.tick(&TrajectoryCommand::hold(target, H0, V0));
+        let x = cl.plant.state();
+        let v = x.velocity_ned_mps();
+        let err = wrap_pi(v.y.atan2(v.x) - target).to_degrees();
+        max_dh = max_dh.max((x.altitude_m() - H0).abs());
+        max_beta = max_beta.max(cl.plant.air_data().beta_rad.to_degrees().abs());
+        if err.abs() > 2.0 {
+            settle = None;
+        } else if settle.is_none() {
+            settle = Some(k as f64 * dt);
+        }
+    }
+    println!("on sensors: settle {settle:?} max dh {max_dh:.2} max beta {max_beta:.2}");
+    let ts = settle.expect("settles on sensors");
+    assert!(ts <= 13.0, "{ts}");
+    assert!(max_dh <= 5.0, "{max_dh}");
+    assert!(max_beta <= 3.0, "{max_beta}");
+}

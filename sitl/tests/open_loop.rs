@@ -396,3 +396,43 @@ fn every_aircraft_file_in_config_parses() {
     }
     assert!(n >= 1);
 }
+
+#[test]
+fn open_loop_from_trim_holds_and_responds_to_a_doublet() {
+    use rop_sitl::openloop::{InputSchedule, SAMPLE_HEADER, fly_open_loop};
+    let m = model();
+    let t = trim(&m, &TrimRequest::level(30.48, 150.0)).expect("trim");
+    let calm = InputSchedule::from_csv_str(
+        "t_s,elevator_deg,aileron_deg,rudder_deg,throttle\n0,0,0,0,0\n",
+    )
+    .expect("schedule");
+    let hold = fly_open_loop(model(), &t, &calm, 10.0, 0.1).expect("flies");
+    let last = hold.last().expect("samples");
+    assert!((last.t_s - 10.0).abs() < 1e-6);
+    assert!(
+        (last.position_ned_m[2] + 150.0).abs() < 0.05,
+        "altitude drift {}",
+        last.position_ned_m[2]
+    );
+    assert!((last.airspeed_mps - 30.48).abs() < 0.01);
+    assert!((last.alpha_deg - t.alpha_rad.to_degrees()).abs() < 0.01);
+    // Nose-down elevator doublet (+δe trailing edge down) pitches the nose down first.
+    let doublet = InputSchedule::from_csv_str(
+        "t_s,elevator_deg,aileron_deg,rudder_deg,throttle\n0,0,0,0,0\n1,2,0,0,0\n1.5,-2,0,0,0\n2,0,0,0,0\n",
+    )
+    .expect("schedule");
+    let run = fly_open_loop(model(), &t, &doublet, 5.0, 0.01).expect("flies");
+    let at = |ts: f64| {
+        run.iter()
+            .find(|s| (s.t_s - ts).abs() < 0.006)
+            .expect("sample")
+    };
+    assert!(at(1.5).rates_dps[1] < -1.0, "q {}", at(1.5).rates_dps[1]);
+    assert!(at(1.5).euler_deg[1] < t.theta_rad.to_degrees());
+    let mut text = String::new();
+    run[0].csv_row(&mut text);
+    assert_eq!(
+        text.trim_end().split(',').count(),
+        SAMPLE_HEADER.split(',').count()
+    );
+}

@@ -34,6 +34,7 @@ use crate::actuator::Actuator;
 use crate::math::{quat_to_euler, wrap_pi};
 use crate::params::{AircraftParams, ParamsError};
 use crate::plant::{Plant, PlantInputs};
+use crate::sensors::Measurements;
 
 /// Autopilot gains and limits (the `[autopilot]` section of an aircraft file).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -314,6 +315,38 @@ impl VehicleEstimate {
             airspeed_mps: ad.airspeed_mps,
             alpha_rad: ad.alpha_rad,
             beta_rad: ad.beta_rad,
+        }
+    }
+
+    /// Updates an estimate from one sensor sampling: attitude and rates from the IMU, air
+    /// data from the air-data sensors, position and velocity from a new GPS fix
+    /// (propagated over its latency with the fix velocity). A missing reading keeps the
+    /// previous value (dead reckoning of the position on the last velocity).
+    pub fn update_from_measurements(&mut self, m: &Measurements, dt: f64) {
+        if let Some(imu) = m.imu {
+            self.euler_rad = imu.euler_rad;
+            self.rates_body_rps = imu.gyro_rps;
+        }
+        if let Some(ad) = m.air_data {
+            self.airspeed_mps = ad.airspeed_mps;
+            self.alpha_rad = ad.alpha_rad;
+            self.beta_rad = ad.beta_rad;
+        }
+        match m.gps {
+            Some(fix) => {
+                let latency = (m.time_s - fix.valid_at_s).max(0.0);
+                self.velocity_ned_mps = fix.velocity_ned_mps;
+                self.position_ned_m = fix.position_ned_m + fix.velocity_ned_mps * latency;
+            }
+            None => {
+                if dt.is_finite() && dt > 0.0 {
+                    self.position_ned_m += self.velocity_ned_mps * dt;
+                }
+            }
+        }
+        if let Some(ad) = m.air_data {
+            // Barometric altitude for the vertical channel: smoother than GPS.
+            self.position_ned_m.z = -ad.altitude_m;
         }
     }
 
