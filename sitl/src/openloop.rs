@@ -280,6 +280,9 @@ impl Sample {
     }
 }
 
+/// Largest number of samples one run may log.
+const MAX_SAMPLES: u64 = 10_000_000;
+
 /// Why an open-loop run stopped.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum OpenLoopError {
@@ -313,7 +316,13 @@ pub fn fly_open_loop(
     let dt = plant.default_dt();
     let steps = (duration_s / dt).round() as u64;
     let log_every = ((log_interval_s / dt).round() as u64).max(1);
-    let mut out = Vec::with_capacity((steps / log_every + 2) as usize);
+    let samples = steps / log_every + 2;
+    if samples > MAX_SAMPLES {
+        return Err(OpenLoopError::BadSettings(
+            "more than 10 million logged samples: lengthen the log interval",
+        ));
+    }
+    let mut out = Vec::with_capacity(samples as usize);
     out.push(Sample::of(&plant));
     for k in 0..steps {
         let row = schedule.at(k as f64 * dt);
