@@ -21,6 +21,17 @@ use crate::params::AircraftParams;
 /// Airspeed below which rate non-dimensionalisation uses this floor, m/s.
 const MIN_AIRSPEED_MPS: f64 = 1.0;
 
+/// `A·v` for a matrix with the xz-plane symmetry of an aircraft inertia tensor
+/// (only the diagonal and the (0, 2)/(2, 0) entries non-zero).
+#[inline]
+fn sparse_mul(a: &Matrix3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
+    Vector3::new(
+        a[(0, 0)] * v.x + a[(0, 2)] * v.z,
+        a[(1, 1)] * v.y,
+        a[(2, 0)] * v.x + a[(2, 2)] * v.z,
+    )
+}
+
 /// The 14 plant states.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct State {
@@ -341,7 +352,9 @@ impl Model {
         let g = &self.params.geometry;
         let qs = qbar * g.wing_area_m2;
         let gravity_body = if self.switches.gravity {
-            r_bn.transpose() * Vector3::new(0.0, 0.0, self.params.environment.gravity_mps2)
+            // Rᵀ·[0, 0, g]: the third row of R, scaled.
+            let g = self.params.environment.gravity_mps2;
+            Vector3::new(g * r_bn[(2, 0)], g * r_bn[(2, 1)], g * r_bn[(2, 2)])
         } else {
             Vector3::zeros()
         };
@@ -403,7 +416,10 @@ impl Model {
 
         let specific = (force + thrust) * inv_mass;
         let vdot = specific + gravity_body - coriolis;
-        let wdot = self.inertia_inv * (moment - w.cross(&(self.inertia * w)));
+        let wdot = sparse_mul(
+            &self.inertia_inv,
+            &(moment - w.cross(&sparse_mul(&self.inertia, &w))),
+        );
         let tau = self.params.propulsion.thrust_time_constant_s;
         let tdot = if tau > 1e-9 {
             (e.thrust_command_n - x.thrust_n) / tau
