@@ -10,7 +10,8 @@
 //! `CD0 + 2·sin²α`; pitching moment keeps its linear α term (strongly restoring) and the
 //! dynamic (α̇, q) lift terms fade with the same blend. So every coefficient stays bounded
 //! for any α in (−π, π]. The α̇ terms are implicit in the accelerations; they are solved
-//! exactly for the lift and moment and to first order for the induced drag, per evaluation.
+//! exactly per evaluation (drag, along the air velocity, does not enter α̇; the gust is held
+//! over a step, so its own rate does not enter either).
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -340,7 +341,8 @@ impl Model {
         let r_bn = quat_to_dcm(&x.attitude);
         let w = x.rates_body_rps;
         let vb = x.velocity_body_mps;
-        let v_air = vb - r_bn.transpose() * air.wind_ned_mps - air.gust_body_mps;
+        let wind_body = r_bn.transpose() * air.wind_ned_mps;
+        let v_air = vb - wind_body - air.gust_body_mps;
         let speed = v_air.norm();
         let alpha = v_air.z.atan2(v_air.x);
         let beta = if speed > 1e-9 {
@@ -370,28 +372,15 @@ impl Model {
 
         let (force, moment, alpha_dot, cl) = if self.switches.aerodynamics && qbar > 0.0 {
             let c = self.coefficients(alpha, sa, ca, beta, speed, &w, e);
-            // Accelerations with α̇ = 0.
-            let drag0 = self.drag(&c, c.lift);
-            let f0 = Vector3::new(
-                qs * (-drag0 * ca + c.lift * sa),
-                qs * c.side,
-                qs * (-drag0 * sa - c.lift * ca),
-            );
-            let acc0 = (f0 + thrust) * inv_mass + gravity_body - coriolis;
+            // α̇ = (u_a·ẇ_a − w_a·u̇_a)/(u_a² + w_a²) on the air-relative velocity. Drag acts
+            // along that velocity and does not turn it, so only lift (linear in α̇) and the
+            // non-aerodynamic accelerations enter: the implicit α̇ is solved exactly.
+            // With a constant NED wind, d/dt(Rᵀ·w) = −ω×(Rᵀ·w) adds ω×(Rᵀ·w) to v̇_air.
             let alpha_dot = if uw2 > 1e-6 {
-                let ad0 = (v_air.x * acc0.z - v_air.z * acc0.x) / uw2;
-                // Sensitivity of the computed α̇ to the α̇ used in the coefficients.
-                let dl = qs * c.lift_per_alpha_dot;
-                let dd = qs
-                    * (1.0 - c.blend)
-                    * 2.0
-                    * self.params.aero.drag_induced_k
-                    * c.lift
-                    * c.lift_per_alpha_dot;
-                let dax = (-dd * ca + dl * sa) * inv_mass;
-                let daz = (-dd * sa - dl * ca) * inv_mass;
-                let k = (v_air.x * daz - v_air.z * dax) / uw2;
-                let den = 1.0 - k;
+                let inv_uw = 1.0 / uw;
+                let other = thrust * inv_mass + gravity_body - coriolis + w.cross(&wind_body);
+                let ad0 = (-qs * c.lift * inv_mass + ca * other.z - sa * other.x) * inv_uw;
+                let den = 1.0 + qs * c.lift_per_alpha_dot * inv_mass * inv_uw;
                 if den.abs() > 0.1 { ad0 / den } else { ad0 }
             } else {
                 0.0
