@@ -244,6 +244,7 @@ fn tracks_a_300_m_circle() {
         let cmd = TrajectoryCommand {
             position_ned_m: Some(Vector3::new(r * s.sin(), r - r * s.cos(), -H0)),
             velocity_ned_mps: Some(Vector3::new(V0 * s.cos(), V0 * s.sin(), 0.0)),
+            acceleration_ned_mps2: Vector3::new(-V0 * w * s.sin(), V0 * w * s.cos(), 0.0),
             heading_rad: wrap_pi(s),
             heading_rate_rps: w,
             altitude_m: H0,
@@ -293,6 +294,7 @@ fn recovers_from_an_infeasible_sharp_turn() {
         let cmd = TrajectoryCommand {
             position_ned_m: Some(pos),
             velocity_ned_mps: Some(vel),
+            acceleration_ned_mps2: Vector3::zeros(),
             heading_rad: hdg,
             heading_rate_rps: 0.0,
             altitude_m: H0,

@@ -256,6 +256,9 @@ pub struct TrajectoryCommand {
     /// Path velocity at that point, NED, m/s (gives the path direction; needed with
     /// a position).
     pub velocity_ned_mps: Option<Vector3<f64>>,
+    /// Path acceleration, NED, m/s² (its vertical part feeds the altitude channel
+    /// forward; zero when not given).
+    pub acceleration_ned_mps2: Vector3<f64>,
     /// Heading (flown as course), rad; used when there is no path position.
     pub heading_rad: f64,
     /// Heading rate feed-forward, rad/s.
@@ -274,6 +277,7 @@ impl TrajectoryCommand {
         Self {
             position_ned_m: None,
             velocity_ned_mps: None,
+            acceleration_ned_mps2: Vector3::zeros(),
             heading_rad,
             heading_rate_rps: 0.0,
             altitude_m,
@@ -399,8 +403,8 @@ pub struct AutopilotStatus {
 /// Outputs to the plant.
 pub type ActuatorCommands = PlantInputs;
 
-const INNER_NX: usize = 12;
-const OUTER_NX: usize = 9;
+const INNER_NX: usize = 15;
+const OUTER_NX: usize = 12;
 const NS: usize = 9;
 
 /// Nominal model the controller inverts (a copy of the aircraft file's values: a plant
@@ -441,6 +445,8 @@ pub struct Autopilot {
     aileron: Actuator,
     elevator: Actuator,
     rudder: Actuator,
+    prev_nu_outer: [f64; 3],
+    prev_nu_inner: [f64; 3],
     initialised: bool,
     last: ActuatorCommands,
     status: AutopilotStatus,
@@ -559,6 +565,8 @@ impl Autopilot {
             aileron: Actuator::new(&act.aileron, 0.0),
             elevator: Actuator::new(&act.elevator, 0.0),
             rudder: Actuator::new(&act.rudder, 0.0),
+            prev_nu_outer: [0.0; 3],
+            prev_nu_inner: [0.0; 3],
             initialised: false,
             last: PlantInputs::default(),
             status: AutopilotStatus::default(),
@@ -684,7 +692,7 @@ impl Autopilot {
         // ---------- Outer loop ----------
         self.course.rate_limit = 0.95 * g * p.bank_limit_deg.to_radians().tan() / v_air;
         let nu_rm_chi = self.course.nu(chi_c, chi_dot_c);
-        let nu_rm_h = self.altitude.nu(h_c, hdot_c, 0.0);
+        let nu_rm_h = self.altitude.nu(h_c, hdot_c, -cmd.acceleration_ned_mps2.z);
         let nu_rm_v = self.speed.nu(v_c, 0.0);
         let e_chi = wrap_pi(self.course.y - chi);
         let e_h = self.altitude.y - h;
@@ -702,6 +710,9 @@ impl Autopilot {
             self.thrust_est_n / tmax.max(1.0),
             (g * phi.tan() / v_air) * 3.0,
             e_h / 10.0,
+            self.prev_nu_outer[0] * 3.0,
+            self.prev_nu_outer[1] / 2.0,
+            self.prev_nu_outer[2],
         ];
         let nu_ad_o = if nn_on {
             self.outer_nn.forward(&outer_in)
@@ -711,6 +722,7 @@ impl Autopilot {
         let nu_chi = nu_rm_chi + p.course_pd_k_rps * e_chi - nu_ad_o[0];
         let nu_h = nu_rm_h + kp_h * e_h + kd_h * e_hd - nu_ad_o[1];
         let nu_v = nu_rm_v + p.speed_pd_k_rps * e_v - nu_ad_o[2];
+        self.prev_nu_outer = [nu_chi, nu_h, nu_v];
         // Inversion to bank, pitch, thrust.
         let bank_lim = p.bank_limit_deg.to_radians();
         let phi_c = (v_air * nu_chi / g).atan().clamp(-bank_lim, bank_lim);
@@ -794,6 +806,9 @@ impl Autopilot {
             self.aileron.position_rad * 3.0,
             self.elevator.position_rad * 3.0,
             self.rudder.position_rad * 3.0,
+            self.prev_nu_inner[0] / 10.0,
+            self.prev_nu_inner[1] / 10.0,
+            self.prev_nu_inner[2] / 10.0,
         ];
         let nu_ad_i = if nn_on {
             self.inner_nn.forward(&inner_in)
@@ -809,6 +824,7 @@ impl Autopilot {
         let qdot_des =
             (nu_theta + qr * phi_dot * sphi + rr * phi_dot * cphi + rdot_des * sphi) / cphi_g;
         let nu_body = Vector3::new(pdot_des, qdot_des, rdot_des);
+        self.prev_nu_inner = [nu_phi, nu_theta, nu_r];
         // Controller's model: ω̇ = Â + B̂δ, δ = [δa, δe, δr].
         let a = &m.aero;
         let kb = m.span / (2.0 * v_air);
@@ -922,6 +938,7 @@ fn command_is_finite(c: &TrajectoryCommand) -> bool {
         .is_none_or(|p| p.iter().all(|x| x.is_finite()))
         && c.velocity_ned_mps
             .is_none_or(|p| p.iter().all(|x| x.is_finite()))
+        && c.acceleration_ned_mps2.iter().all(|x| x.is_finite())
         && c.heading_rad.is_finite()
         && c.heading_rate_rps.is_finite()
         && c.altitude_m.is_finite()
