@@ -226,6 +226,10 @@ fn altitude_hold_in_crosswind_and_moderate_turbulence() {
     assert!(rms(&dh) <= 3.0);
     assert!(max_h <= 8.0);
     assert!(rms(&dv) <= 1.5);
+    // e-modification keeps the weights bounded through 300 s of turbulence.
+    let w = cl.autopilot.status().weight_norms;
+    println!("weights after 300 s: {w:?}");
+    assert!(w.iter().all(|x| x.is_finite() && *x < 20.0), "{w:?}");
 }
 
 #[test]

@@ -273,3 +273,41 @@ fn heading_step_flown_on_noisy_sensors() {
     assert!(max_dh <= 5.0, "{max_dh}");
     assert!(max_beta <= 3.0, "{max_beta}");
 }
+
+#[test]
+fn non_finite_inputs_hold_the_last_output() {
+    use rop_sitl::autopilot::{Autopilot, VehicleEstimate};
+    let (p, t) = trimmed();
+    let mut plant = Plant::from_trim(Model::new(p.clone()), &t, Atmosphere::default(), 1);
+    let mut ap = Autopilot::new(&p);
+    let est = VehicleEstimate::from_truth(&plant);
+    ap.initialise(&est, &trim_inputs(&t));
+    let good = ap.update(0.01, &TrajectoryCommand::hold(0.3, H0, V0), &est);
+    let bad_cmd = TrajectoryCommand::hold(f64::NAN, H0, V0);
+    assert_eq!(ap.update(0.01, &bad_cmd, &est), good);
+    let mut bad_est = est;
+    bad_est.airspeed_mps = f64::INFINITY;
+    assert_eq!(
+        ap.update(0.01, &TrajectoryCommand::hold(0.3, H0, V0), &bad_est),
+        good
+    );
+    assert_eq!(
+        ap.update(f64::NAN, &TrajectoryCommand::hold(0.3, H0, V0), &est),
+        good
+    );
+    // The plant holds its surfaces on non-finite commands and ignores a bad step.
+    let before = *plant.effectors();
+    let nan = PlantInputs {
+        elevator_rad: f64::NAN,
+        aileron_rad: f64::NAN,
+        rudder_rad: f64::NAN,
+        throttle: f64::NAN,
+    };
+    plant.step(0.001, &nan);
+    assert_eq!(plant.effectors().elevator_rad, before.elevator_rad);
+    assert!(plant.state().is_finite());
+    let x = *plant.state();
+    plant.step(f64::NAN, &trim_inputs(&t));
+    plant.step(-1.0, &trim_inputs(&t));
+    assert_eq!(*plant.state(), x);
+}
