@@ -329,3 +329,75 @@ fn recovers_from_an_infeasible_sharp_turn() {
     assert!(max_bank <= 35.0);
     assert!(max_dv <= 5.0);
 }
+
+/// A weaving path like the report's hill-avoiding trajectories: y = A·sin(2πx/λ), flown at
+/// constant speed along its arc length (minimum radius 243 m, 21° of bank).
+#[test]
+fn tracks_a_weaving_hill_avoiding_path() {
+    use nalgebra::Vector3;
+    let p = params();
+    let (amp, lambda) = (150.0, 1200.0);
+    let k = std::f64::consts::TAU / lambda;
+    // Dense polyline with arc length, heading and curvature.
+    let n_pts = 6001;
+    let mut pts = Vec::with_capacity(n_pts);
+    let mut s_acc = 0.0;
+    for i in 0..n_pts {
+        let x = i as f64;
+        let y = amp * (k * x).sin();
+        let dy = amp * k * (k * x).cos();
+        let ddy = -amp * k * k * (k * x).sin();
+        if i > 0 {
+            s_acc += (1.0 + dy * dy).sqrt();
+        }
+        let heading = dy.atan2(1.0);
+        let curvature = ddy / (1.0 + dy * dy).powf(1.5);
+        pts.push((s_acc, Vector3::new(x, y, -H0), heading, curvature));
+    }
+    // Start on the path, at its heading.
+    let nominal = Model::new(p.clone());
+    let mut req = TrimRequest::level(V0, H0);
+    req.heading_rad = pts[0].2;
+    let t = trim(&nominal, &req).expect("trim");
+    let mut cl = ClosedLoop::from_trim(&p, Model::new(p.clone()), &t, Atmosphere::default(), 1);
+    let dt = cl.update_dt();
+    let duration = 150.0;
+    let mut idx = 0usize;
+    let mut near = 0usize;
+    let mut cross = Vec::new();
+    for step in 0..(duration / dt) as usize {
+        let s = V0 * step as f64 * dt;
+        while idx + 1 < pts.len() && pts[idx + 1].0 <= s {
+            idx += 1;
+        }
+        let (_, pos, hdg, curv) = pts[idx];
+        let cmd = TrajectoryCommand {
+            position_ned_m: Some(pos),
+            velocity_ned_mps: Some(Vector3::new(V0 * hdg.cos(), V0 * hdg.sin(), 0.0)),
+            acceleration_ned_mps2: Vector3::zeros(),
+            heading_rad: hdg,
+            heading_rate_rps: V0 * curv,
+            altitude_m: H0,
+            altitude_rate_mps: 0.0,
+            airspeed_mps: V0,
+        };
+        cl.tick(&cmd);
+        // Distance to the path: nearest polyline point in a window around the last one.
+        let x = cl.plant.state().position_ned_m;
+        let lo = near.saturating_sub(50);
+        let hi = (near + 50).min(pts.len() - 1);
+        let (best, d) = (lo..=hi)
+            .map(|i| (i, ((pts[i].1 - x).xy()).norm()))
+            .fold((near, f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a });
+        near = best;
+        cross.push(d);
+    }
+    let max = cross.iter().fold(0.0_f64, |m, v| m.max(*v));
+    println!(
+        "weave: RMS cross-track {:.3} m, max {:.3} m",
+        rms(&cross),
+        max
+    );
+    assert!(rms(&cross) <= 5.0);
+    assert!(max <= 10.0);
+}
