@@ -102,7 +102,13 @@ pub fn air_velocity(form: Formulation, ts: &TerrainSample, v: f64, psi: f64) -> 
 }
 
 /// [`air_velocity`] from (sin ψ, cos ψ).
-fn air_velocity_sc(form: Formulation, ts: &TerrainSample, v: f64, s: f64, c: f64) -> [f64; 2] {
+pub(crate) fn air_velocity_sc(
+    form: Formulation,
+    ts: &TerrainSample,
+    v: f64,
+    s: f64,
+    c: f64,
+) -> [f64; 2] {
     match form {
         Formulation::Simplified => [v * c, v * s],
         Formulation::LocalTangentPlane => {
@@ -152,7 +158,7 @@ pub fn air_velocity_gradient(
 }
 
 /// [`air_velocity_gradient`] from (sin ψ, cos ψ).
-fn air_velocity_gradient_sc(
+pub(crate) fn air_velocity_gradient_sc(
     form: Formulation,
     ts: &TerrainSample,
     v: f64,
@@ -246,7 +252,7 @@ pub fn hamiltonian_gradient(
     hamiltonian_gradient_sc(form, cp, fl, s, c, lam)
 }
 
-fn hamiltonian_gradient_sc(
+pub(crate) fn hamiltonian_gradient_sc(
     form: Formulation,
     cp: &CostParams,
     fl: &Fields,

@@ -62,6 +62,8 @@
 // Checks are written `!(x > 0.0)` on purpose: a NaN must fail them.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod airframe;
+pub mod extended;
 pub mod formulation;
 pub mod grid;
 pub mod search;
@@ -69,11 +71,18 @@ pub mod shoot;
 pub mod solve;
 pub mod terrain;
 pub mod trajectory;
+pub mod vehicle;
 pub mod world;
 
+pub use airframe::Airframe;
+pub use extended::{
+    ExtendedError, ExtendedProblem, ExtendedSearch, ExtendedSolution, Separation, Vehicle,
+    VehiclePlan, solve_extended,
+};
 pub use formulation::{CostParams, Formulation};
 pub use shoot::{EndReason, IntegrationParams, Problem, Run};
 pub use solve::{Diagnostics, Extremal, ProblemError, SearchParams, Solution, solve};
 pub use terrain::{Flat, Hill, Hills, Terrain, TerrainSample};
 pub use trajectory::{Sample, Trajectory};
+pub use vehicle::Model;
 pub use world::{Target, Threat, Vortex, Wind};

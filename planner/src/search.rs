@@ -30,6 +30,11 @@ pub trait ShootingProblem {
     fn shoot(&mut self, p: &[f64]) -> Shot;
     /// Whether a shot meets the terminal conditions to tolerance.
     fn converged(&self, s: &Shot) -> bool;
+    /// Whether the GA may stop once its best member is this close: the refinement
+    /// takes over from there. Default: never (run to the stall or generation limit).
+    fn good_enough(&self, _s: &Shot) -> bool {
+        false
+    }
 }
 
 /// A point of the search with its shot.
@@ -276,6 +281,13 @@ pub fn genetic(prob: &mut dyn ShootingProblem, ga: &GaParams) -> (Vec<Candidate>
         gens += 1;
         tournament(&mut pop, &mut rng);
         pop.truncate(keep);
+        if pop
+            .first()
+            .and_then(|c| c.shot.as_ref())
+            .is_some_and(|s| prob.good_enough(s))
+        {
+            break;
+        }
         let b = pop.iter().map(|c| c.fitness).fold(f64::MAX, f64::min);
         if b < best * (1.0 - 1e-9) {
             best = b;
