@@ -15,6 +15,20 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Run a whole closed-loop scenario (default: the built-in flight demonstration).
+    Run(cmd::run::Args),
+    /// The plant process (lockstep clock master).
+    Sitl(crate::procs::ProcArgs),
+    /// The adaptive autopilot process.
+    Autopilot(crate::procs::ProcArgs),
+    /// The trajectory interpolator process.
+    Interp(crate::procs::ProcArgs),
+    /// The on-line planner process.
+    Planner(crate::procs::ProcArgs),
+    /// The world database process.
+    Wdb(crate::procs::ProcArgs),
+    /// The ground station (scripted, or interactive with --interactive).
+    Gcs(crate::procs::gcs::GcsArgs),
     /// Solve a planning scenario offline and print the result.
     Plan(cmd::plan::Args),
     /// Trim the fixed-wing plant and print the trim and its linear modes.
@@ -36,6 +50,9 @@ pub enum Command {
     /// Test fixtures started by the multi-process tests and benchmarks.
     #[command(hide = true)]
     Selftest(cmd::selftest::Args),
+    /// Test fixtures of the recording tests.
+    #[command(hide = true)]
+    RecordFixture(cmd::record::fixture::Args),
 }
 
 /// Parses the command line, runs the subcommand, and maps errors to exit codes.
@@ -43,6 +60,13 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     init_tracing();
     let result = match cli.command {
+        Command::Run(a) => cmd::run::run(a),
+        Command::Sitl(a) => crate::procs::sitl::run(a),
+        Command::Autopilot(a) => crate::procs::autopilot::run(a),
+        Command::Interp(a) => crate::procs::interp::run(a),
+        Command::Planner(a) => crate::procs::planner::run(a),
+        Command::Wdb(a) => crate::procs::wdb::run(a),
+        Command::Gcs(a) => crate::procs::gcs::run(a),
         Command::Plan(a) => cmd::plan::run(a),
         Command::Trim(a) => cmd::trim::run(a),
         Command::Sim(a) => cmd::sim::run(a),
@@ -53,6 +77,7 @@ pub fn main() -> ExitCode {
         Command::Inspect(a) => cmd::inspect::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Selftest(a) => cmd::selftest::run(a),
+        Command::RecordFixture(a) => cmd::record::fixture::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -7,6 +7,9 @@
 //! - [`lockstep`]: the clock master and participants of deterministic runs.
 //! - [`runtime`]: shutdown handling, the tick source of every process loop, jitter injection.
 //! - [`health`]: dead-process detection and clean-up.
+//! - [`mission`]: closed-loop scenarios and the world model.
+//! - [`procs`]: the processes of a run (sitl, autopilot, interp, planner, wdb, gcs).
+//! - [`report`]: the plots of a run.
 //! - [`wire`]: the type-checked byte frame for transports other than shared memory.
 //! - [`cli`]: the `rop` multi-call binary's command line; [`cmd`] holds one module per subcommand.
 
@@ -16,8 +19,12 @@ pub mod clock;
 pub mod cmd;
 pub mod health;
 pub mod lockstep;
+pub mod mission;
 pub mod msg;
 pub mod names;
+pub mod procs;
+pub mod record;
+pub mod report;
 pub mod runtime;
 pub mod wire;
 

@@ -8,8 +8,9 @@
 use std::marker::PhantomData;
 
 use crate::msg::{
-    ActuatorCmd, ClockAck, ClockTick, ExtMan0, ExtMan1, GcsCommand, Heartbeat, Message, Mission,
-    PlannedSegment, ReplanRequest, SensorState, WorldEvent,
+    ActuatorCmd, AltitudeMap, AltitudeMapRequest, ClockAck, ClockTick, ExtMan0, ExtMan1,
+    GcsCommand, Heartbeat, Message, Mission, PlannedSegment, ReplanRequest, SensorState,
+    WorldEvent,
 };
 
 /// Quality of service of one publish-subscribe service.
@@ -113,6 +114,39 @@ pub const WORLD_EVENTS: Topic<WorldEvent> = Topic::new(
         buffer: 64,
         publishers: 2,
         subscribers: 16,
+        nodes: 24,
+    },
+);
+/// World edit requests (gcs → wdb): add, remove, pop up, move an obstacle.
+pub const WORLD_EDITS: Topic<WorldEvent> = Topic::new(
+    "rop/world/edits",
+    Qos {
+        history: 0,
+        buffer: 32,
+        publishers: 4,
+        subscribers: 4,
+        nodes: 24,
+    },
+);
+/// Altitude map requests (planner → wdb).
+pub const MAP_REQUESTS: Topic<AltitudeMapRequest> = Topic::new(
+    "rop/world/map_request",
+    Qos {
+        history: 0,
+        buffer: 8,
+        publishers: 4,
+        subscribers: 4,
+        nodes: 24,
+    },
+);
+/// Altitude maps (wdb → planner).
+pub const MAP: Topic<AltitudeMap> = Topic::new(
+    "rop/world/map",
+    Qos {
+        history: 0,
+        buffer: 2,
+        publishers: 2,
+        subscribers: 4,
         nodes: 24,
     },
 );

@@ -6,6 +6,7 @@ pub mod inspect;
 pub mod plan;
 pub mod record;
 pub mod replay;
+pub mod run;
 pub mod selftest;
 pub mod sim;
 pub mod top;

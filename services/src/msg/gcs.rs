@@ -15,6 +15,8 @@ pub enum GcsCommandKind {
     TrajGo = 3,
     /// Stop the run.
     Shutdown = 4,
+    /// The mission is complete (sent by the ground station when the last segment ends).
+    MissionComplete = 5,
 }
 
 impl GcsCommandKind {
@@ -25,6 +27,7 @@ impl GcsCommandKind {
             2 => Some(Self::TrajUpload),
             3 => Some(Self::TrajGo),
             4 => Some(Self::Shutdown),
+            5 => Some(Self::MissionComplete),
             _ => None,
         }
     }

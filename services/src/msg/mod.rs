@@ -26,7 +26,7 @@ pub use gcs::{GcsCommand, GcsCommandKind};
 pub use health::Heartbeat;
 pub use plan::{Mission, PlannedSegment, ReplanRequest, TrajPoint, Waypoint};
 pub use vehicle::{ActuatorCmd, CommandSource, ExtMan0, ExtMan1, SensorState};
-pub use world::{Obstacle, WorldEvent, WorldEventKind};
+pub use world::{AltitudeMap, AltitudeMapRequest, Obstacle, WorldEvent, WorldEventKind};
 
 use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
@@ -60,6 +60,8 @@ impl_message! {
     Mission => "rop.Mission.v1",
     ReplanRequest => "rop.ReplanRequest.v1",
     WorldEvent => "rop.WorldEvent.v1",
+    AltitudeMapRequest => "rop.AltitudeMapRequest.v1",
+    AltitudeMap => "rop.AltitudeMap.v1",
     GcsCommand => "rop.GcsCommand.v1",
     ClockTick => "rop.ClockTick.v1",
     ClockAck => "rop.ClockAck.v1",
@@ -182,6 +184,8 @@ mod tests {
         check::<Mission>();
         check::<ReplanRequest>();
         check::<WorldEvent>();
+        check::<AltitudeMapRequest>();
+        check::<AltitudeMap>();
         check::<GcsCommand>();
         check::<ClockTick>();
         check::<ClockAck>();

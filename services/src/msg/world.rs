@@ -1,7 +1,11 @@
-//! World database events: every change of the obstacle set is published as one of these.
+//! World database messages: change events, edit requests and altitude maps (`gengrid`).
 
 use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
+use serde_big_array::BigArray;
+
+/// Most nodes of one [`AltitudeMap`] (128 × 128).
+pub const MAX_MAP_NODES: usize = 128 * 128;
 
 /// An obstacle or threat: a Gaussian hill `height · exp(−r²/b)` that may move.
 #[derive(
@@ -88,4 +92,81 @@ pub struct WorldEvent {
     pub reserved: u32,
     /// The obstacle as it is after the change.
     pub obstacle: Obstacle,
+}
+
+/// A request for an altitude map of a region (the report's `gengrid`).
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    bytemuck::Pod,
+    bytemuck::Zeroable,
+    Serialize,
+    Deserialize,
+)]
+#[repr(C)]
+#[type_name("rop.AltitudeMapRequest.v1")]
+pub struct AltitudeMapRequest {
+    /// Request id, echoed by the answer.
+    pub request_id: u64,
+    /// North of node row 0 (the southern edge), m.
+    pub north0_m: f64,
+    /// East of node column 0 (the western edge), m.
+    pub east0_m: f64,
+    /// Node spacing (north and east), m.
+    pub spacing_m: f64,
+    /// Rows (north), at most 128.
+    pub rows: u32,
+    /// Columns (east), at most 128.
+    pub cols: u32,
+}
+
+/// Heights of the world (terrain and obstacles) on a regular grid, with central-difference
+/// derivatives; row-major from the south-west node, rows northward.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    ZeroCopySend,
+    bytemuck::Pod,
+    bytemuck::Zeroable,
+    Serialize,
+    Deserialize,
+)]
+#[repr(C)]
+#[type_name("rop.AltitudeMap.v1")]
+pub struct AltitudeMap {
+    /// Request this answers.
+    pub request_id: u64,
+    /// World revision the map was made from.
+    pub revision: u64,
+    /// North of node row 0, m.
+    pub north0_m: f64,
+    /// East of node column 0, m.
+    pub east0_m: f64,
+    /// Node spacing, m.
+    pub spacing_m: f64,
+    /// Rows used.
+    pub rows: u32,
+    /// Columns used.
+    pub cols: u32,
+    /// Height above mean sea level, m.
+    #[serde(with = "BigArray")]
+    pub height_m: [f64; MAX_MAP_NODES],
+    /// ∂height/∂north (central differences; one-sided at the edges).
+    #[serde(with = "BigArray")]
+    pub d_north: [f64; MAX_MAP_NODES],
+    /// ∂height/∂east.
+    #[serde(with = "BigArray")]
+    pub d_east: [f64; MAX_MAP_NODES],
+}
+
+impl Default for AltitudeMap {
+    fn default() -> Self {
+        bytemuck::Zeroable::zeroed()
+    }
 }

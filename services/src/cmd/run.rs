@@ -1,0 +1,284 @@
+//! `rop run`: starts every process of a scenario, watches them, stops them cleanly, and
+//! writes `summary.json`, the flight history and the plots (the report's `@rop*.inp`
+//! start-up sequence and its flight-test figures 6.6 to 6.9).
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use serde_json::{Value, json};
+
+use crate::bus::{Bus, RunId};
+use crate::clock::Monotonic;
+use crate::lockstep::WaitMode;
+use crate::mission::Scenario;
+use crate::names::EXTMAN0;
+use crate::runtime::Shutdown;
+
+/// Arguments of `rop run`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Scenario file; without one, the built-in flight demonstration.
+    pub scenario: Option<PathBuf>,
+    /// Output directory (summary.json, history.csv, plots, process reports and logs).
+    #[arg(long, default_value = "out/run")]
+    pub out: PathBuf,
+    /// Pace every process at wall-clock time (1x) instead of lockstep.
+    #[arg(long)]
+    pub realtime: bool,
+    /// Inject random delays of up to this many µs per tick into every process.
+    #[arg(long, value_name = "US", num_args = 0..=1, default_missing_value = "300", default_value_t = 0)]
+    pub jitter: u64,
+    /// How lockstep processes wait for each other.
+    #[arg(long, value_enum, default_value_t = WaitMode::Hybrid)]
+    pub wait: WaitMode,
+    /// Let the operator type ground-station commands on stdin.
+    #[arg(long)]
+    pub interactive: bool,
+    /// No progress lines on stderr.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// The participants, in lockstep slot order (the plant is the clock master).
+const PARTICIPANTS: &[&str] = &["autopilot", "interp", "planner", "wdb", "gcs"];
+
+struct Proc {
+    name: &'static str,
+    child: Child,
+}
+
+fn terminate(procs: &mut [Proc]) {
+    for p in procs.iter_mut() {
+        if let Ok(None) = p.child.try_wait() {
+            let _ = Command::new("kill")
+                .args(["-TERM", &p.child.id().to_string()])
+                .status();
+        }
+    }
+    let clock = Monotonic::start();
+    while clock.elapsed() < Duration::from_secs(5) {
+        if procs
+            .iter_mut()
+            .all(|p| !matches!(p.child.try_wait(), Ok(None)))
+        {
+            return;
+        }
+        crate::clock::sleep(Duration::from_millis(20));
+    }
+    for p in procs.iter_mut() {
+        let _ = p.child.kill();
+        let _ = p.child.wait();
+    }
+}
+
+fn read_json(dir: &Path, name: &str) -> Value {
+    std::fs::read(dir.join(format!("{name}.json")))
+        .ok()
+        .and_then(|b| serde_json::from_slice(&b).ok())
+        .unwrap_or(Value::Null)
+}
+
+/// Runs `rop run`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    // Everything is checked before any process starts.
+    let scenario = match &args.scenario {
+        Some(p) => Scenario::load(p)?,
+        None => Scenario::builtin()?,
+    };
+    let shutdown = Shutdown::install()?;
+    let out = &args.out;
+    let logs = out.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    for stale in [
+        "summary.json",
+        "history.csv",
+        "sitl.json",
+        "autopilot.json",
+        "interp.json",
+        "planner.json",
+        "wdb.json",
+        "gcs.json",
+    ] {
+        let _ = std::fs::remove_file(out.join(stale));
+    }
+    let run_id = RunId::new(&format!("run{}", std::process::id()))?;
+    let exe = std::env::current_exe().context("locating the rop binary")?;
+    let mode = if args.realtime {
+        "realtime"
+    } else {
+        "lockstep"
+    };
+    let wall = Monotonic::start();
+    let spawn = |name: &'static str, slot: usize| -> anyhow::Result<Proc> {
+        let mut c = Command::new(&exe);
+        c.arg(name)
+            .args(["--run", run_id.as_str(), "--slot", &slot.to_string()]);
+        c.arg("--out").arg(out);
+        c.args([
+            "--jitter-us",
+            &args.jitter.to_string(),
+            "--wait",
+            &format!("{:?}", args.wait).to_lowercase(),
+        ]);
+        if let Some(s) = &args.scenario {
+            c.arg("--scenario").arg(s);
+        }
+        if args.realtime {
+            c.arg("--realtime");
+        }
+        if name == "sitl" {
+            c.args(["--participants", &PARTICIPANTS.len().to_string()]);
+        }
+        if name == "gcs" && args.interactive {
+            c.arg("--interactive");
+            c.stdin(Stdio::inherit());
+        } else {
+            c.stdin(Stdio::null());
+        }
+        let log = std::fs::File::create(logs.join(format!("{name}.log")))?;
+        c.stdout(log.try_clone()?).stderr(log);
+        let child = c.spawn().with_context(|| format!("starting {name}"))?;
+        Ok(Proc { name, child })
+    };
+    let mut procs = Vec::new();
+    for (slot, name) in PARTICIPANTS.iter().enumerate() {
+        procs.push(spawn(name, slot)?);
+    }
+    procs.push(spawn("sitl", 0)?);
+    // Progress from the vehicle state (a passive subscriber: it never slows the run).
+    let bus = Bus::new(&run_id, "launcher")?;
+    let mut states = bus.subscriber(&EXTMAN0)?;
+    let mut last_print = Monotonic::start();
+    let mut last_state = None;
+    let mut failure: Option<String> = None;
+    loop {
+        while let Some(s) = states.receive()? {
+            last_state = Some(*s.payload());
+        }
+        if !args.quiet && last_print.elapsed() > Duration::from_secs(1) {
+            if let Some(s) = last_state {
+                let w = wall.elapsed().as_secs_f64();
+                eprintln!(
+                    "rop run: t = {:6.1} s sim, {:6.1} s wall ({:.1}x), segment {}/{}, at ({:.0}, {:.0}) m, {:.0} m MSL",
+                    s.time_s,
+                    w,
+                    s.time_s / w.max(1e-9),
+                    s.maneuver,
+                    scenario.segments(),
+                    s.pos_ned_m[0],
+                    s.pos_ned_m[1],
+                    s.alt_m
+                );
+            }
+            last_print = Monotonic::start();
+        }
+        let mut all_done = true;
+        for p in procs.iter_mut() {
+            match p.child.try_wait()? {
+                Some(st) if !st.success() => {
+                    failure.get_or_insert_with(|| {
+                        format!(
+                            "{} exited with {st} (see {}/{}.log)",
+                            p.name,
+                            logs.display(),
+                            p.name
+                        )
+                    });
+                }
+                Some(_) => {}
+                None => all_done = false,
+            }
+        }
+        if all_done || failure.is_some() || shutdown.requested() {
+            break;
+        }
+        states.wait(Duration::from_millis(100))?;
+    }
+    if shutdown.requested() {
+        failure.get_or_insert_with(|| "interrupted".into());
+    }
+    if failure.is_some() {
+        terminate(&mut procs);
+    }
+    let wall_s = wall.elapsed().as_secs_f64();
+    drop(states);
+    drop(bus);
+    let leftovers = match crate::health::remove_run_domain(&run_id.config()?) {
+        Ok(()) => crate::health::leftovers(&run_id.config()?),
+        Err(e) => {
+            tracing::warn!("cleaning the run's domain: {e}");
+            crate::health::leftovers(&run_id.config()?)
+        }
+    };
+    if let Some(f) = failure {
+        bail!("the run failed: {f}");
+    }
+    let summary = summarise(out, &scenario, mode, wall_s, leftovers.len())?;
+    crate::report::write_plots(out, &scenario)?;
+    println!("{}", serde_json::to_string_pretty(&summary)?);
+    Ok(())
+}
+
+fn summarise(
+    out: &Path,
+    sc: &Scenario,
+    mode: &str,
+    wall_s: f64,
+    leftovers: usize,
+) -> anyhow::Result<Value> {
+    let r: Vec<(&str, Value)> = ["sitl", "autopilot", "interp", "planner", "wdb", "gcs"]
+        .iter()
+        .map(|n| (*n, read_json(out, n)))
+        .collect();
+    let get = |n: &str| {
+        r.iter()
+            .find(|(k, _)| *k == n)
+            .map(|(_, v)| v.clone())
+            .unwrap_or(Value::Null)
+    };
+    let (sitl, planner, gcs, interp) = (get("sitl"), get("planner"), get("gcs"), get("interp"));
+    if gcs.is_null() || sitl.is_null() {
+        bail!(
+            "a process did not write its report (see {}/logs)",
+            out.display()
+        );
+    }
+    let sim_s = sitl["sim_s"].as_f64().unwrap_or(0.0);
+    let sum = |key: &str| {
+        r.iter()
+            .map(|(_, v)| v[key].as_u64().unwrap_or(0))
+            .sum::<u64>()
+    };
+    let replans = planner["replans"].as_array().cloned().unwrap_or_default();
+    let summary = json!({
+        "scenario": sc.file.name,
+        "mode": mode,
+        "sim_s": sim_s,
+        "wall_s": wall_s,
+        "speedup": sim_s / wall_s.max(1e-9),
+        "end": sitl["end"],
+        "mission_complete": gcs["complete"],
+        "segments_flown": interp["final_segment"],
+        "replans": replans.len(),
+        "replan_wall_ms": replans.iter().map(|p| p["solve_wall_ms"].clone()).collect::<Vec<_>>(),
+        "valid": gcs["valid"],
+        "rms_cross_track_m": gcs["rms_cross_track_m"],
+        "max_cross_track_m": gcs["max_cross_track_m"],
+        "min_obstacle_margin_m": gcs["min_obstacle_margin_m"],
+        "final_miss_m": gcs["final_miss_m"],
+        "deadline_misses": sum("deadline_misses"),
+        "messages_lost": sum("messages_lost"),
+        "record_sha256": gcs["history_sha256"],
+        "messages_recorded": gcs["messages_seen"],
+        "shared_memory_leftovers": leftovers,
+        "plant_rate_hz": sitl["plant_rate_hz"],
+        "tick_hz": sitl["tick_hz"],
+    });
+    std::fs::write(
+        out.join("summary.json"),
+        serde_json::to_vec_pretty(&summary)?,
+    )?;
+    Ok(summary)
+}

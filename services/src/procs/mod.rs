@@ -1,0 +1,124 @@
+//! The processes of a closed-loop run: `sitl` (plant, lockstep clock master), `autopilot`,
+//! `interp`, `planner`, `wdb` and `gcs`. Each wraps a pure library in the same loop:
+//! wait for a tick, take the inputs published before it, compute, publish stamped with the
+//! tick, acknowledge. [`Ctx`] holds what every one of them needs.
+
+pub mod autopilot;
+pub mod gcs;
+pub mod interp;
+pub mod planner;
+pub mod sitl;
+pub mod wdb;
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use crate::bus::{Bus, BusError, RunId, Subscriber};
+use crate::clock::Monotonic;
+use crate::lockstep::WaitMode;
+use crate::mission::Scenario;
+use crate::msg::{Header, Message};
+use crate::runtime::{Jitter, Shutdown, Tick, Ticker};
+
+/// Command-line arguments shared by every process of a run.
+#[derive(Clone, Debug, clap::Args)]
+pub struct ProcArgs {
+    /// Run id (the namespace on the bus).
+    #[arg(long)]
+    pub run: String,
+    /// Scenario file; the built-in flight demonstration when absent.
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Directory for this process's report (`NAME.json`) and outputs.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Pace at wall-clock time instead of lockstep.
+    #[arg(long)]
+    pub realtime: bool,
+    /// Inject random delays of up to this many µs into each tick (determinism checks).
+    #[arg(long, default_value_t = 0)]
+    pub jitter_us: u64,
+    /// Lockstep slot of this process.
+    #[arg(long, default_value_t = 0)]
+    pub slot: u32,
+    /// Lockstep participants the clock master waits for (sitl only).
+    #[arg(long, default_value_t = 0)]
+    pub participants: u32,
+    /// How lockstep processes wait for each other.
+    #[arg(long, value_enum, default_value_t = WaitMode::Hybrid)]
+    pub wait: WaitMode,
+}
+
+/// What a running process has: its bus, scenario, tick source and shutdown flag.
+pub struct Ctx {
+    /// This process's bus attachment.
+    pub bus: Bus,
+    /// The scenario.
+    pub scenario: Scenario,
+    /// The arguments.
+    pub args: ProcArgs,
+    /// Set on SIGINT/SIGTERM.
+    pub shutdown: Shutdown,
+    /// Injected delays.
+    pub jitter: Jitter,
+    /// Wall clock for reports.
+    pub wall: Monotonic,
+}
+
+impl Ctx {
+    /// Loads the scenario and joins the bus as `name`.
+    pub fn new(name: &str, args: ProcArgs) -> anyhow::Result<Self> {
+        let shutdown = Shutdown::install().context("installing signal handlers")?;
+        let scenario = match &args.scenario {
+            Some(p) => Scenario::load(p)?,
+            None => Scenario::builtin()?,
+        };
+        let run = RunId::new(&args.run)?;
+        let bus = Bus::new(&run, name)?;
+        let jitter = Jitter::new(args.jitter_us, crate::msg::source_id(name));
+        Ok(Self {
+            bus,
+            scenario,
+            args,
+            shutdown,
+            jitter,
+            wall: Monotonic::start(),
+        })
+    }
+
+    /// The tick source of a participant (lockstep slot or real-time pacing).
+    pub fn ticker(&self) -> anyhow::Result<Ticker> {
+        if self.args.realtime {
+            let period = std::time::Duration::from_nanos(self.scenario.tick_ns());
+            Ok(Ticker::realtime(self.wall, period))
+        } else {
+            Ok(Ticker::Lockstep(Box::new(
+                crate::lockstep::Participant::join_with(&self.bus, self.args.slot, self.args.wait)?,
+            )))
+        }
+    }
+
+    /// Writes this process's report as `OUT/NAME.json` (nothing without `--out`).
+    pub fn report(&self, value: &serde_json::Value) -> anyhow::Result<()> {
+        if let Some(dir) = &self.args.out {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            let path = dir.join(format!("{}.json", self.bus.name()));
+            std::fs::write(&path, serde_json::to_vec_pretty(value)?)
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+        Ok(())
+    }
+}
+
+/// The inputs of tick `tick`: in lockstep everything published before it (canonical
+/// order), in real time everything received so far.
+pub fn inputs<T: Message>(
+    sub: &mut Subscriber<T>,
+    tick: &Tick,
+    realtime: bool,
+    out: &mut Vec<(Header, T)>,
+) -> Result<(), BusError> {
+    out.clear();
+    sub.drain_before(if realtime { u64::MAX } else { tick.k }, out)
+}
