@@ -26,7 +26,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         rudder_rad: 0.0,
         throttle: t.throttle,
     };
-    let steps = 3_600_000u64;
+    // Optional first argument: number of steps (default one hour at 1 kHz).
+    let steps = std::env::args()
+        .nth(1)
+        .and_then(|a| a.parse::<u64>().ok())
+        .unwrap_or(3_600_000);
     for _ in 0..steps {
         plant.step(0.001, &inputs);
     }
