@@ -241,6 +241,8 @@ pub enum RunEnd {
     TimeLimit,
     /// A non-finite number appeared.
     NonFinite,
+    /// A multiple-shooting segment reached its end time.
+    SegmentEnd,
 }
 
 /// One recorded node of a vehicle.
@@ -296,25 +298,41 @@ pub struct JointRun {
     pub min_separation_m: f64,
     /// RK4 steps.
     pub steps: usize,
+    /// Every vehicle's state at the end.
+    pub final_states: Vec<[f64; NV]>,
+    /// Which vehicles were still flying at the end.
+    pub final_flying: Vec<bool>,
+    /// Time at the end, s.
+    pub t_end_s: f64,
 }
 
-type States = [[f64; NV]; MAX_VEHICLES];
+/// Where a run (or one segment of a multiple-shooting run) starts.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Segment {
+    pub(crate) t0: f64,
+    pub(crate) ys: States,
+    pub(crate) flying: [bool; MAX_VEHICLES],
+    pub(crate) goal: [usize; MAX_VEHICLES],
+    pub(crate) rho0: [f64; MAX_VEHICLES],
+}
 
-struct Layout {
-    bounds: Vec<(f64, f64)>,
+pub(crate) type States = [[f64; NV]; MAX_VEHICLES];
+
+pub(crate) struct Layout {
+    pub(crate) bounds: Vec<(f64, f64)>,
     /// first unknown of each vehicle
-    offset: Vec<usize>,
+    pub(crate) offset: Vec<usize>,
     /// first H share
-    h_offset: usize,
-    bearing: Vec<f64>,
-    h_scale: Vec<f64>,
-    len: Vec<f64>,
-    time_scale: Vec<f64>,
-    residuals: usize,
+    pub(crate) h_offset: usize,
+    pub(crate) bearing: Vec<f64>,
+    pub(crate) h_scale: Vec<f64>,
+    pub(crate) len: Vec<f64>,
+    pub(crate) time_scale: Vec<f64>,
+    pub(crate) residuals: usize,
 }
 
 impl<'a> ExtendedProblem<'a> {
-    fn env(&self) -> Env {
+    pub(crate) fn env(&self) -> Env {
         Env {
             formulation: self.formulation,
             k: self.k,
@@ -428,7 +446,7 @@ impl<'a> ExtendedProblem<'a> {
         Ok(())
     }
 
-    fn layout(&self, sp: &ExtendedSearch) -> Layout {
+    pub(crate) fn layout(&self, sp: &ExtendedSearch) -> Layout {
         let env = self.env();
         let mut bounds = Vec::new();
         let mut offset = Vec::new();
@@ -499,7 +517,7 @@ impl<'a> ExtendedProblem<'a> {
     }
 
     /// Decodes the unknowns into each vehicle's initial parameters and waypoint jumps.
-    fn decode(&self, lay: &Layout, p: &[f64]) -> (Vec<Initial>, Vec<Vec<f64>>) {
+    pub(crate) fn decode(&self, lay: &Layout, p: &[f64]) -> (Vec<Initial>, Vec<Vec<f64>>) {
         let n = self.vehicles.len();
         let mut shares = vec![0.0; n];
         if n > 1 {
@@ -620,38 +638,20 @@ impl<'a> ExtendedProblem<'a> {
     }
 
     /// Integrates one joint extremal from the decoded unknowns.
-    #[allow(clippy::too_many_lines)]
     fn shoot_decoded(&self, inis: &[Initial], jumps: &[Vec<f64>], record: bool) -> JointRun {
-        let n = self.vehicles.len();
         let env = self.env();
-        let ip = &self.integration;
         let mut flying = [false; MAX_VEHICLES];
         let mut ys: States = [[0.0; NV]; MAX_VEHICLES];
-        let mut goal = [0usize; MAX_VEHICLES];
         let mut rho0 = [0.0; MAX_VEHICLES];
-        let mut runs: Vec<VehicleRun> = self
-            .vehicles
-            .iter()
-            .map(|_| VehicleRun {
-                arrived: false,
-                tf_s: 0.0,
-                cost: 0.0,
-                miss_m: f64::INFINITY,
-                signed_miss_m: f64::INFINITY,
-                waypoint_signed_miss_m: Vec::new(),
-                arrival_h: 0.0,
-                terminal: [0.0; 2],
-                max_turn_rate_rps: 0.0,
-                min_clearance_m: f64::INFINITY,
-                min_legendre: f64::INFINITY,
-                nodes: Vec::new(),
-            })
-            .collect();
+        let runs = self.empty_runs();
         let mut jr = JointRun {
             end: RunEnd::Arrived,
             vehicles: Vec::new(),
             min_separation_m: f64::INFINITY,
             steps: 0,
+            final_states: Vec::new(),
+            final_flying: Vec::new(),
+            t_end_s: 0.0,
         };
         // initial costates need the coupling at the start positions
         for (i, v) in self.vehicles.iter().enumerate() {
@@ -685,10 +685,58 @@ impl<'a> ExtendedProblem<'a> {
                 }
             }
         }
+        let seg = Segment {
+            t0: 0.0,
+            ys,
+            flying,
+            goal: [0; MAX_VEHICLES],
+            rho0,
+        };
+        self.run_from(&seg, jumps, None, record, runs, jr)
+    }
+
+    pub(crate) fn empty_runs(&self) -> Vec<VehicleRun> {
+        self.vehicles
+            .iter()
+            .map(|_| VehicleRun {
+                arrived: false,
+                tf_s: 0.0,
+                cost: 0.0,
+                miss_m: f64::INFINITY,
+                signed_miss_m: f64::INFINITY,
+                waypoint_signed_miss_m: Vec::new(),
+                arrival_h: 0.0,
+                terminal: [0.0; 2],
+                max_turn_rate_rps: 0.0,
+                min_clearance_m: f64::INFINITY,
+                min_legendre: f64::INFINITY,
+                nodes: Vec::new(),
+            })
+            .collect()
+    }
+
+    /// Integrates from a segment's start until every vehicle has arrived, a run ends,
+    /// or `t_stop` (then the end is [`RunEnd::SegmentEnd`]).
+    #[allow(clippy::too_many_lines)]
+    pub(crate) fn run_from(
+        &self,
+        seg: &Segment,
+        jumps: &[Vec<f64>],
+        t_stop: Option<f64>,
+        record: bool,
+        mut runs: Vec<VehicleRun>,
+        mut jr: JointRun,
+    ) -> JointRun {
+        let n = self.vehicles.len();
+        let ip = &self.integration;
+        let mut ys = seg.ys;
+        let mut flying = seg.flying;
+        let mut goal = seg.goal;
+        let rho0 = seg.rho0;
         let mut rates: States = [[0.0; NV]; MAX_VEHICLES];
         let mut evals = [Eval::default(); MAX_VEHICLES];
         self.eval_all(&ys, &flying, &mut rates, &mut evals);
-        let mut t = 0.0;
+        let mut t = seg.t0;
         if let Some(e) = self.check(&ys, &rates, &evals, &flying, &mut runs) {
             jr.end = e;
             return self.finish(jr, runs, &ys, &flying, t);
@@ -705,7 +753,7 @@ impl<'a> ExtendedProblem<'a> {
         };
         let mut rr = [0.0; MAX_VEHICLES];
         for i in 0..n {
-            rr[i] = range_rate(i, 0, &ys[i], &rates[i]);
+            rr[i] = range_rate(i, goal[i], &ys[i], &rates[i]);
         }
         let mut k2: States = [[0.0; NV]; MAX_VEHICLES];
         let mut k3: States = [[0.0; NV]; MAX_VEHICLES];
@@ -746,6 +794,13 @@ impl<'a> ExtendedProblem<'a> {
                     hi = (ip.max_heading_step_rad / turn).max(ip.dt_min_s);
                 }
                 h = h.min(hi);
+            }
+            let mut stop_now = false;
+            if let Some(ts) = t_stop
+                && t + h >= ts - 1e-12
+            {
+                h = ts - t;
+                stop_now = true;
             }
             // RK4 over the flying vehicles (the others have zero rates)
             for i in 0..n {
@@ -857,7 +912,11 @@ impl<'a> ExtendedProblem<'a> {
                 rates = rates1;
                 evals = evals1;
                 self.track_separation(&prev, &ys, &flying, &mut jr);
-                t += h;
+                t = if stop_now {
+                    t_stop.unwrap_or(t + h)
+                } else {
+                    t + h
+                };
                 for i in 0..n {
                     if flying[i] {
                         rr[i] = range_rate(i, goal[i], &ys[i], &rates[i]);
@@ -880,6 +939,9 @@ impl<'a> ExtendedProblem<'a> {
             }
             if end.is_none() && t >= ip.tf_max_s {
                 end = Some(RunEnd::TimeLimit);
+            }
+            if end.is_none() && stop_now && !first.is_finite() {
+                end = Some(RunEnd::SegmentEnd);
             }
             if let Some(e) = end {
                 jr.end = e;
@@ -977,6 +1039,9 @@ impl<'a> ExtendedProblem<'a> {
         flying: &[bool],
         t: f64,
     ) -> JointRun {
+        jr.final_states = ys[..self.vehicles.len()].to_vec();
+        jr.final_flying = flying[..self.vehicles.len()].to_vec();
+        jr.t_end_s = t;
         for (i, v) in self.vehicles.iter().enumerate() {
             if flying[i] || !runs[i].arrived {
                 let r = &mut runs[i];
@@ -1108,9 +1173,25 @@ pub struct VehiclePlan {
     pub trajectory: Trajectory,
 }
 
+/// How an extended solve found its unknowns.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ExtendedMethod {
+    /// The report's GA over every unknown, then Levenberg-Marquardt (single shooting).
+    GeneticThenLm,
+    /// One 3-D vehicle: multiple shooting seeded by the pseudo-3-D LTP extremal, solved
+    /// by Levenberg-Marquardt (see [`crate::multishoot`]).
+    MultipleShooting {
+        /// Final time of the LTP seed, s.
+        seed_tf_s: f64,
+    },
+}
+
 /// What the extended solve did.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct ExtendedDiagnostics {
+    /// How the unknowns were found.
+    pub method: ExtendedMethod,
     /// Unknowns searched.
     pub unknowns: usize,
     /// Joint shots integrated.
@@ -1274,6 +1355,11 @@ pub fn solve_extended(
     if !(search.lambda_v_bounds.0 < search.lambda_v_bounds.1) {
         return Err(ExtendedError::Invalid("λV bounds min must be below max"));
     }
+    if let Some(ms) = crate::multishoot::solve_3d_single(problem, search)
+        && ms.converged
+    {
+        return Ok(from_multiple_shooting(problem, search, ms));
+    }
     let lay = problem.layout(search);
     let mut ad = Adapter {
         problem,
@@ -1336,6 +1422,7 @@ pub fn solve_extended(
         Some(SolveFailure::NoRunReachedTarget)
     };
     let diagnostics = ExtendedDiagnostics {
+        method: ExtendedMethod::GeneticThenLm,
         unknowns: ad.lay.bounds.len(),
         shots: ad.shots,
         rejected_runs: ad.rejected.clone(),
@@ -1381,6 +1468,46 @@ pub fn solve_extended(
         unknowns: p,
         diagnostics,
     })
+}
+
+fn from_multiple_shooting(
+    problem: &ExtendedProblem,
+    search: &ExtendedSearch,
+    ms: crate::multishoot::MsResult,
+) -> ExtendedSolution {
+    let lay = problem.layout(search);
+    let (inis, _) = problem.decode(&lay, &ms.first);
+    let r = &ms.run.vehicles[0];
+    let plan = VehiclePlan {
+        tf_s: r.tf_s,
+        cost: r.cost,
+        miss_m: r.miss_m,
+        waypoint_miss_m: Vec::new(),
+        initial: inis[0],
+        max_turn_rate_rps: r.max_turn_rate_rps,
+        min_clearance_m: r.min_clearance_m,
+        trajectory: problem.trajectory(0, r),
+        run: r.clone(),
+    };
+    ExtendedSolution {
+        valid: true,
+        cost: plan.cost,
+        vehicles: vec![plan],
+        min_separation_m: f64::INFINITY,
+        other_costs: Vec::new(),
+        unknowns: ms.first,
+        diagnostics: ExtendedDiagnostics {
+            method: ExtendedMethod::MultipleShooting {
+                seed_tf_s: ms.seed_tf_s,
+            },
+            unknowns: lay.bounds.len(),
+            shots: ms.shots,
+            rejected_runs: BTreeMap::new(),
+            generations: 0,
+            extremals: 1,
+            failure: None,
+        },
+    }
 }
 
 /// Integrates one joint shot from raw unknowns (in the layout [`solve_extended`]

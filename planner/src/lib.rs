@@ -66,6 +66,7 @@ pub mod airframe;
 pub mod extended;
 pub mod formulation;
 pub mod grid;
+pub mod multishoot;
 pub mod search;
 pub mod shoot;
 pub mod solve;

@@ -421,7 +421,7 @@ pub fn refine_lm(prob: &mut dyn ShootingProblem, p0: &[f64], max_iter: usize) ->
 }
 
 /// Gaussian elimination with partial pivoting on a small dense system.
-fn solve_dense(mut a: Vec<f64>, mut b: Vec<f64>, n: usize) -> Option<Vec<f64>> {
+pub(crate) fn solve_dense(mut a: Vec<f64>, mut b: Vec<f64>, n: usize) -> Option<Vec<f64>> {
     for col in 0..n {
         let piv =
             (col..n).max_by(|&i, &j| a[i * n + col].abs().total_cmp(&a[j * n + col].abs()))?;
