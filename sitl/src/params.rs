@@ -248,6 +248,10 @@ pub struct ActuatorSetParams {
     /// Rudder.
     #[serde(default)]
     pub rudder: ActuatorParams,
+    /// Transport delay between a surface command and the servos acting on it, s
+    /// (all three surfaces). Default 0.
+    #[serde(default)]
+    pub delay_s: f64,
 }
 
 /// Integration settings.
@@ -540,6 +544,14 @@ impl AircraftParams {
             positive(names[0], act.limit_deg)?;
             positive(names[1], act.rate_limit_dps)?;
             non_negative(names[2], act.time_constant_s)?;
+        }
+        let d = self.actuators.delay_s;
+        if !(d.is_finite() && (0.0..=1.0).contains(&d)) {
+            return Err(ParamsError::Invalid {
+                field: "actuators.delay_s",
+                value: d,
+                reason: "must be in [0, 1] s",
+            });
         }
         let r = self.simulation.rate_hz;
         if !(r.is_finite() && (10.0..=100_000.0).contains(&r)) {

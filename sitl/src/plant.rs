@@ -1,6 +1,8 @@
 //! The simulated aircraft: 14-state rigid body plus actuators, engine, wind, turbulence and
 //! failure injection, advanced by an explicit fixed-step [`Plant::step`].
 
+use std::collections::VecDeque;
+
 use nalgebra::Vector3;
 
 use crate::actuator::Actuator;
@@ -81,6 +83,10 @@ pub struct Plant {
     gust_body_mps: Vector3<f64>,
     /// (altitude m, density kg/m³, gradient kg/m⁴) at the density reference altitude.
     density_ref: (f64, f64, f64),
+    /// Surface commands in flight through the transport delay: (time issued, command).
+    delayed: VecDeque<(f64, PlantInputs)>,
+    /// The delayed surface command now reaching the servos.
+    surface_command: PlantInputs,
     /// Injected failures; change at any time.
     pub failures: Failures,
 }
@@ -99,6 +105,8 @@ impl Plant {
         let elevator = Actuator::new(&a.elevator, effectors.elevator_rad);
         let aileron = Actuator::new(&a.aileron, effectors.aileron_rad);
         let rudder = Actuator::new(&a.rudder, effectors.rudder_rad);
+        let delay_capacity =
+            (model.params.actuators.delay_s * model.params.simulation.rate_hz) as usize + 4;
         Self {
             dryden: Dryden::new(atmosphere.turbulence, seed),
             model,
@@ -111,6 +119,13 @@ impl Plant {
             atmosphere,
             gust_body_mps: Vector3::zeros(),
             density_ref: (f64::NAN, 0.0, 0.0),
+            delayed: VecDeque::with_capacity(delay_capacity),
+            surface_command: PlantInputs {
+                elevator_rad: effectors.elevator_rad,
+                aileron_rad: effectors.aileron_rad,
+                rudder_rad: effectors.rudder_rad,
+                throttle: 0.0,
+            },
             failures: Failures::default(),
         }
     }
@@ -178,31 +193,43 @@ impl Plant {
         self.model.derivatives(&self.state, &self.effectors, &air).1
     }
 
-    /// Advances the plant by `dt`, s: servos, engine command, turbulence, one RK4 step.
+    /// Advances the plant by `dt`, s: surface command delay, servos, engine command,
+    /// turbulence, one RK4 step (throttle is not delayed).
     /// Non-finite commands hold the previous surface position; a non-positive or non-finite
     /// `dt` does nothing.
     pub fn step(&mut self, dt: f64, inputs: &PlantInputs) {
         if !(dt.is_finite() && dt > 0.0) {
             return;
         }
+        // Transport delay: the servos act on the newest command issued at least `delay_s` ago.
+        let delay = self.model.params.actuators.delay_s;
+        let cmd = if delay > 0.0 {
+            self.delayed.push_back((self.time_s, *inputs));
+            while let Some(&(t, c)) = self.delayed.front() {
+                if t <= self.time_s - delay + 1e-9 {
+                    self.surface_command = c;
+                    self.delayed.pop_front();
+                } else {
+                    break;
+                }
+            }
+            self.surface_command
+        } else {
+            *inputs
+        };
         let e = surface(
             &mut self.elevator,
             self.failures.elevator,
             dt,
-            inputs.elevator_rad,
+            cmd.elevator_rad,
         );
         let a = surface(
             &mut self.aileron,
             self.failures.aileron,
             dt,
-            inputs.aileron_rad,
+            cmd.aileron_rad,
         );
-        let r = surface(
-            &mut self.rudder,
-            self.failures.rudder,
-            dt,
-            inputs.rudder_rad,
-        );
+        let r = surface(&mut self.rudder, self.failures.rudder, dt, cmd.rudder_rad);
         let h = self.state.altitude_m();
         let throttle = if inputs.throttle.is_finite() {
             inputs.throttle.clamp(0.0, 1.0)

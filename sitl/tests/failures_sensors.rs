@@ -311,3 +311,22 @@ fn non_finite_inputs_hold_the_last_output() {
     plant.step(-1.0, &trim_inputs(&t));
     assert_eq!(*plant.state(), x);
 }
+
+#[test]
+fn surface_commands_arrive_after_the_transport_delay() {
+    let (mut p, t) = trimmed();
+    p.actuators.delay_s = 0.05;
+    p.validate().expect("valid");
+    let mut plant = Plant::from_trim(Model::new(p), &t, Atmosphere::default(), 1);
+    let mut inputs = trim_inputs(&t);
+    inputs.aileron_rad = 0.1;
+    let mut first_move = None;
+    for k in 0..200 {
+        plant.step(0.001, &inputs);
+        if first_move.is_none() && plant.effectors().aileron_rad.abs() > 1e-12 {
+            first_move = Some(k as f64 * 0.001);
+        }
+    }
+    let t_move = first_move.expect("aileron moves");
+    assert!((t_move - 0.05).abs() < 0.0015, "moved at {t_move}");
+}
