@@ -382,7 +382,7 @@ pub struct AutopilotStatus {
     pub outer_hedge: [f64; 3],
     /// Outer network outputs.
     pub outer_nu_ad: [f64; 3],
-    /// Attitude commanded by the outer loop (bank, pitch), rad; thrust, N.
+    /// Attitude commanded by the outer loop (bank, pitch), rad.
     pub attitude_cmd_rad: [f64; 2],
     /// Thrust commanded, N.
     pub thrust_cmd_n: f64,
