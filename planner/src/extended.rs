@@ -177,7 +177,7 @@ impl Default for ExtendedSearch {
             costate_direction_offset_max_rad: 85f64.to_radians(),
             gamma_max_rad: 30f64.to_radians(),
             turn_rate_max_rps: 0.5,
-            jump_max: 2.0,
+            jump_max: 4.0,
             lambda_v_bounds: (-2.0, 1.0),
             h_share_max: 0.5,
             miss_tolerance_m: 1e-3,
@@ -508,6 +508,40 @@ impl<'a> ExtendedProblem<'a> {
             time_scale,
             residuals,
         }
+    }
+
+    /// The unknowns of the W → 0, straight-leg path: heading and −λ along the bearing to
+    /// the first goal, no turn, level flight, and at each waypoint the jump that turns −λ
+    /// onto the next leg (η = −tan θ for a turn θ); H shares 0.
+    pub(crate) fn straight_guess(&self, lay: &Layout) -> Vec<f64> {
+        let mut p = vec![0.0; lay.bounds.len()];
+        for (i, v) in self.vehicles.iter().enumerate() {
+            let o = lay.offset[i];
+            match v.model {
+                Model::SmoothTurn { .. } => {
+                    let mut prev = (v.start_north_m, v.start_east_m);
+                    for k in 0..v.waypoints.len() {
+                        let a = v.goal(k);
+                        let b = v.goal(k + 1);
+                        let din = (a.1 - prev.1).atan2(a.0 - prev.0);
+                        let dout = (b.1 - a.1).atan2(b.0 - a.0);
+                        let th = unwrap_near(dout, din) - din;
+                        p[o + 2 + k] =
+                            (-th.tan()).clamp(lay.bounds[o + 2 + k].0, lay.bounds[o + 2 + k].1);
+                        prev = a;
+                    }
+                    if let Some(h) = v.initial_heading_rad {
+                        // −λ toward the first goal; the turn rate that starts the turn
+                        p[o] = 0.0;
+                        p[o + 1] = 0.0;
+                        let _ = h;
+                    }
+                }
+                Model::ThreeDVarying(_) => p[o + 2] = -1.0,
+                Model::Pseudo | Model::ThreeD => {}
+            }
+        }
+        p
     }
 
     fn start_altitude(&self, v: &Vehicle) -> f64 {
@@ -1328,7 +1362,7 @@ impl ShootingProblem for Adapter<'_, '_> {
     }
 
     fn good_enough(&self, s: &Shot) -> bool {
-        s.reached && s.residual.iter().all(|r| r.abs() < 0.02)
+        s.reached && s.residual.iter().all(|r| r.abs() < 0.005)
     }
 }
 
@@ -1370,7 +1404,8 @@ pub fn solve_extended(
         rejected: BTreeMap::new(),
         closest: None,
     };
-    let (pop, generations) = search::genetic(&mut ad, &search.ga);
+    let guess = problem.straight_guess(&ad.lay);
+    let (pop, generations) = search::genetic_seeded(&mut ad, &search.ga, &[guess]);
     let spans: Vec<f64> = ad.lay.bounds.iter().map(|(lo, hi)| hi - lo).collect();
     let mut picked: Vec<Vec<f64>> = Vec::new();
     for c in &pop {

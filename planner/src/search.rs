@@ -246,9 +246,39 @@ fn tournament(pop: &mut Vec<Chromosome>, rng: &mut ChaCha8Rng) {
     }
 }
 
+/// The digits of a chromosome whose decoding is closest to `p` (inverse of `decode`).
+fn encode(p: &[f64], bounds: &[(f64, f64)], digits: usize) -> Vec<u8> {
+    let mut out = Vec::with_capacity(bounds.len() * (digits + 1));
+    let full = 1.0 - 0.1f64.powi(i32::try_from(digits).unwrap_or(i32::MAX));
+    for (x, &(lo, hi)) in p.iter().zip(bounds) {
+        let mid = 0.5 * (lo + hi);
+        let half = 0.5 * (hi - lo);
+        let r = if half > 0.0 { (x - mid) / half } else { 0.0 };
+        out.push(if r < 0.0 { 5 } else { 0 });
+        let mut frac = (r.abs().min(1.0) * full).clamp(0.0, full);
+        for _ in 0..digits {
+            frac *= 10.0;
+            let d = (frac.floor() as u8).min(9);
+            out.push(d);
+            frac -= f64::from(d);
+        }
+    }
+    out
+}
+
 /// Runs the genetic algorithm and returns the final population, best first by the
 /// tournament (each with its unknowns, fitness and shot). Also returns the generations run.
 pub fn genetic(prob: &mut dyn ShootingProblem, ga: &GaParams) -> (Vec<Candidate>, usize) {
+    genetic_seeded(prob, ga, &[])
+}
+
+/// [`genetic`] with some members of the first population set to given unknowns (an
+/// analytic guess), the rest random.
+pub fn genetic_seeded(
+    prob: &mut dyn ShootingProblem,
+    ga: &GaParams,
+    seeds: &[Vec<f64>],
+) -> (Vec<Candidate>, usize) {
     let bounds = prob.bounds().to_vec();
     let genes = bounds.len();
     let len = genes * (ga.digits + 1);
@@ -269,9 +299,12 @@ pub fn genetic(prob: &mut dyn ShootingProblem, ga: &GaParams) -> (Vec<Candidate>
         }
     };
     let mut pop: Vec<Chromosome> = (0..pop_n)
-        .map(|_| {
+        .map(|i| {
             let d: Vec<u8> = (0..len).map(|_| rng.random_range(0..10u8)).collect();
-            eval(d, prob)
+            match seeds.get(i) {
+                Some(p) if p.len() == genes => eval(encode(p, &bounds, ga.digits), prob),
+                _ => eval(d, prob),
+            }
         })
         .collect();
     let mut best = f64::MAX;

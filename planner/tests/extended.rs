@@ -297,3 +297,170 @@ fn initial_costates_satisfy_the_optimality_conditions() {
         }
     }
 }
+
+fn flat() -> Flat {
+    Flat { height_m: 0.0 }
+}
+
+fn smooth_vehicle(
+    w: f64,
+    waypoints: Vec<(f64, f64)>,
+    target: (f64, f64),
+    heading: Option<f64>,
+) -> Vehicle {
+    Vehicle {
+        model: Model::SmoothTurn { turn_weight_w: w },
+        airspeed_mps: 30.0,
+        start_north_m: 0.0,
+        start_east_m: 0.0,
+        start_altitude_m: None,
+        initial_heading_rad: heading,
+        waypoints,
+        target_north_m: target.0,
+        target_east_m: target.1,
+    }
+}
+
+fn problem<'a>(
+    terrain: &'a dyn Terrain,
+    wind: &'a Wind,
+    vehicles: &'a [Vehicle],
+    k: f64,
+) -> ExtendedProblem<'a> {
+    ExtendedProblem {
+        formulation: Formulation::Simplified,
+        terrain,
+        threats: &[],
+        wind,
+        k,
+        penalty_per_m: 1.0,
+        clearance_m: 30.0,
+        altitude_weight_w: 1e-3,
+        vehicles,
+        separation: Separation::default(),
+        integration: IntegrationParams::default(),
+    }
+}
+
+/// Heading continuity: no jump between consecutive nodes larger than the turn rate allows.
+fn assert_smooth(tr: &Trajectory, max_rate: f64) {
+    for w in tr.samples.windows(2) {
+        let dt = w[1].t_s - w[0].t_s;
+        let dh = (w[1].heading_rad - w[0].heading_rad).abs();
+        assert!(
+            dh <= max_rate * dt + 1e-9,
+            "heading jumps {dh} rad in {dt} s at t = {}",
+            w[0].t_s
+        );
+    }
+}
+
+#[test]
+fn waypoint_path_meets_every_waypoint_with_continuous_heading() {
+    let ter = flat();
+    let wind = Wind::calm();
+    let wps = vec![(100.0, 40.0), (220.0, -30.0)];
+    let veh = [smooth_vehicle(
+        8.0,
+        wps.clone(),
+        (320.0, 0.0),
+        Some(0.4f64.atan()),
+    )];
+    let p = problem(&ter, &wind, &veh, 0.0);
+    let s = solve_extended(&p, &ExtendedSearch::default()).unwrap_or_else(|e| panic!("{e}"));
+    assert!(s.valid, "{:?}", s.diagnostics);
+    let v = &s.vehicles[0];
+    assert!(v.miss_m <= 1e-3, "target miss {}", v.miss_m);
+    assert_eq!(v.waypoint_miss_m.len(), 2);
+    for (k, m) in v.waypoint_miss_m.iter().enumerate() {
+        assert!(*m <= 1e-3, "waypoint {k} missed by {m} m");
+        // the trajectory passes through it
+        let (wn, we) = wps[k];
+        let closest = v
+            .trajectory
+            .samples
+            .iter()
+            .map(|p| (p.north_m - wn).hypot(p.east_m - we))
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            closest < 1e-3,
+            "trajectory passes {closest} m from waypoint {k}"
+        );
+    }
+    // flyable: the turn rate stays within a 60° bank at 30 m/s (g tan 60° / V), and the
+    // heading is continuous
+    let bank60 = 9.80665 * 3f64.sqrt() / 30.0;
+    assert!(
+        v.max_turn_rate_rps < bank60,
+        "turn rate {}",
+        v.max_turn_rate_rps
+    );
+    assert_smooth(&v.trajectory, bank60);
+    // the final heading is free: the final turn rate λψ/2W vanishes
+    assert!(v.run.terminal[0].abs() < 1e-6);
+    // H ≡ 0 along the path
+    for nd in &v.run.nodes {
+        assert!(
+            nd.eval.hamiltonian.abs() < 1e-6,
+            "H = {} at t = {}",
+            nd.eval.hamiltonian,
+            nd.t_s
+        );
+    }
+    assert!(
+        s.diagnostics.unknowns == 4,
+        "ψ fixed: φ0, u0 and one ν per waypoint"
+    );
+}
+
+/// Figure 2.2 without its heading jump: over flat ground the pseudo-3-D path with one
+/// waypoint is two straight legs with a corner; with the heading a state it is a smooth
+/// curve through the waypoint, slightly longer than the corner path, converging to it as
+/// W → 0.
+#[test]
+fn one_waypoint_on_flat_ground_gives_the_smooth_curve() {
+    let ter = flat();
+    let wind = Wind::calm();
+    let wp: (f64, f64) = (150.0, 60.0);
+    let corner = wp.0.hypot(wp.1) + (300.0 - wp.0).hypot(wp.1);
+    let mut prev_tf = f64::INFINITY;
+    let mut prev_rate = 0.0;
+    for w in [32.0, 16.0, 8.0] {
+        let veh = [smooth_vehicle(w, vec![wp], (300.0, 0.0), None)];
+        let p = problem(&ter, &wind, &veh, 0.0);
+        let s = solve_extended(&p, &ExtendedSearch::default()).unwrap_or_else(|e| panic!("{e}"));
+        assert!(s.valid, "W = {w}: {:?}", s.diagnostics);
+        let v = &s.vehicles[0];
+        assert!(v.waypoint_miss_m[0] <= 1e-3 && v.miss_m <= 1e-3);
+        let len = v.trajectory.length_m();
+        assert!(
+            len > corner - 1e-6,
+            "W = {w}: {len} shorter than the corner path {corner}"
+        );
+        assert!(
+            v.tf_s < prev_tf,
+            "W = {w}: tf {} not below {prev_tf}",
+            v.tf_s
+        );
+        assert!(v.max_turn_rate_rps > prev_rate, "a smaller W turns harder");
+        assert_smooth(&v.trajectory, v.max_turn_rate_rps * 1.01);
+        // symmetric about the waypoint's line: the heading there is north
+        let at = v.trajectory.samples.iter().min_by(|a, b| {
+            (a.north_m - wp.0)
+                .hypot(a.east_m - wp.1)
+                .total_cmp(&(b.north_m - wp.0).hypot(b.east_m - wp.1))
+        });
+        let h = at.map_or(f64::NAN, |s| s.heading_rad);
+        assert!(h.abs() < 0.02, "W = {w}: heading at the waypoint {h}");
+        eprintln!(
+            "W = {w}: tf = {:.4} s, length {len:.2} m (corner {corner:.2}), max turn {:.3} rad/s",
+            v.tf_s, v.max_turn_rate_rps
+        );
+        prev_tf = v.tf_s;
+        prev_rate = v.max_turn_rate_rps;
+    }
+    assert!(
+        prev_tf < corner / 30.0 * 1.02,
+        "W → 0 approaches the corner path"
+    );
+}
