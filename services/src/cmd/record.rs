@@ -1,10 +1,117 @@
-//! `rop record`: placeholder until it is built (issue 7).
+//! `rop record`: records every rop service of a run into an MCAP file.
+//!
+//! In lockstep (`--slot N`) the recorder is lockstep participant N: it drains every
+//! service each tick before it acknowledges, so it can never fall behind, and it ends on
+//! the master's stop tick. In real time (no `--slot`) it sleeps on the services' events and
+//! reports sequence gaps as lost samples. Either way it ends cleanly on SIGINT/SIGTERM,
+//! closing the file with its summary. See [`crate::record`].
+
+pub mod fixture;
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::Context;
+
+use crate::bus::RunId;
+use crate::lockstep::WaitMode;
+use crate::record::{Compression, Recorder, RecorderOptions};
+use crate::runtime::Shutdown;
 
 /// Arguments of `rop record`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Run id (the run's namespace).
+    #[arg(long)]
+    pub run: String,
+    /// Output MCAP file.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Lockstep participant slot (lockstep mode); without it, record in real time.
+    #[arg(long)]
+    pub slot: Option<u32>,
+    /// How the lockstep participant waits for ticks.
+    #[arg(long, value_enum, default_value_t = WaitMode::Hybrid)]
+    pub mode: WaitMode,
+    /// Record only these services (comma separated; a name ending in `/` is a prefix).
+    #[arg(long, value_delimiter = ',')]
+    pub services: Vec<String>,
+    /// Never record these (default: rop/clock/ack, the lockstep protocol's own traffic).
+    #[arg(long, value_delimiter = ',', default_value = "rop/clock/ack")]
+    pub exclude: Vec<String>,
+    /// Record but leave out of the SHA-256 (default: rop/health/, heartbeats carry pids).
+    #[arg(long, value_delimiter = ',', default_value = "rop/health/")]
+    pub hash_exclude: Vec<String>,
+    /// Write the summary (counts, lost, sha256) as JSON to this file.
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
+    /// Chunk compression.
+    #[arg(long, value_enum, default_value_t = Compression::Zstd)]
+    pub compression: Compression,
+    /// Lockstep: look for new services every this many ticks (and on ticks 0 to 2).
+    #[arg(long, default_value_t = 100)]
+    pub discover_every_ticks: u64,
+    /// Real time: look for new services this often, s.
+    #[arg(long, default_value_t = 0.2)]
+    pub discover_every_s: f64,
+    /// Real time: stop after this many seconds (default: until SIGINT/SIGTERM).
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+    /// Node name of the recorder.
+    #[arg(long, default_value = "record")]
+    pub name: String,
+}
 
 /// Runs `rop record`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("rop record is not built yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let shutdown = Shutdown::install().context("installing signal handlers")?;
+    let run = RunId::new(&args.run)?;
+    let mut opts = RecorderOptions::new(args.out.clone());
+    opts.compression = args.compression;
+    opts.services = args.services.clone();
+    opts.exclude = args
+        .exclude
+        .iter()
+        .filter(|s| !s.is_empty())
+        .cloned()
+        .collect();
+    opts.hash_exclude = args
+        .hash_exclude
+        .iter()
+        .filter(|s| !s.is_empty())
+        .cloned()
+        .collect();
+    let mut rec = Recorder::new(&run, &args.name, opts)
+        .with_context(|| format!("starting the recorder of run {run}"))?;
+    let result = match args.slot {
+        Some(slot) => rec.run_lockstep(slot, args.mode, args.discover_every_ticks, &shutdown),
+        None => rec.run_realtime(
+            Duration::from_secs_f64(args.discover_every_s.max(0.01)),
+            Duration::from_millis(50),
+            args.duration_s.map(Duration::from_secs_f64),
+            &shutdown,
+        ),
+    };
+    let summary = match result {
+        Ok(s) => s,
+        Err(e) => {
+            // Close the file with what was recorded, then report the failure.
+            let _ = rec.finish();
+            return Err(e).context("recording failed (the file was closed with what it had)");
+        }
+    };
+    if let Some(path) = &args.summary {
+        std::fs::write(path, serde_json::to_vec_pretty(&summary)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    eprintln!(
+        "rop record: {} messages on {} channels into {}, lost {}, missed before subscribe {}, sha256 {}",
+        summary.messages,
+        summary.channels.len(),
+        args.out.display(),
+        summary.lost,
+        summary.missed_before_subscribe,
+        summary.sha256
+    );
+    Ok(())
 }

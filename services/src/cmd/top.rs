@@ -1,10 +1,191 @@
-//! `rop top`: placeholder until it is built (issue 7).
+//! `rop top`: a live table of a run's services (publishers, subscribers, rate, age, lost).
+//!
+//! Publishers and subscribers are iceoryx2's own counts for the service (`rop top`'s own
+//! subscriber is not counted). Rate, last sample age and lost samples (sequence gaps per
+//! source) come from a subscriber `rop top` opens on every rop service it discovers.
+//! `--once --json` samples for one interval and prints one JSON document, for scripts.
+
+use std::io::Write;
+use std::time::Duration;
+
+use anyhow::Context;
+use serde::Serialize;
+
+use crate::bus::{Bus, RunId};
+use crate::clock::Monotonic;
+use crate::health;
+use crate::record::live::{self, LiveChannel, RawSample, ServiceInfo};
+use crate::runtime::Shutdown;
 
 /// Arguments of `rop top`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Run id (the run's namespace).
+    #[arg(long)]
+    pub run: String,
+    /// Refresh interval, s.
+    #[arg(long, default_value_t = 1.0)]
+    pub interval_s: f64,
+    /// Sample one interval, print once, exit.
+    #[arg(long)]
+    pub once: bool,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// One row of the table.
+#[derive(Debug, Serialize)]
+pub struct Row {
+    /// Service name.
+    pub service: String,
+    /// Payload type name.
+    #[serde(rename = "type")]
+    pub type_name: String,
+    /// Publishers now.
+    pub publishers: usize,
+    /// Subscribers now (without `rop top`'s own).
+    pub subscribers: usize,
+    /// Samples per second over the last interval.
+    pub rate_hz: f64,
+    /// Samples seen since `rop top` started.
+    pub samples: u64,
+    /// Seconds since the last sample arrived (None: none yet).
+    pub last_age_s: Option<f64>,
+    /// Tick of the last sample.
+    pub last_tick: Option<u64>,
+    /// Samples lost (sequence gaps) since `rop top` started.
+    pub lost: u64,
+}
+
+struct Watch {
+    info: ServiceInfo,
+    ch: Option<Box<dyn LiveChannel>>,
+    samples: u64,
+    window: u64,
+    last_at: Option<Duration>,
+    last_tick: Option<u64>,
+    last_seq: Vec<(u64, u64)>,
+    lost: u64,
+}
 
 /// Runs `rop top`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("rop top is not built yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let shutdown = Shutdown::install().context("installing signal handlers")?;
+    let run = RunId::new(&args.run)?;
+    let bus = Bus::new(&run, &format!("rop-top-{}", std::process::id()))?;
+    let clock = Monotonic::start();
+    let interval = Duration::from_secs_f64(args.interval_s.max(0.01));
+    let mut watches: Vec<Watch> = Vec::new();
+    let mut buf: Vec<RawSample> = Vec::new();
+    loop {
+        for info in live::discover(bus.config())? {
+            if watches.iter().any(|w| w.info.name == info.name) {
+                continue;
+            }
+            let ch = if info.is_rop() {
+                live::subscribe(&bus, &info).ok()
+            } else {
+                None
+            };
+            watches.push(Watch {
+                info,
+                ch,
+                samples: 0,
+                window: 0,
+                last_at: None,
+                last_tick: None,
+                last_seq: Vec::new(),
+                lost: 0,
+            });
+        }
+        watches.sort_by(|a, b| a.info.name.cmp(&b.info.name));
+        let start = clock.elapsed();
+        for w in &mut watches {
+            w.window = 0;
+        }
+        while clock.elapsed() - start < interval && !shutdown.requested() {
+            for w in &mut watches {
+                let Some(ch) = w.ch.as_mut() else { continue };
+                buf.clear();
+                ch.drain(0, &mut buf)?;
+                for s in &buf {
+                    let h = s.header;
+                    w.samples += 1;
+                    w.window += 1;
+                    w.last_at = Some(clock.elapsed());
+                    w.last_tick = Some(h.tick);
+                    match w.last_seq.iter_mut().find(|(src, _)| *src == h.source) {
+                        Some((_, last)) => {
+                            if h.seq > *last + 1 {
+                                w.lost += h.seq - *last - 1;
+                            }
+                            *last = h.seq;
+                        }
+                        None => w.last_seq.push((h.source, h.seq)),
+                    }
+                }
+            }
+            crate::clock::sleep(Duration::from_millis(5));
+        }
+        let secs = (clock.elapsed() - start).as_secs_f64().max(1e-9);
+        let now = clock.elapsed();
+        let rows: Vec<Row> = watches
+            .iter()
+            .map(|w| {
+                let (publishers, subs) = w.ch.as_ref().map_or((0, 0), |c| c.ports());
+                Row {
+                    service: w.info.name.clone(),
+                    type_name: w.info.type_name.clone(),
+                    publishers,
+                    subscribers: subs.saturating_sub(usize::from(w.ch.is_some())),
+                    rate_hz: w.window as f64 / secs,
+                    samples: w.samples,
+                    last_age_s: w.last_at.map(|t| (now - t).as_secs_f64()),
+                    last_tick: w.last_tick,
+                    lost: w.lost,
+                }
+            })
+            .collect();
+        let nodes = health::live_node_names(bus.config())?;
+        print(&args, &run, &rows, &nodes)?;
+        if args.once || shutdown.requested() {
+            return Ok(());
+        }
+    }
+}
+
+fn print(args: &Args, run: &RunId, rows: &[Row], nodes: &[String]) -> anyhow::Result<()> {
+    let mut out = std::io::stdout().lock();
+    if args.json {
+        let v = serde_json::json!({"run": run.as_str(), "nodes": nodes, "services": rows});
+        writeln!(out, "{v}")?;
+        return Ok(());
+    }
+    if !args.once {
+        write!(out, "\x1b[2J\x1b[H")?;
+    }
+    writeln!(
+        out,
+        "run {run}: {} nodes, {} services",
+        nodes.len(),
+        rows.len()
+    )?;
+    writeln!(
+        out,
+        "{:<32} {:<24} {:>4} {:>4} {:>10} {:>10} {:>9} {:>8}",
+        "SERVICE", "TYPE", "PUB", "SUB", "RATE_HZ", "SAMPLES", "AGE_S", "LOST"
+    )?;
+    for r in rows {
+        let age = r
+            .last_age_s
+            .map_or_else(|| "-".to_owned(), |a| format!("{a:.3}"));
+        writeln!(
+            out,
+            "{:<32} {:<24} {:>4} {:>4} {:>10.1} {:>10} {:>9} {:>8}",
+            r.service, r.type_name, r.publishers, r.subscribers, r.rate_hz, r.samples, age, r.lost
+        )?;
+    }
+    out.flush()?;
+    Ok(())
 }

@@ -1,0 +1,690 @@
+//! The MCAP file of a recording: a writer on top of the `mcap` crate and a checking reader.
+//!
+//! Layout written: one schema per message type (`jsonschema`, named by the versioned type
+//! name), one channel per service (`json` messages, metadata `rop.type`, `rop.type_size`,
+//! `rop.header`, `rop.qos.*`), one message per sample with `log_time` = `publish_time` =
+//! `header.time_ns` (simulated time in lockstep) and `sequence` = `header.seq` (low 32 bits;
+//! the full header is in the message). Metadata records: `rop.recording` (run, mode, start)
+//! and, written on a clean finish, `rop.summary` (counts, lost samples, SHA-256).
+//!
+//! The reader walks the records itself so that it knows the byte offset of each one: a
+//! truncated or corrupted file yields everything before the damage plus a [`ReadError`]
+//! naming the offset, never a panic and never a silent stop.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use mcap::records::{self, Record};
+
+use super::codec::Codec;
+use super::live::ServiceInfo;
+use crate::msg::Header;
+
+/// Schema encoding of every schema rop writes.
+pub const SCHEMA_ENCODING: &str = "jsonschema";
+/// Message encoding of every channel rop writes.
+pub const MESSAGE_ENCODING: &str = "json";
+/// MCAP header profile of rop recordings.
+pub const PROFILE: &str = "rop";
+
+/// Errors of writing a recording.
+#[derive(Debug, thiserror::Error)]
+pub enum WriteError {
+    /// The file could not be created.
+    #[error("cannot create {path}")]
+    Create {
+        /// Path.
+        path: PathBuf,
+        /// OS reason.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The MCAP library failed (I/O or format limits).
+    #[error("writing the MCAP file failed")]
+    Mcap(#[from] mcap::McapError),
+    /// A sample could not be encoded.
+    #[error(transparent)]
+    Codec(#[from] super::codec::CodecError),
+}
+
+/// Chunk compression of a recording.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Compression {
+    /// No compression (fastest, largest).
+    None,
+    /// zstd (default; JSON compresses about tenfold).
+    #[default]
+    Zstd,
+}
+
+/// A recording being written.
+pub struct RecordingWriter {
+    w: mcap::Writer<BufWriter<File>>,
+    schemas: HashMap<&'static str, u16>,
+    channels: Vec<(u16, Codec)>,
+    buf: Vec<u8>,
+}
+
+impl std::fmt::Debug for RecordingWriter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RecordingWriter")
+            .field("channels", &self.channels.len())
+            .finish()
+    }
+}
+
+impl RecordingWriter {
+    /// Creates `path` (truncating it) with the given chunk compression.
+    pub fn create(path: &Path, compression: Compression) -> Result<Self, WriteError> {
+        let file = File::create(path).map_err(|source| WriteError::Create {
+            path: path.to_owned(),
+            source,
+        })?;
+        let opts = mcap::WriteOptions::new()
+            .profile(PROFILE)
+            .library(concat!("rop/", env!("CARGO_PKG_VERSION")))
+            .compression(match compression {
+                Compression::None => None,
+                Compression::Zstd => Some(mcap::Compression::Zstd),
+            })
+            // No compression threads: the recorder must not take cores from the run.
+            .compression_threads(0);
+        let w = opts.create(BufWriter::with_capacity(1 << 20, file))?;
+        Ok(Self {
+            w,
+            schemas: HashMap::new(),
+            channels: Vec::new(),
+            buf: Vec::with_capacity(4096),
+        })
+    }
+
+    /// Adds the channel of a service; returns its index for [`Self::write`].
+    pub fn add_channel(&mut self, info: &ServiceInfo, codec: Codec) -> Result<usize, WriteError> {
+        let schema = match self.schemas.get(codec.type_name) {
+            Some(id) => *id,
+            None => {
+                let data = serde_json::to_vec(&codec.json_schema())
+                    .map_err(super::codec::CodecError::from)?;
+                let id = self.w.add_schema(codec.type_name, SCHEMA_ENCODING, &data)?;
+                self.schemas.insert(codec.type_name, id);
+                id
+            }
+        };
+        let q = info.qos;
+        let meta: BTreeMap<String, String> = [
+            ("rop.type", codec.type_name.to_owned()),
+            ("rop.type_size", codec.size.to_string()),
+            (
+                "rop.header",
+                <Header as crate::msg::Message>::TYPE_NAME.to_owned(),
+            ),
+            ("rop.qos.history", q.history.to_string()),
+            ("rop.qos.buffer", q.buffer.to_string()),
+            ("rop.qos.publishers", q.publishers.to_string()),
+            ("rop.qos.subscribers", q.subscribers.to_string()),
+            ("rop.qos.nodes", q.nodes.to_string()),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_owned(), v))
+        .collect();
+        let id = self
+            .w
+            .add_channel(schema, &info.name, MESSAGE_ENCODING, &meta)?;
+        self.channels.push((id, codec));
+        Ok(self.channels.len() - 1)
+    }
+
+    /// Writes one sample on channel `channel` (an index from [`Self::add_channel`]).
+    pub fn write(
+        &mut self,
+        channel: usize,
+        header: &Header,
+        payload: &[u8],
+    ) -> Result<(), WriteError> {
+        let Some((id, codec)) = self.channels.get(channel) else {
+            return Err(WriteError::Mcap(mcap::McapError::UnknownChannel(
+                header.seq as u32,
+                channel as u16,
+            )));
+        };
+        self.buf.clear();
+        codec.encode(header, payload, &mut self.buf)?;
+        self.w.write_to_known_channel(
+            &records::MessageHeader {
+                channel_id: *id,
+                sequence: header.seq as u32,
+                log_time: header.time_ns,
+                publish_time: header.time_ns,
+            },
+            &self.buf,
+        )?;
+        Ok(())
+    }
+
+    /// Writes a metadata record.
+    pub fn metadata(
+        &mut self,
+        name: &str,
+        entries: BTreeMap<String, String>,
+    ) -> Result<(), WriteError> {
+        self.w.write_metadata(&mcap::records::Metadata {
+            name: name.to_owned(),
+            metadata: entries,
+        })?;
+        Ok(())
+    }
+
+    /// Ends the current chunk and flushes it to the file, so a crash later loses nothing
+    /// written so far.
+    pub fn flush(&mut self) -> Result<(), WriteError> {
+        self.w.flush()?;
+        Ok(())
+    }
+
+    /// Writes the summary section and the footer, and closes the file.
+    pub fn finish(mut self) -> Result<(), WriteError> {
+        self.w.finish()?;
+        let mut inner = self.w.into_inner();
+        std::io::Write::flush(&mut inner).map_err(mcap::McapError::from)?;
+        Ok(())
+    }
+}
+
+/// Where and how a recording is damaged.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum ReadError {
+    /// Not an MCAP file.
+    #[error("not an MCAP file: bad magic at byte offset {offset}")]
+    BadMagic {
+        /// Offset of the bad magic.
+        offset: u64,
+    },
+    /// The file ends early.
+    #[error("recording is truncated at byte offset {offset}: {detail}")]
+    Truncated {
+        /// Offset of the incomplete record (or of the end of the file).
+        offset: u64,
+        /// What is missing.
+        detail: String,
+    },
+    /// A record cannot be parsed or fails its check.
+    #[error("recording is corrupted at byte offset {offset} (record {opcode:#04x}): {detail}")]
+    Corrupt {
+        /// Offset of the damaged record.
+        offset: u64,
+        /// Its opcode.
+        opcode: u8,
+        /// What is wrong.
+        detail: String,
+    },
+}
+
+impl ReadError {
+    /// Byte offset of the damage.
+    pub fn offset(&self) -> u64 {
+        match self {
+            Self::BadMagic { offset }
+            | Self::Truncated { offset, .. }
+            | Self::Corrupt { offset, .. } => *offset,
+        }
+    }
+}
+
+/// A channel of a recording.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ChannelMeta {
+    /// MCAP channel id.
+    pub id: u16,
+    /// Service name.
+    pub topic: String,
+    /// Schema name (the versioned type name).
+    pub schema: String,
+    /// Schema encoding.
+    pub schema_encoding: String,
+    /// Schema data (the JSON schema).
+    pub schema_data: Vec<u8>,
+    /// Message encoding.
+    pub message_encoding: String,
+    /// Channel metadata.
+    pub metadata: BTreeMap<String, String>,
+}
+
+impl ChannelMeta {
+    /// The QoS stored in the channel metadata (defaults of a stream where absent).
+    pub fn qos(&self) -> crate::names::Qos {
+        let d = crate::names::Qos::stream(8);
+        let get = |k: &str, dflt: usize| {
+            self.metadata
+                .get(k)
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(dflt)
+        };
+        crate::names::Qos {
+            history: get("rop.qos.history", d.history),
+            buffer: get("rop.qos.buffer", d.buffer),
+            publishers: get("rop.qos.publishers", d.publishers),
+            subscribers: get("rop.qos.subscribers", d.subscribers),
+            nodes: get("rop.qos.nodes", d.nodes),
+        }
+    }
+
+    /// The message type name (`rop.type` metadata, else the schema name).
+    pub fn type_name(&self) -> &str {
+        self.metadata.get("rop.type").map_or(&self.schema, |s| s)
+    }
+}
+
+/// One message as read.
+#[derive(Clone, Copy, Debug)]
+pub struct MessageRef<'a> {
+    /// Index of its channel in [`ReadReport::channels`].
+    pub channel: usize,
+    /// MCAP sequence.
+    pub sequence: u32,
+    /// Log time, ns.
+    pub log_time: u64,
+    /// Publish time, ns.
+    pub publish_time: u64,
+    /// Message data (JSON).
+    pub data: &'a [u8],
+    /// File offset of the record holding it (the chunk, for chunked messages).
+    pub offset: u64,
+}
+
+/// What a read found: everything up to the end or up to the damage.
+#[derive(Clone, Debug, Default)]
+pub struct ReadReport {
+    /// MCAP header profile.
+    pub profile: String,
+    /// MCAP header library.
+    pub library: String,
+    /// Channels in order of appearance.
+    pub channels: Vec<ChannelMeta>,
+    /// Metadata records in order.
+    pub metadata: Vec<(String, BTreeMap<String, String>)>,
+    /// Messages read.
+    pub messages: u64,
+    /// Whether the file ended with a footer and the closing magic.
+    pub complete: bool,
+    /// The damage that stopped the read, if any.
+    pub damage: Option<ReadError>,
+    /// Bytes of the file.
+    pub file_len: u64,
+}
+
+impl ReadReport {
+    /// A metadata record by name (the last one of that name).
+    pub fn metadata(&self, name: &str) -> Option<&BTreeMap<String, String>> {
+        self.metadata
+            .iter()
+            .rev()
+            .find(|(n, _)| n == name)
+            .map(|(_, m)| m)
+    }
+
+    /// Index of the channel of a topic.
+    pub fn channel_index(&self, topic: &str) -> Option<usize> {
+        self.channels.iter().position(|c| c.topic == topic)
+    }
+}
+
+/// Reads a recording file; see [`read_bytes`].
+pub fn read_file(
+    path: &Path,
+    visit: impl FnMut(&ReadReport, MessageRef<'_>),
+) -> std::io::Result<ReadReport> {
+    let bytes = std::fs::read(path)?;
+    Ok(read_bytes(&bytes, visit))
+}
+
+/// Largest chunk the reader decompresses (a bound against corrupt size fields).
+const MAX_CHUNK: u64 = 1 << 30;
+
+struct Walker<'v, F> {
+    report: ReadReport,
+    schemas: HashMap<u16, (String, String, Vec<u8>)>,
+    by_id: HashMap<u16, usize>,
+    visit: &'v mut F,
+}
+
+/// Reads every record of an MCAP file in memory, calling `visit` for each message in file
+/// order. The report says what was found; `damage` is set if the file is truncated or
+/// corrupted, and everything before the damage has been read and visited.
+pub fn read_bytes(bytes: &[u8], mut visit: impl FnMut(&ReadReport, MessageRef<'_>)) -> ReadReport {
+    let mut w = Walker {
+        report: ReadReport {
+            file_len: bytes.len() as u64,
+            ..Default::default()
+        },
+        schemas: HashMap::new(),
+        by_id: HashMap::new(),
+        visit: &mut visit,
+    };
+    if let Err(e) = w.file(bytes) {
+        w.report.damage = Some(e);
+    }
+    w.report
+}
+
+fn le_u64(b: &[u8]) -> u64 {
+    let mut a = [0u8; 8];
+    a.copy_from_slice(&b[..8]);
+    u64::from_le_bytes(a)
+}
+
+impl<F: FnMut(&ReadReport, MessageRef<'_>)> Walker<'_, F> {
+    fn file(&mut self, b: &[u8]) -> Result<(), ReadError> {
+        if b.len() < mcap::MAGIC.len() || &b[..mcap::MAGIC.len()] != mcap::MAGIC {
+            return Err(
+                if b.len() < mcap::MAGIC.len() && mcap::MAGIC.starts_with(b) {
+                    ReadError::Truncated {
+                        offset: b.len() as u64,
+                        detail: "the file ends inside the opening magic".into(),
+                    }
+                } else {
+                    ReadError::BadMagic { offset: 0 }
+                },
+            );
+        }
+        let mut off = mcap::MAGIC.len();
+        loop {
+            let rest = b.len() - off;
+            if rest == 0 {
+                return Err(ReadError::Truncated {
+                    offset: off as u64,
+                    detail: "the file ends without a footer (recorder stopped before finishing)"
+                        .into(),
+                });
+            }
+            if rest < 9 {
+                return Err(ReadError::Truncated {
+                    offset: off as u64,
+                    detail: format!("record header needs 9 bytes, {rest} remain"),
+                });
+            }
+            let opcode = b[off];
+            let len = le_u64(&b[off + 1..]);
+            if len > (rest - 9) as u64 {
+                return Err(ReadError::Truncated {
+                    offset: off as u64,
+                    detail: format!(
+                        "record {opcode:#04x} declares {len} bytes, {} remain",
+                        rest - 9
+                    ),
+                });
+            }
+            let body = &b[off + 9..off + 9 + len as usize];
+            let footer = self.record(opcode, body, off as u64, None)?;
+            off += 9 + len as usize;
+            if footer {
+                let tail = &b[off..];
+                if tail == mcap::MAGIC {
+                    self.report.complete = true;
+                    return Ok(());
+                }
+                if tail.len() < mcap::MAGIC.len() && mcap::MAGIC.starts_with(tail) {
+                    return Err(ReadError::Truncated {
+                        offset: off as u64,
+                        detail: "the file ends inside the closing magic".into(),
+                    });
+                }
+                return Err(ReadError::Corrupt {
+                    offset: off as u64,
+                    opcode: 0,
+                    detail: "no closing magic after the footer".into(),
+                });
+            }
+        }
+    }
+
+    /// Handles one record; returns true for the footer.
+    fn record(
+        &mut self,
+        opcode: u8,
+        body: &[u8],
+        offset: u64,
+        chunk: Option<u64>,
+    ) -> Result<bool, ReadError> {
+        let corrupt = |detail: String| ReadError::Corrupt {
+            offset,
+            opcode,
+            detail,
+        };
+        let rec = mcap::parse_record(opcode, body).map_err(|e| corrupt(format!("{e}")))?;
+        match rec {
+            Record::Header(h) => {
+                self.report.profile = h.profile;
+                self.report.library = h.library;
+            }
+            Record::Footer(_) => return Ok(chunk.is_none()),
+            Record::Schema { header, data } => {
+                self.schemas
+                    .insert(header.id, (header.name, header.encoding, data.into_owned()));
+            }
+            Record::Channel(c) if !self.by_id.contains_key(&c.id) => {
+                let (schema, schema_encoding, schema_data) = match self.schemas.get(&c.schema_id) {
+                    Some(s) => s.clone(),
+                    None if c.schema_id == 0 => Default::default(),
+                    None => {
+                        return Err(corrupt(format!(
+                            "channel {:?} refers to unknown schema {}",
+                            c.topic, c.schema_id
+                        )));
+                    }
+                };
+                self.by_id.insert(c.id, self.report.channels.len());
+                self.report.channels.push(ChannelMeta {
+                    id: c.id,
+                    topic: c.topic,
+                    schema,
+                    schema_encoding,
+                    schema_data,
+                    message_encoding: c.message_encoding,
+                    metadata: c.metadata,
+                });
+            }
+            Record::Message { header, data } => {
+                let Some(&channel) = self.by_id.get(&header.channel_id) else {
+                    return Err(corrupt(format!(
+                        "message refers to unknown channel {}",
+                        header.channel_id
+                    )));
+                };
+                self.report.messages += 1;
+                (self.visit)(
+                    &self.report,
+                    MessageRef {
+                        channel,
+                        sequence: header.sequence,
+                        log_time: header.log_time,
+                        publish_time: header.publish_time,
+                        data: &data,
+                        offset: chunk.unwrap_or(offset),
+                    },
+                );
+            }
+            Record::Chunk { header, data } => {
+                if chunk.is_some() {
+                    return Err(corrupt("chunk inside a chunk".into()));
+                }
+                if header.uncompressed_size > MAX_CHUNK {
+                    return Err(corrupt(format!(
+                        "chunk declares {} uncompressed bytes",
+                        header.uncompressed_size
+                    )));
+                }
+                let raw: std::borrow::Cow<[u8]> = match header.compression.as_str() {
+                    "" => std::borrow::Cow::Borrowed(&data[..]),
+                    "zstd" => std::borrow::Cow::Owned(
+                        zstd::bulk::decompress(&data, header.uncompressed_size as usize)
+                            .map_err(|e| corrupt(format!("chunk does not decompress: {e}")))?,
+                    ),
+                    other => return Err(corrupt(format!("unsupported compression {other:?}"))),
+                };
+                if raw.len() as u64 != header.uncompressed_size {
+                    return Err(corrupt(format!(
+                        "chunk holds {} bytes, declares {}",
+                        raw.len(),
+                        header.uncompressed_size
+                    )));
+                }
+                if header.uncompressed_crc != 0 {
+                    let crc = crc32(&raw);
+                    if crc != header.uncompressed_crc {
+                        return Err(corrupt(format!(
+                            "chunk CRC mismatch (stored {:08x}, computed {crc:08x})",
+                            header.uncompressed_crc
+                        )));
+                    }
+                }
+                let mut p = 0usize;
+                while p < raw.len() {
+                    let rest = raw.len() - p;
+                    let op = raw[p];
+                    if rest < 9 {
+                        return Err(corrupt(format!("chunk record at +{p} is cut")));
+                    }
+                    let len = le_u64(&raw[p + 1..]);
+                    if len > (rest - 9) as u64 {
+                        return Err(corrupt(format!(
+                            "chunk record {op:#04x} at +{p} declares {len} bytes, {} remain",
+                            rest - 9
+                        )));
+                    }
+                    let inner = &raw[p + 9..p + 9 + len as usize];
+                    self.record(op, inner, offset, Some(offset))
+                        .map_err(|e| match e {
+                            ReadError::Corrupt { detail, .. } => {
+                                corrupt(format!("record {op:#04x} at +{p} in the chunk: {detail}"))
+                            }
+                            e => e,
+                        })?;
+                    p += 9 + len as usize;
+                }
+            }
+            Record::Metadata(m) => self.report.metadata.push((m.name, m.metadata)),
+            _ => {}
+        }
+        Ok(false)
+    }
+}
+
+/// CRC-32 (IEEE), as MCAP uses.
+fn crc32(data: &[u8]) -> u32 {
+    static TABLE: std::sync::OnceLock<[u32; 256]> = std::sync::OnceLock::new();
+    let t = TABLE.get_or_init(|| {
+        let mut t = [0u32; 256];
+        for (i, e) in t.iter_mut().enumerate() {
+            let mut c = i as u32;
+            for _ in 0..8 {
+                c = if c & 1 != 0 {
+                    0xEDB8_8320 ^ (c >> 1)
+                } else {
+                    c >> 1
+                };
+            }
+            *e = c;
+        }
+        t
+    });
+    let mut c = !0u32;
+    for &b in data {
+        c = t[((c ^ u32::from(b)) & 0xff) as usize] ^ (c >> 8);
+    }
+    !c
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::msg::{ExtMan0, Message};
+    use crate::names::Qos;
+
+    fn sample_file(dir: &Path, compression: Compression, n: u64) -> PathBuf {
+        let path = dir.join(format!("t-{compression:?}-{n}.mcap"));
+        let mut w = RecordingWriter::create(&path, compression).expect("create");
+        let info = ServiceInfo {
+            name: "rop/test/a".into(),
+            type_name: ExtMan0::TYPE_NAME.into(),
+            size: std::mem::size_of::<ExtMan0>(),
+            header_type: Header::TYPE_NAME.into(),
+            qos: Qos::stream(4),
+            nodes: 1,
+        };
+        let ch = w
+            .add_channel(&info, Codec::by_name("ExtMan0").expect("codec"))
+            .expect("channel");
+        for k in 0..n {
+            let v = ExtMan0 {
+                time_s: k as f64,
+                ..Default::default()
+            };
+            let h = Header {
+                seq: k + 1,
+                tick: k,
+                time_ns: k * 1000,
+                source: 9,
+            };
+            w.write(ch, &h, bytemuck::bytes_of(&v)).expect("write");
+            if k % 100 == 99 {
+                w.flush().expect("flush");
+            }
+        }
+        w.finish().expect("finish");
+        path
+    }
+
+    fn tmp() -> PathBuf {
+        let d = std::env::temp_dir().join(format!("rop-record-unit-{}", std::process::id()));
+        std::fs::create_dir_all(&d).expect("tmp");
+        d
+    }
+
+    #[test]
+    fn written_files_read_back_whole() {
+        let dir = tmp();
+        for c in [Compression::None, Compression::Zstd] {
+            let p = sample_file(&dir, c, 250);
+            let mut seqs = Vec::new();
+            let r = read_file(&p, |_, m| seqs.push(m.sequence)).expect("read");
+            assert!(r.complete, "{:?}", r.damage);
+            assert_eq!(r.damage, None);
+            assert_eq!(r.messages, 250);
+            assert_eq!(seqs, (1..=250).collect::<Vec<u32>>());
+            assert_eq!(r.channels.len(), 1);
+            assert_eq!(r.channels[0].schema, "rop.ExtMan0.v1");
+            assert_eq!(r.profile, PROFILE);
+        }
+    }
+
+    #[test]
+    fn truncation_and_corruption_name_the_offset_and_keep_the_prefix() {
+        let dir = tmp();
+        for c in [Compression::None, Compression::Zstd] {
+            let p = sample_file(&dir, c, 500);
+            let bytes = std::fs::read(&p).expect("read");
+            // Every cut point gives a report, never a panic; most lose only the last chunk.
+            let mut last = 0;
+            for cut in (0..bytes.len()).step_by(97) {
+                let r = read_bytes(&bytes[..cut], |_, _| {});
+                let d = r.damage.expect("a cut file is damaged");
+                assert!(d.offset() <= cut as u64, "{d}");
+                assert!(r.messages >= last || cut < 16);
+                last = r.messages;
+            }
+            let half = bytes.len() / 2;
+            let r = read_bytes(&bytes[..half], |_, _| {});
+            assert!(r.messages >= 100, "prefix kept: {}", r.messages);
+            assert!(format!("{}", r.damage.expect("damaged")).contains("truncated at byte offset"));
+            // Flip one byte in the middle of the data section.
+            let mut bad = bytes.clone();
+            bad[half] ^= 0x5a;
+            let r = read_bytes(&bad, |_, _| {});
+            let d = r.damage.expect("corruption found");
+            assert!(d.offset() <= half as u64, "{d}");
+            assert!(r.messages > 0 && r.messages < 500, "{}", r.messages);
+        }
+    }
+}

@@ -1,0 +1,368 @@
+//! The live side of recording: discovering a run's services and opening them by type name.
+//!
+//! [`discover`] lists every publish-subscribe service of a run from iceoryx2's static
+//! configs (name, payload type name, QoS). A [`LiveChannel`] is a type-erased subscriber that
+//! copies each sample's header and exact payload bytes out of shared memory; a
+//! [`RawPublisher`] publishes recorded bytes back with the header as recorded (sequence and
+//! source included) and notifies the companion event service, as [`crate::bus::Publisher`]
+//! does. Both are built through [`crate::msg::visit_type`], so the type is checked by
+//! iceoryx2 exactly as for any other process.
+
+use iceoryx2::config::Config;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher as IoxPublisher;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PsFactory;
+use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as StaticPattern;
+
+use crate::bus::{Bus, BusError, Cause, Subscriber};
+use crate::msg::{Header, Message};
+use crate::names::{Qos, Topic};
+
+/// Errors of discovery and of the type-erased ports.
+#[derive(Debug, thiserror::Error)]
+pub enum LiveError {
+    /// The service list of the run could not be read.
+    #[error("cannot list the services of the run")]
+    List(#[source] Cause),
+    /// Bus failure on a port.
+    #[error(transparent)]
+    Bus(#[from] BusError),
+    /// The service's type is not a rop message type.
+    #[error("service {service:?} carries {type_name:?}, which is not a rop message type")]
+    UnknownType {
+        /// Service name.
+        service: String,
+        /// Its payload type name.
+        type_name: String,
+    },
+    /// A recorded payload has the wrong size for its type.
+    #[error("payload for {service:?} has {found} bytes, its type has {expected}")]
+    Size {
+        /// Service name.
+        service: String,
+        /// Type size.
+        expected: usize,
+        /// Bytes given.
+        found: usize,
+    },
+}
+
+/// One publish-subscribe service of a run, from its static config.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ServiceInfo {
+    /// Service name.
+    pub name: String,
+    /// Payload type name as registered with iceoryx2.
+    pub type_name: String,
+    /// Payload size in bytes.
+    pub size: usize,
+    /// User header type name (`rop.Header.v1` for rop services).
+    pub header_type: String,
+    /// QoS the service was created with.
+    pub qos: Qos,
+    /// Nodes attached to the service when it was listed.
+    pub nodes: usize,
+}
+
+impl ServiceInfo {
+    /// Whether this is a rop service (rop header, rop payload type).
+    pub fn is_rop(&self) -> bool {
+        self.header_type == Header::TYPE_NAME && super::Codec::by_name(&self.type_name).is_some()
+    }
+}
+
+/// Every publish-subscribe service of the run, sorted by name.
+pub fn discover(config: &Config) -> Result<Vec<ServiceInfo>, LiveError> {
+    let mut out = Vec::new();
+    ipc::Service::list(config, |d| {
+        if let StaticPattern::PublishSubscribe(ps) = d.static_details.messaging_pattern() {
+            let t = ps.message_type_details();
+            out.push(ServiceInfo {
+                name: d.static_details.name().as_str().to_owned(),
+                type_name: t.payload.type_name().to_string(),
+                size: t.payload.size(),
+                header_type: t.user_header.type_name().to_string(),
+                qos: Qos {
+                    history: ps.history_size(),
+                    buffer: ps.subscriber_max_buffer_size(),
+                    publishers: ps.max_publishers(),
+                    subscribers: ps.max_subscribers(),
+                    nodes: ps.max_nodes(),
+                },
+                nodes: d.dynamic_details.as_ref().map_or(0, |x| x.nodes.len()),
+            });
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| LiveError::List(Box::new(e)))?;
+    out.sort_by(|a, b| a.name.cmp(&b.name));
+    out.dedup_by(|a, b| a.name == b.name);
+    Ok(out)
+}
+
+/// One sample copied out of shared memory.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RawSample {
+    /// Index of its channel in the caller's table.
+    pub channel: usize,
+    /// Its rop header.
+    pub header: Header,
+    /// Its exact payload bytes.
+    pub payload: Vec<u8>,
+}
+
+/// A type-erased subscriber on a discovered service.
+pub trait LiveChannel {
+    /// Service name.
+    fn name(&self) -> &'static str;
+    /// Moves every waiting sample into `out`, tagged with `channel`; returns how many.
+    fn drain(&mut self, channel: usize, out: &mut Vec<RawSample>) -> Result<usize, LiveError>;
+    /// The event listener (for a `WaitSet`).
+    fn listener(&self) -> &Listener<ipc::Service>;
+    /// Drops pending notifications.
+    fn clear_notifications(&self) -> Result<(), LiveError>;
+    /// Current (publishers, subscribers) of the service, as iceoryx2 counts them.
+    fn ports(&self) -> (usize, usize);
+}
+
+/// A publisher of recorded bytes with the recorded header.
+pub trait RawPublisher {
+    /// Service name.
+    fn name(&self) -> &'static str;
+    /// Publishes one sample (payload bytes of exactly the type's size) and notifies.
+    fn send(&mut self, header: &Header, payload: &[u8]) -> Result<(), LiveError>;
+}
+
+type Subscribe = fn(&Bus, &'static str, Qos) -> Result<Box<dyn LiveChannel>, LiveError>;
+type Publish = fn(&Bus, &'static str, Qos) -> Result<Box<dyn RawPublisher>, LiveError>;
+
+/// The typed constructors behind a [`super::Codec`].
+#[derive(Clone, Copy)]
+pub(crate) struct LiveOps {
+    pub(crate) subscribe: Subscribe,
+    pub(crate) publish: Publish,
+}
+
+impl LiveOps {
+    pub(crate) fn of<T: Message>() -> Self {
+        Self {
+            subscribe: subscribe_typed::<T>,
+            publish: publish_typed::<T>,
+        }
+    }
+}
+
+/// Interns a service name (names live as long as the process; there are few of them).
+pub fn intern(name: &str) -> &'static str {
+    use std::collections::BTreeSet;
+    use std::sync::Mutex;
+    static NAMES: Mutex<BTreeSet<&'static str>> = Mutex::new(BTreeSet::new());
+    let mut set = NAMES.lock().unwrap_or_else(|p| p.into_inner());
+    if let Some(n) = set.get(name) {
+        return n;
+    }
+    let n: &'static str = Box::leak(name.to_owned().into_boxed_str());
+    set.insert(n);
+    n
+}
+
+/// Subscribes to a discovered service with the type its static config names.
+pub fn subscribe(bus: &Bus, info: &ServiceInfo) -> Result<Box<dyn LiveChannel>, LiveError> {
+    let codec = super::Codec::by_name(&info.type_name).ok_or_else(|| LiveError::UnknownType {
+        service: info.name.clone(),
+        type_name: info.type_name.clone(),
+    })?;
+    (codec.live.subscribe)(bus, intern(&info.name), info.qos)
+}
+
+/// Opens (or creates, with `qos`) a service of type `type_name` for publishing recorded samples.
+pub fn publisher(
+    bus: &Bus,
+    name: &str,
+    type_name: &str,
+    qos: Qos,
+) -> Result<Box<dyn RawPublisher>, LiveError> {
+    let codec = super::Codec::by_name(type_name).ok_or_else(|| LiveError::UnknownType {
+        service: name.to_owned(),
+        type_name: type_name.to_owned(),
+    })?;
+    (codec.live.publish)(bus, intern(name), qos)
+}
+
+/// A separate event listener on a service's companion event service, for a `WaitSet` that
+/// must stay attached while the subscribers are drained.
+pub fn listener(bus: &Bus, name: &str, q: Qos) -> Result<Listener<ipc::Service>, LiveError> {
+    let ev = bus
+        .node()
+        .service_builder(&service_name(name)?)
+        .event()
+        .max_notifiers(q.publishers)
+        .max_listeners(q.subscribers)
+        .max_nodes(q.nodes)
+        .open_or_create()
+        .map_err(|e| BusError::Service {
+            service: name.to_owned(),
+            pattern: "event",
+            source: Box::new(e),
+        })?;
+    Ok(ev.listener_builder().create().map_err(|e| BusError::Port {
+        service: name.to_owned(),
+        port: "listener",
+        source: Box::new(e),
+    })?)
+}
+
+struct Typed<T: Message> {
+    sub: Subscriber<T>,
+    factory: Option<PsFactory<ipc::Service, T, Header>>,
+}
+
+fn service_name(name: &str) -> Result<ServiceName, BusError> {
+    ServiceName::new(name).map_err(|e| BusError::Service {
+        service: name.to_owned(),
+        pattern: "name",
+        source: Box::new(e),
+    })
+}
+
+fn subscribe_typed<T: Message>(
+    bus: &Bus,
+    name: &'static str,
+    qos: Qos,
+) -> Result<Box<dyn LiveChannel>, LiveError> {
+    let sub = bus.subscriber(&Topic::<T>::new(name, qos))?;
+    // A second handle on the service, only to read its port counts.
+    let factory = bus
+        .node()
+        .service_builder(&service_name(name)?)
+        .publish_subscribe::<T>()
+        .user_header::<Header>()
+        .open()
+        .ok();
+    Ok(Box::new(Typed { sub, factory }))
+}
+
+impl<T: Message> LiveChannel for Typed<T> {
+    fn name(&self) -> &'static str {
+        self.sub.topic()
+    }
+
+    fn drain(&mut self, channel: usize, out: &mut Vec<RawSample>) -> Result<usize, LiveError> {
+        let mut n = 0;
+        while let Some(s) = self.sub.receive()? {
+            out.push(RawSample {
+                channel,
+                header: *s.header(),
+                payload: bytemuck::bytes_of(s.payload()).to_vec(),
+            });
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    fn listener(&self) -> &Listener<ipc::Service> {
+        self.sub.listener()
+    }
+
+    fn clear_notifications(&self) -> Result<(), LiveError> {
+        Ok(self.sub.clear_notifications()?)
+    }
+
+    fn ports(&self) -> (usize, usize) {
+        self.factory.as_ref().map_or((0, 0), |f| {
+            let d = f.dynamic_config();
+            (d.number_of_publishers(), d.number_of_subscribers())
+        })
+    }
+}
+
+struct TypedPub<T: Message> {
+    port: IoxPublisher<ipc::Service, T, Header>,
+    notifier: Notifier<ipc::Service>,
+    name: &'static str,
+}
+
+fn publish_typed<T: Message>(
+    bus: &Bus,
+    name: &'static str,
+    q: Qos,
+) -> Result<Box<dyn RawPublisher>, LiveError> {
+    let sn = service_name(name)?;
+    let svc_err = |pattern, e: Cause| BusError::Service {
+        service: name.to_owned(),
+        pattern,
+        source: e,
+    };
+    let port_err = |port, e: Cause| BusError::Port {
+        service: name.to_owned(),
+        port,
+        source: e,
+    };
+    // The same builder settings as crate::bus, so live processes open what replay created.
+    let ps = bus
+        .node()
+        .service_builder(&sn)
+        .publish_subscribe::<T>()
+        .user_header::<Header>()
+        .history_size(q.history)
+        .subscriber_max_buffer_size(q.buffer.max(q.history))
+        .max_publishers(q.publishers)
+        .max_subscribers(q.subscribers)
+        .max_nodes(q.nodes)
+        .open_or_create()
+        .map_err(|e| svc_err("publish-subscribe", Box::new(e)))?;
+    let port = ps
+        .publisher_builder()
+        .create()
+        .map_err(|e| port_err("publisher", Box::new(e)))?;
+    let ev = bus
+        .node()
+        .service_builder(&sn)
+        .event()
+        .max_notifiers(q.publishers)
+        .max_listeners(q.subscribers)
+        .max_nodes(q.nodes)
+        .open_or_create()
+        .map_err(|e| svc_err("event", Box::new(e)))?;
+    let notifier = ev
+        .notifier_builder()
+        .create()
+        .map_err(|e| port_err("notifier", Box::new(e)))?;
+    Ok(Box::new(TypedPub::<T> {
+        port,
+        notifier,
+        name,
+    }))
+}
+
+impl<T: Message> RawPublisher for TypedPub<T> {
+    fn name(&self) -> &'static str {
+        self.name
+    }
+
+    fn send(&mut self, header: &Header, payload: &[u8]) -> Result<(), LiveError> {
+        let value: T = bytemuck::try_pod_read_unaligned(payload).map_err(|_| LiveError::Size {
+            service: self.name.to_owned(),
+            expected: std::mem::size_of::<T>(),
+            found: payload.len(),
+        })?;
+        let io = |op, e: Cause| BusError::Io {
+            service: self.name.to_owned(),
+            op,
+            source: e,
+        };
+        let mut sample = self
+            .port
+            .loan_uninit()
+            .map_err(|e| io("loan", Box::new(e)))?;
+        *sample.user_header_mut() = *header;
+        let sample = sample.write_payload(value);
+        sample.send().map_err(|e| io("send", Box::new(e)))?;
+        self.notifier
+            .notify()
+            .map_err(|e| io("notify", Box::new(e)))?;
+        Ok(())
+    }
+}

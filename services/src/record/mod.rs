@@ -1,0 +1,31 @@
+//! Recording, replay and live introspection of a run's bus, in MCAP (issue 7).
+//!
+//! - [`live`]: discovering a run's services from iceoryx2's static configs and opening them
+//!   by type name (type-erased subscribers, and publishers that keep the recorded header).
+//! - [`codec`]: a recorded message as JSON (header, payload, exact bytes) and its JSON schema.
+//! - [`file`]: the MCAP writer (on the `mcap` crate) and a reader that names the byte offset
+//!   of any damage and keeps everything before it.
+//! - [`recorder`]: the [`Recorder`] core (discover, drain, canonical order, SHA-256, write)
+//!   and its lockstep and real-time loops.
+//! - [`analyze`]: counts, spans, gaps and the hash recomputed from a file (`rop inspect`).
+//!
+//! What this is not: a general MCAP toolkit. It writes one layout (JSON schema, JSON
+//! messages) and reads back what it, or any MCAP writer using uncompressed or zstd chunks,
+//! wrote.
+//!
+//! ## Embedding in `rop run`
+//! `rop run` should spawn `rop record --run RUN --out DIR/run.mcap --slot N
+//! --summary DIR/record.json` as a separate process (its own core, its own failure domain)
+//! and count it as lockstep participant N; or, in real time, the same without `--slot`.
+//! The same loop is available in-process as
+//! [`Recorder::new`] + [`Recorder::run_lockstep`] (or [`Recorder::run_realtime`]).
+
+pub mod analyze;
+pub mod codec;
+pub mod file;
+pub mod live;
+pub mod recorder;
+
+pub use codec::Codec;
+pub use file::{Compression, ReadError, ReadReport, RecordingWriter, read_bytes, read_file};
+pub use recorder::{RecordError, Recorder, RecorderOptions, Summary};
