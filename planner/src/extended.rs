@@ -1409,7 +1409,7 @@ pub fn solve_extended(
     let spans: Vec<f64> = ad.lay.bounds.iter().map(|(lo, hi)| hi - lo).collect();
     let mut picked: Vec<Vec<f64>> = Vec::new();
     for c in &pop {
-        if picked.len() >= search.refine_candidates {
+        if picked.len() >= 3 * search.refine_candidates {
             break;
         }
         let distinct = picked.iter().all(|q| {
@@ -1422,9 +1422,14 @@ pub fn solve_extended(
             picked.push(c.p.clone());
         }
     }
+    // refine the best `refine_candidates` distinct members; while none converges, the
+    // next ones (up to three batches)
     let mut found: Vec<Candidate> = Vec::new();
-    for p in picked {
-        if let Some(c) = search::refine_lm(&mut ad, &p, search.refine_iterations) {
+    for (k, p) in picked.iter().enumerate() {
+        if k >= search.refine_candidates && !found.is_empty() {
+            break;
+        }
+        if let Some(c) = search::refine_lm(&mut ad, p, search.refine_iterations) {
             found.push(c);
         }
     }

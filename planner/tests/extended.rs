@@ -464,3 +464,361 @@ fn one_waypoint_on_flat_ground_gives_the_smooth_curve() {
         "W → 0 approaches the corner path"
     );
 }
+
+fn report_3d(model: Model, a_ft: f64, terrain: &Hills) -> ExtendedSolution {
+    let wind = Wind::calm();
+    let veh = [Vehicle {
+        model,
+        airspeed_mps: 100.0 * FT,
+        start_north_m: 0.0,
+        start_east_m: 0.0,
+        start_altitude_m: None,
+        initial_heading_rad: None,
+        waypoints: vec![],
+        target_north_m: 700.0 * FT,
+        target_east_m: 0.0,
+    }];
+    let p = ExtendedProblem {
+        formulation: Formulation::LocalTangentPlane,
+        terrain,
+        threats: &[],
+        wind: &wind,
+        k: 0.0,
+        penalty_per_m: 1.0 / FT,
+        clearance_m: 30.0 * FT,
+        altitude_weight_w: 1e-3,
+        vehicles: &veh,
+        separation: Separation::default(),
+        integration: IntegrationParams::default(),
+    };
+    let s = solve_extended(&p, &ExtendedSearch::default()).unwrap_or_else(|e| panic!("{e}"));
+    assert!(s.valid, "A = {a_ft} {model:?}: {:?}", s.diagnostics);
+    let v = &s.vehicles[0];
+    assert!(v.miss_m < 1e-3 && v.min_clearance_m > 0.0);
+    for nd in &v.run.nodes {
+        assert!(nd.eval.legendre > 0.0, "Legendre-Clebsch at t = {}", nd.t_s);
+        assert!(
+            nd.eval.hamiltonian.abs() < 1e-5,
+            "H = {} at t = {}",
+            nd.eval.hamiltonian,
+            nd.t_s
+        );
+    }
+    s
+}
+
+/// Table 5.1 (K = 0, 100 ft/s, 700 ft, b = 10,000 ft², W = 10⁻³/ft², h_c = 30 ft): the
+/// 3-D path may leave the clearance, so its J cannot exceed the LTP's (which flies the
+/// clearance exactly): tf_3D < tf_LTP; the varying-speed aircraft (Pioneer, thrust at
+/// the level trim value of 100 ft/s) loses speed over the hill: tf_3DV > tf_LTP.
+#[test]
+fn single_hill_3d_and_varying_speed_bracket_the_ltp_as_in_table_5_1() {
+    let report = [(30.0, 7.06, 7.27), (40.0, 7.11, 7.37), (50.0, 7.16, 7.45)];
+    let mut prev = (0.0, 0.0);
+    for (a, r3d, r3dv) in report {
+        let ter = hill(a);
+        let wind = Wind::calm();
+        let core = Problem {
+            formulation: Formulation::LocalTangentPlane,
+            terrain: &ter,
+            threats: &[],
+            wind: &wind,
+            cost: CostParams {
+                k: 0.0,
+                airspeed_mps: 100.0 * FT,
+                penalty_per_m: 1.0 / FT,
+            },
+            start_north_m: 0.0,
+            start_east_m: 0.0,
+            target: Target::fixed(700.0 * FT, 0.0),
+            clearance_m: 0.0,
+            integration: IntegrationParams::default(),
+        };
+        let ltp = solve(&core, &SearchParams::default()).unwrap_or_else(|e| panic!("{e}"));
+        let ltp_tf = ltp.best.as_ref().map_or(f64::NAN, |b| b.tf_s);
+        let s3 = report_3d(Model::ThreeD, a, &ter);
+        let s3v = report_3d(Model::ThreeDVarying(trim_airframe()), a, &ter);
+        let (t3, c3) = (s3.vehicles[0].tf_s, s3.vehicles[0].cost);
+        let (t3v, c3v) = (s3v.vehicles[0].tf_s, s3v.vehicles[0].cost);
+        eprintln!(
+            "A = {a}: LTP tf {ltp_tf:.4}; 3-D tf {t3:.4} cost {c3:.4} (report {r3d}); varying tf {t3v:.4} cost {c3v:.4} (report {r3dv})"
+        );
+        assert!(t3 < ltp_tf && c3 < ltp_tf + 1e-9, "3-D above the LTP bound");
+        assert!(t3v > ltp_tf, "varying speed not slower than the LTP");
+        assert!((t3 - r3d).abs() < 0.05, "3-D tf {t3} vs report {r3d}");
+        assert!(
+            (t3v - r3dv).abs() < 0.12,
+            "varying tf {t3v} vs report {r3dv}"
+        );
+        // a higher hill takes longer in both
+        assert!(t3 > prev.0 && t3v > prev.1);
+        prev = (t3, t3v);
+        // the varying-speed run ends with free speed and altitude: λV(tf) = λz(tf) = 0
+        assert!(s3v.vehicles[0].run.terminal.iter().all(|r| r.abs() < 1e-6));
+    }
+}
+
+/// A direct solution of the same 3-D problem: the path in the vertical plane through the
+/// hill (the extremal has ψ ≡ 0 by symmetry) as altitudes z_k over a uniform grid in x,
+/// J = Σ C(midpoint)·|ΔP|/V minimised by Newton's method on its tridiagonal Hessian. Its
+/// cost and path converge to the indirect extremal's.
+#[test]
+fn three_d_extremal_matches_a_direct_transcription() {
+    let a = 40.0;
+    let ter = hill(a);
+    let s = report_3d(Model::ThreeD, a, &ter);
+    let v = &s.vehicles[0];
+    assert!(
+        v.trajectory.samples.iter().all(|p| p.east_m.abs() < 1e-6),
+        "not in the vertical plane"
+    );
+    // direct transcription in feet
+    let (l, vft, w, hc) = (700.0, 100.0, 1e-3, 30.0);
+    let f = |x: f64| a * (-(x - 350.0) * (x - 350.0) / 10_000.0).exp();
+    let n = 280;
+    let dx = l / n as f64;
+    let seg = |k: usize, z0: f64, z1: f64| {
+        let xm = (k as f64 + 0.5) * dx;
+        let zm = 0.5 * (z0 + z1);
+        let d = zm - f(xm) - hc;
+        (1.0 + w * d * d) * (dx * dx + (z1 - z0) * (z1 - z0)).sqrt() / vft
+    };
+    let total = |z: &[f64]| (0..n).map(|k| seg(k, z[k], z[k + 1])).sum::<f64>();
+    let mut z: Vec<f64> = (0..=n).map(|k| f(k as f64 * dx) + hc).collect();
+    let h = 1e-4;
+    for _ in 0..40 {
+        // gradient and tridiagonal Hessian of the free altitudes z_1..z_n by differences
+        let m = n; // unknowns z[1..=n]
+        let mut g = vec![0.0; m];
+        let mut dia = vec![0.0; m];
+        let mut off = vec![0.0; m];
+        for j in 0..m {
+            let k = j + 1;
+            let local = |zk: f64, z: &[f64]| {
+                let mut c = seg(k - 1, z[k - 1], zk);
+                if k < n {
+                    c += seg(k, zk, z[k + 1]);
+                }
+                c
+            };
+            let (cp, c0, cm) = (local(z[k] + h, &z), local(z[k], &z), local(z[k] - h, &z));
+            g[j] = (cp - cm) / (2.0 * h);
+            dia[j] = (cp - 2.0 * c0 + cm) / (h * h);
+            if k < n {
+                let s2 = |a: f64, b: f64| seg(k, a, b);
+                off[j] = (s2(z[k] + h, z[k + 1] + h)
+                    - s2(z[k] + h, z[k + 1] - h)
+                    - s2(z[k] - h, z[k + 1] + h)
+                    + s2(z[k] - h, z[k + 1] - h))
+                    / (4.0 * h * h);
+            }
+        }
+        // Thomas algorithm for H δ = −g
+        let mut c = vec![0.0; m];
+        let mut d = vec![0.0; m];
+        for j in 0..m {
+            let lower = if j > 0 { off[j - 1] } else { 0.0 };
+            let denom = dia[j] - if j > 0 { lower * c[j - 1] } else { 0.0 };
+            c[j] = off[j] / denom;
+            d[j] = (-g[j] - if j > 0 { lower * d[j - 1] } else { 0.0 }) / denom;
+        }
+        for j in (0..m - 1).rev() {
+            d[j] -= c[j] * d[j + 1];
+        }
+        let before = total(&z);
+        let mut step = 1.0;
+        loop {
+            let trial: Vec<f64> = (0..=n)
+                .map(|k| if k == 0 { z[0] } else { z[k] + step * d[k - 1] })
+                .collect();
+            if total(&trial) <= before || step < 1e-6 {
+                z = trial;
+                break;
+            }
+            step *= 0.5;
+        }
+        if g.iter().map(|x| x.abs()).fold(0.0, f64::max) < 1e-12 {
+            break;
+        }
+    }
+    let j_direct = total(&z);
+    let tf_direct: f64 = (0..n)
+        .map(|k| (dx * dx + (z[k + 1] - z[k]).powi(2)).sqrt())
+        .sum::<f64>()
+        / vft;
+    eprintln!(
+        "direct: J = {j_direct:.6}, tf = {tf_direct:.6}; indirect: J = {:.6}, tf = {:.6}",
+        v.cost, v.tf_s
+    );
+    assert!(
+        (j_direct - v.cost).abs() < 2e-4 * v.cost,
+        "J direct {j_direct} vs indirect {}",
+        v.cost
+    );
+    assert!((tf_direct - v.tf_s).abs() < 2e-4 * v.tf_s);
+    // the altitude profiles agree
+    let tr = &v.trajectory;
+    let mut worst: f64 = 0.0;
+    for k in (0..=n).step_by(10) {
+        let x = k as f64 * dx * FT;
+        // the indirect sample nearest in x
+        let p = tr
+            .samples
+            .iter()
+            .min_by(|a, b| (a.north_m - x).abs().total_cmp(&(b.north_m - x).abs()));
+        if let Some(p) = p
+            && (p.north_m - x).abs() < 0.5
+        {
+            // interpolate with the local climb slope
+            let zi =
+                p.altitude_m / FT + (x - p.north_m) / FT * p.altitude_rate_mps / p.north_rate_mps;
+            worst = worst.max((zi - z[k]).abs());
+        }
+    }
+    assert!(worst < 0.2, "altitude profiles differ by {worst} ft");
+}
+
+fn crossing(model: Model, n: usize) -> Vec<Vehicle> {
+    // pairs of vehicles on circles of radius 300 m and 325 m, each flying through the
+    // pair's centre to the opposite point, 90° apart: the straight paths of a pair cross
+    // within a second of each other (a conflict); pairs sit 800 m apart
+    (0..n)
+        .map(|i| {
+            let (pair, q) = (i / 2, i % 2);
+            let a = std::f64::consts::FRAC_PI_2 * q as f64 + 0.15;
+            let r = 300.0 + 25.0 * q as f64;
+            let ce = 800.0 * pair as f64;
+            Vehicle {
+                model,
+                airspeed_mps: 30.0,
+                start_north_m: r * a.cos(),
+                start_east_m: ce + r * a.sin(),
+                start_altitude_m: None,
+                initial_heading_rad: None,
+                waypoints: vec![],
+                target_north_m: -r * a.cos(),
+                target_east_m: ce - r * a.sin(),
+            }
+        })
+        .collect()
+}
+
+fn cooperative(model: Model, n: usize) -> (ExtendedSolution, Vec<Vehicle>, f64) {
+    // a hill for the pseudo-3-D vehicles; flat ground in 3-D (single shooting of the
+    // altitude saddle over 20 s of flight is only well conditioned there)
+    let hills = if model.is_3d() {
+        vec![]
+    } else {
+        vec![Hill {
+            north_m: 80.0,
+            east_m: 60.0,
+            height_m: 20.0,
+            width_b_m2: 8000.0,
+        }]
+    };
+    let ter = Hills {
+        base_height_m: 0.0,
+        hills,
+    };
+    let wind = Wind::calm();
+    let veh = crossing(model, n);
+    let sep = Separation {
+        min_distance_m: 50.0,
+        weight: 1.0,
+        width_b_m2: 80.0 * 80.0,
+    };
+    let p = ExtendedProblem {
+        formulation: Formulation::Simplified,
+        terrain: &ter,
+        threats: &[],
+        wind: &wind,
+        k: 0.0,
+        penalty_per_m: 1.0,
+        clearance_m: 30.0,
+        altitude_weight_w: 1e-4,
+        vehicles: &veh,
+        separation: sep,
+        integration: IntegrationParams::default(),
+    };
+    let s = solve_extended(&p, &ExtendedSearch::default()).unwrap_or_else(|e| panic!("{e}"));
+    (s, veh.clone(), sep.min_distance_m)
+}
+
+/// Never closer than the separation: checked on the returned trajectories, resampled
+/// at 10 ms, while both fly.
+fn assert_separated(s: &ExtendedSolution, d_min: f64, use_altitude: bool) {
+    let n = s.vehicles.len();
+    for i in 0..n {
+        for j in i + 1..n {
+            let (a, b) = (&s.vehicles[i], &s.vehicles[j]);
+            let t_end = a.tf_s.min(b.tf_s);
+            let mut t = 0.0;
+            while t <= t_end {
+                if let (Some(p), Some(q)) = (a.trajectory.eval(t), b.trajectory.eval(t)) {
+                    let dz = if use_altitude {
+                        p.altitude_m - q.altitude_m
+                    } else {
+                        0.0
+                    };
+                    let d =
+                        ((p.north_m - q.north_m).powi(2) + (p.east_m - q.east_m).powi(2) + dz * dz)
+                            .sqrt();
+                    assert!(
+                        d >= d_min - 1e-6,
+                        "vehicles {i} and {j} {d} m apart at t = {t}"
+                    );
+                }
+                t += 0.01;
+            }
+        }
+    }
+    assert!(s.min_separation_m >= d_min);
+}
+
+#[test]
+fn cooperative_pseudo_3d_vehicles_keep_their_separation() {
+    for n in [2, 3, 4] {
+        let (s, veh, d) = cooperative(Model::Pseudo, n);
+        assert!(s.valid, "{n} vehicles: {:?}", s.diagnostics);
+        assert_eq!(
+            s.diagnostics.unknowns,
+            2 * n - 1,
+            "the report's Table 4.1 count"
+        );
+        for (i, (v, plan)) in veh.iter().zip(&s.vehicles).enumerate() {
+            assert!(plan.miss_m < 1e-3);
+            let straight =
+                (v.target_north_m - v.start_north_m).hypot(v.target_east_m - v.start_east_m);
+            let len = plan.trajectory.length_m();
+            // a vehicle in a crossing pair leaves its straight line; a lone one keeps it
+            if i < 2 * (n / 2) {
+                assert!(len > straight + 1.0, "vehicle {i}: {len} vs {straight}");
+            } else {
+                assert!(
+                    (len - straight).abs() < 1e-3 * straight,
+                    "vehicle {i}: {len} vs {straight}"
+                );
+            }
+        }
+        assert_separated(&s, d, false);
+        eprintln!(
+            "{n} pseudo-3-D vehicles: cost {:.4}, min separation {:.2} m, {} shots",
+            s.cost, s.min_separation_m, s.diagnostics.shots
+        );
+    }
+}
+
+#[test]
+fn cooperative_3d_vehicles_keep_their_separation() {
+    let (s, _, d) = cooperative(Model::ThreeD, 2);
+    assert!(s.valid, "{:?}", s.diagnostics);
+    assert_eq!(
+        s.diagnostics.unknowns, 5,
+        "2 vehicles in 3-D: the report's 5 unknowns"
+    );
+    assert_separated(&s, d, true);
+    eprintln!(
+        "2 3-D vehicles: cost {:.4}, min separation {:.2} m",
+        s.cost, s.min_separation_m
+    );
+}
