@@ -70,14 +70,14 @@ impl Plan {
     /// Time along the plan of its point closest to (n, e).
     pub fn closest_time(&self, n: f64, e: f64) -> f64 {
         let d2 = |s: &Sample| (s.north_m - n).powi(2) + (s.east_m - e).powi(2);
-        let (i, _) = self
-            .traj
-            .samples
-            .iter()
-            .enumerate()
-            .fold((0, f64::INFINITY), |(bi, bd), (i, s)| {
-                if d2(s) < bd { (i, d2(s)) } else { (bi, bd) }
-            });
+        let (i, _) =
+            self.traj
+                .samples
+                .iter()
+                .enumerate()
+                .fold((0, f64::INFINITY), |(bi, bd), (i, s)| {
+                    if d2(s) < bd { (i, d2(s)) } else { (bi, bd) }
+                });
         let lo = self.traj.samples[i.saturating_sub(1)].t_s;
         let hi = self.traj.samples[(i + 1).min(self.traj.samples.len() - 1)].t_s;
         let mut best = (self.traj.samples[i].t_s, f64::INFINITY);
@@ -102,23 +102,36 @@ impl Plan {
     }
 }
 
-/// A waypoint-guidance leg: turn from the entry state toward the waypoint, then straight.
+/// A waypoint-guidance leg: the shortest turn–straight–turn (Dubins CSC) path of radius `r`
+/// from an entry state to the waypoint, arriving with the heading the next segment starts
+/// with, so that every hand-over is flyable.
 #[derive(Clone, Copy, Debug)]
 pub struct Leg {
-    /// Turn centre (n, e), or `None` when no turn is needed.
-    centre: Option<(f64, f64)>,
-    /// +1 right turn, −1 left.
-    dir: f64,
-    /// Radius, m.
+    /// Parts: arc, straight, arc.
+    arcs: [Arc; 2],
+    /// Straight part from `s0` to `s1`.
+    s0: (f64, f64),
+    s1: (f64, f64),
+    /// Part being flown: 0 first arc, 1 straight, 2 last arc, 3 done.
+    phase: usize,
+    /// The waypoint.
+    b: (f64, f64),
+    /// Heading at the waypoint, rad.
+    final_heading: f64,
+    /// Turn radius, m.
     radius: f64,
-    /// Angle from the centre to the entry point, rad (atan2(e, n)).
+}
+
+/// One turn of a leg.
+#[derive(Clone, Copy, Debug)]
+struct Arc {
+    c: (f64, f64),
+    /// +1 right (heading increasing), −1 left.
+    dir: f64,
+    /// Angle from the centre to the arc's start, rad (atan2(e, n)).
     a0: f64,
     /// Turn angle, rad (≥ 0).
     sweep: f64,
-    /// Start of the straight part.
-    p: (f64, f64),
-    /// The waypoint.
-    b: (f64, f64),
 }
 
 /// What a leg commands at a point.
@@ -128,94 +141,157 @@ pub struct LegCommand {
     pub pos: (f64, f64),
     /// Unit direction of flight.
     pub dir: (f64, f64),
-    /// Heading rate, rad/s (at speed `v`).
+    /// Heading rate, rad/s (at the speed given).
     pub heading_rate: f64,
-    /// Distance still to go to the waypoint along the straight part (≤ 0: reached).
-    pub to_go: f64,
+}
+
+fn rn(psi: f64) -> (f64, f64) {
+    (-psi.sin(), psi.cos())
 }
 
 impl Leg {
-    /// The leg from `entry` (position, heading) to waypoint `b` with turn radius `r`.
-    pub fn new(entry: (f64, f64), heading: f64, b: (f64, f64), r: f64) -> Self {
-        let (sh, ch) = heading.sin_cos();
-        let (dn, de) = (b.0 - entry.0, b.1 - entry.1);
-        // Cross product heading × to-waypoint: > 0 means the waypoint is to the right.
-        let cross = ch * de - sh * dn;
-        let along = ch * dn + sh * de;
-        let dir = if cross >= 0.0 { 1.0 } else { -1.0 };
-        // Right-hand normal of the heading is (−sin, cos) in (n, e).
-        let c = (entry.0 - dir * sh * r, entry.1 + dir * ch * r);
-        let dist_c = (b.0 - c.0).hypot(b.1 - c.1);
-        let angle_off = cross.atan2(along).abs();
-        if angle_off < 1e-3 || dist_c <= r * 1.0001 {
-            return Self {
-                centre: None,
-                dir,
+    /// The shortest CSC path from (`entry`, `heading`) to (`b`, `final_heading`).
+    pub fn new(entry: (f64, f64), heading: f64, b: (f64, f64), final_heading: f64, r: f64) -> Self {
+        use std::f64::consts::TAU;
+        let mut best: Option<(f64, Leg)> = None;
+        for (d0, d1) in [(1.0, 1.0), (-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0)] {
+            let n0 = rn(heading);
+            let n1 = rn(final_heading);
+            let c0 = (entry.0 + d0 * r * n0.0, entry.1 + d0 * r * n0.1);
+            let c1 = (b.0 + d1 * r * n1.0, b.1 + d1 * r * n1.1);
+            let v = (c1.0 - c0.0, c1.1 - c0.1);
+            let dist = v.0.hypot(v.1);
+            let phi = v.1.atan2(v.0);
+            let psi_s = if d0 == d1 {
+                phi
+            } else {
+                if dist < 2.0 * r {
+                    continue;
+                }
+                // Inner tangent: the perpendicular part of c1 − c0 is ∓2r.
+                phi + d0 * (2.0 * r / dist).asin()
+            };
+            let ns = rn(psi_s);
+            let s0 = (c0.0 - d0 * r * ns.0, c0.1 - d0 * r * ns.1);
+            let s1 = (c1.0 - d1 * r * ns.0, c1.1 - d1 * r * ns.1);
+            let sweep0 = (d0 * (psi_s - heading)).rem_euclid(TAU);
+            let sweep1 = (d1 * (final_heading - psi_s)).rem_euclid(TAU);
+            let straight = (s1.0 - s0.0).hypot(s1.1 - s0.1);
+            let len = r * (sweep0 + sweep1) + straight;
+            let leg = Leg {
+                arcs: [
+                    Arc {
+                        c: c0,
+                        dir: d0,
+                        a0: (entry.1 - c0.1).atan2(entry.0 - c0.0),
+                        sweep: sweep0,
+                    },
+                    Arc {
+                        c: c1,
+                        dir: d1,
+                        a0: (s1.1 - c1.1).atan2(s1.0 - c1.0),
+                        sweep: sweep1,
+                    },
+                ],
+                s0,
+                s1,
+                phase: 0,
+                b,
+                final_heading,
                 radius: r,
+            };
+            if best.as_ref().is_none_or(|(l, _)| len < *l) {
+                best = Some((len, leg));
+            }
+        }
+        // RSR always exists, so `best` is set; the fallback is a plain line.
+        best.map(|(_, l)| l).unwrap_or(Leg {
+            arcs: [Arc {
+                c: entry,
+                dir: 1.0,
                 a0: 0.0,
                 sweep: 0.0,
-                p: entry,
-                b,
-            };
-        }
-        // Tangent point from the circle to b.
-        let a_cb = (b.1 - c.1).atan2(b.0 - c.0);
-        let beta = (r / dist_c).acos();
-        let a_t = a_cb - dir * beta;
-        let a0 = (entry.1 - c.1).atan2(entry.0 - c.0);
-        let mut sweep = dir * (a_t - a0);
-        sweep = sweep.rem_euclid(std::f64::consts::TAU);
-        let p = (c.0 + r * a_t.cos(), c.1 + r * a_t.sin());
-        Self {
-            centre: Some(c),
-            dir,
-            radius: r,
-            a0,
-            sweep,
-            p,
+            }; 2],
+            s0: entry,
+            s1: b,
+            phase: 1,
             b,
+            final_heading,
+            radius: r,
+        })
+    }
+
+    fn arc_progress(a: &Arc, n: f64, e: f64) -> f64 {
+        let ang = (e - a.c.1).atan2(n - a.c.0);
+        let p = (a.dir * (ang - a.a0)).rem_euclid(std::f64::consts::TAU);
+        // A little before the start counts as the start.
+        if p > std::f64::consts::TAU - 0.3 {
+            0.0
+        } else {
+            p
         }
     }
 
-    /// The command for a vehicle at (n, e).
-    pub fn command(&self, n: f64, e: f64, v: f64) -> LegCommand {
-        let (ln, le) = (self.b.0 - self.p.0, self.b.1 - self.p.1);
-        let len = ln.hypot(le).max(1e-9);
-        let u = (ln / len, le / len);
-        if let Some(c) = self.centre {
-            let a = (e - c.1).atan2(n - c.0);
-            let progress = (self.dir * (a - self.a0)).rem_euclid(std::f64::consts::TAU);
-            // Still on the arc (allow a little wrap before the start).
-            if progress < self.sweep || progress > std::f64::consts::TAU - 0.5 {
-                let pos = (c.0 + self.radius * a.cos(), c.1 + self.radius * a.sin());
-                // Tangent direction: rotate the radius vector by +90° (right turn) or −90°.
-                let dir = (-self.dir * a.sin(), self.dir * a.cos());
-                let rest = if progress > self.sweep {
-                    self.sweep
-                } else {
-                    self.sweep - progress
-                };
-                return LegCommand {
-                    pos,
-                    dir,
-                    heading_rate: self.dir * v / self.radius,
-                    to_go: len + rest * self.radius,
-                };
+    /// Advances the part being flown for a vehicle at (n, e); true when the leg is done.
+    pub fn update(&mut self, n: f64, e: f64) -> bool {
+        loop {
+            let done_part = match self.phase {
+                0 | 2 => {
+                    let a = &self.arcs[self.phase / 2];
+                    a.sweep < 1e-3 || Self::arc_progress(a, n, e) >= a.sweep
+                }
+                1 => {
+                    let (dn, de) = (self.s1.0 - self.s0.0, self.s1.1 - self.s0.1);
+                    let l = dn.hypot(de);
+                    l < 1e-6 || ((n - self.s0.0) * dn + (e - self.s0.1) * de) / l >= l
+                }
+                _ => return true,
+            };
+            if !done_part {
+                return false;
             }
+            self.phase += 1;
         }
-        let s = (n - self.p.0) * u.0 + (e - self.p.1) * u.1;
-        let sc = s.clamp(0.0, len);
-        LegCommand {
-            pos: (self.p.0 + sc * u.0, self.p.1 + sc * u.1),
-            dir: u,
-            heading_rate: 0.0,
-            to_go: len - s,
+    }
+
+    /// The command for a vehicle at (n, e) flying at `v`.
+    pub fn command(&self, n: f64, e: f64, v: f64) -> LegCommand {
+        match self.phase {
+            0 | 2 => {
+                let a = &self.arcs[self.phase / 2];
+                let ang = (e - a.c.1).atan2(n - a.c.0);
+                let r = self.radius;
+                LegCommand {
+                    pos: (a.c.0 + r * ang.cos(), a.c.1 + r * ang.sin()),
+                    dir: (-a.dir * ang.sin(), a.dir * ang.cos()),
+                    heading_rate: a.dir * v / r,
+                }
+            }
+            1 => {
+                let (dn, de) = (self.s1.0 - self.s0.0, self.s1.1 - self.s0.1);
+                let l = dn.hypot(de).max(1e-9);
+                let u = (dn / l, de / l);
+                let s = ((n - self.s0.0) * u.0 + (e - self.s0.1) * u.1).clamp(0.0, l);
+                LegCommand {
+                    pos: (self.s0.0 + s * u.0, self.s0.1 + s * u.1),
+                    dir: u,
+                    heading_rate: 0.0,
+                }
+            }
+            _ => {
+                let (s, c) = self.final_heading.sin_cos();
+                LegCommand {
+                    pos: self.b,
+                    dir: (c, s),
+                    heading_rate: 0.0,
+                }
+            }
         }
     }
 
     /// Heading at the waypoint, rad.
     pub fn final_heading(&self) -> f64 {
-        (self.b.1 - self.p.1).atan2(self.b.0 - self.p.0)
+        self.final_heading
     }
 }
 
@@ -267,13 +343,7 @@ impl Interp {
             .iter()
             .map(|w| (w.north_m, w.east_m, w.agl_m))
             .collect();
-        let leg = Leg::new(
-            (v.start_north_m, v.start_east_m),
-            v.start_heading_deg.to_radians(),
-            (wps[0].0, wps[0].1),
-            guidance.turn_radius_m,
-        );
-        Self {
+        let mut me = Self {
             scenario_waypoints: wps,
             airspeed: v.airspeed_mps,
             guidance,
@@ -281,13 +351,55 @@ impl Interp {
             uploaded: BTreeMap::new(),
             go: false,
             segment: 0,
-            active: Active::Leg(leg),
+            active: Active::Done { heading: 0.0 },
             counts: [0; 4],
+        };
+        me.active = Active::Leg(me.leg(
+            0,
+            (v.start_north_m, v.start_east_m),
+            v.start_heading_deg.to_radians(),
+        ));
+        me
+    }
+
+    /// Heading segment `n` starts with: its uploaded plan's, or its line's.
+    fn start_heading(&self, n: u32) -> Option<f64> {
+        if let Some(p) = self.uploaded.get(&n).filter(|_| self.go)
+            && let Some(s) = p.traj.samples.first()
+        {
+            return Some(s.east_rate_mps.atan2(s.north_rate_mps));
+        }
+        let w = &self.scenario_waypoints;
+        let (a, b) = (w.get((n as usize).wrapping_sub(1))?, w.get(n as usize)?);
+        Some((b.1 - a.1).atan2(b.0 - a.0))
+    }
+
+    /// The guidance leg of segment `n` from an entry state.
+    fn leg(&self, n: u32, entry: (f64, f64), heading: f64) -> Leg {
+        let w = self.scenario_waypoints[(n as usize).min(self.scenario_waypoints.len() - 1)];
+        let b = (w.0, w.1);
+        let final_heading = self
+            .start_heading(n + 1)
+            .unwrap_or_else(|| (b.1 - entry.1).atan2(b.0 - entry.0));
+        Leg::new(
+            entry,
+            heading,
+            b,
+            final_heading,
+            self.guidance.turn_radius_m,
+        )
+    }
+
+    /// Re-plans the current guidance leg from the vehicle's state (after the next segment's
+    /// start heading changed, e.g. a plan for it arrived).
+    fn refresh_leg(&mut self, pos: (f64, f64), heading: f64) {
+        if matches!(self.active, Active::Leg(_)) {
+            self.active = Active::Leg(self.leg(self.segment, pos, heading));
         }
     }
 
     /// A plan arrived from the planner.
-    pub fn on_plan(&mut self, p: &PlannedSegment, now: f64, pos: (f64, f64)) {
+    pub fn on_plan(&mut self, p: &PlannedSegment, now: f64, pos: (f64, f64), heading: f64) {
         let Some(plan) = Plan::from_msg(p) else {
             return;
         };
@@ -298,6 +410,8 @@ impl Interp {
             self.uploaded.insert(seg, plan);
             if seg == self.segment {
                 self.activate_current(now, pos);
+            } else if seg == self.segment + 1 {
+                self.refresh_leg(pos, heading);
             }
         }
     }
@@ -310,10 +424,12 @@ impl Interp {
     }
 
     /// `trajGo`.
-    pub fn go(&mut self, now: f64, pos: (f64, f64)) {
+    pub fn go(&mut self, now: f64, pos: (f64, f64), heading: f64) {
         self.go = true;
         if self.uploaded.contains_key(&self.segment) {
             self.activate_current(now, pos);
+        } else {
+            self.refresh_leg(pos, heading);
         }
     }
 
@@ -342,13 +458,7 @@ impl Interp {
             self.activate_current(now, end);
             return;
         }
-        let w = self.scenario_waypoints[self.segment as usize];
-        self.active = Active::Leg(Leg::new(
-            end,
-            heading,
-            (w.0, w.1),
-            self.guidance.turn_radius_m,
-        ));
+        self.active = Active::Leg(self.leg(self.segment, end, heading));
     }
 
     /// Whether the mission is complete.
@@ -362,6 +472,9 @@ impl Interp {
         let (n, e) = (s.pos_ned_m[0], s.pos_ned_m[1]);
         let v = self.airspeed;
         for _ in 0..4 {
+            if let Active::Leg(leg) = &mut self.active {
+                leg.update(n, e);
+            }
             let next = match &self.active {
                 Active::Plan { plan, t0 } if now - t0 >= plan.duration() => {
                     let last = plan.traj.samples[plan.traj.samples.len() - 1];
@@ -370,9 +483,7 @@ impl Interp {
                         last.east_rate_mps.atan2(last.north_rate_mps),
                     ))
                 }
-                Active::Leg(leg) if leg.command(n, e, v).to_go <= 0.0 => {
-                    Some((leg.b, leg.final_heading()))
-                }
+                Active::Leg(leg) if leg.phase >= 3 => Some((leg.b, leg.final_heading())),
                 _ => None,
             };
             match next {
@@ -460,6 +571,7 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
         ctx.scenario.file.vehicle.start_east_m,
     );
     let mut last_time = 0.0;
+    let mut last_heading = ctx.scenario.file.vehicle.start_heading_deg.to_radians();
     while let Some(tick) = ticker.next(&ctx.shutdown)? {
         inputs(&mut events, &tick, realtime, &mut es)?;
         for (_, ev) in &es {
@@ -469,13 +581,13 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
         for (_, c) in &cs {
             match GcsCommandKind::from_u32(c.kind) {
                 Some(GcsCommandKind::TrajUpload) => interp.upload(),
-                Some(GcsCommandKind::TrajGo) => interp.go(last_time, last_pos),
+                Some(GcsCommandKind::TrajGo) => interp.go(last_time, last_pos, last_heading),
                 _ => {}
             }
         }
         inputs(&mut plans, &tick, realtime, &mut ps)?;
         for (_, p) in &ps {
-            interp.on_plan(p, last_time, last_pos);
+            interp.on_plan(p, last_time, last_pos, last_heading);
         }
         inputs(&mut states, &tick, realtime, &mut ss)?;
         for (_, s) in &ss {
@@ -483,6 +595,7 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
             out.send(tick.stamp(), &m)?;
             last_pos = (s.pos_ned_m[0], s.pos_ned_m[1]);
             last_time = s.time_s;
+            last_heading = s.vel_ned_mps[1].atan2(s.vel_ned_mps[0]);
         }
         ctx.jitter.delay();
         ticker.done()?;

@@ -216,25 +216,26 @@ struct Active {
 
 fn map_request(sc: &Scenario, seg: u32, id: u64) -> AltitudeMapRequest {
     let (a, b) = (sc.segment_start(seg as usize), sc.segment_end(seg as usize));
-    let m = sc.file.planner.map_margin_m;
-    let (n_lo, n_hi) = (a.0.min(b.0) - m, a.0.max(b.0) + m);
-    let (e_lo, e_hi) = (a.1.min(b.1) - m, a.1.max(b.1) + m);
+    // A square around the segment's middle: paths that bend around an obstacle stray
+    // sideways as far as a sizeable part of the segment's length.
+    let len = (b.0 - a.0).hypot(b.1 - a.1);
+    let half = 0.5 * len + sc.file.planner.map_margin_m;
+    let mid = (0.5 * (a.0 + b.0), 0.5 * (a.1 + b.1));
     let side = 128usize;
     let spacing = sc
         .file
         .planner
         .map_spacing_m
-        .max((n_hi - n_lo).max(e_hi - e_lo) / (side - 1) as f64);
-    let rows = (((n_hi - n_lo) / spacing).ceil() as usize + 1).min(side);
-    let cols = (((e_hi - e_lo) / spacing).ceil() as usize + 1).min(side);
-    debug_assert!(rows * cols <= MAX_MAP_NODES);
+        .max(2.0 * half / (side - 1) as f64);
+    let n = ((2.0 * half / spacing).ceil() as usize + 1).min(side);
+    debug_assert!(n * n <= MAX_MAP_NODES);
     AltitudeMapRequest {
         request_id: id,
-        north0_m: n_lo,
-        east0_m: e_lo,
+        north0_m: mid.0 - half,
+        east0_m: mid.1 - half,
         spacing_m: spacing,
-        rows: rows as u32,
-        cols: cols as u32,
+        rows: n as u32,
+        cols: n as u32,
     }
 }
 
