@@ -79,32 +79,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut watches: Vec<Watch> = Vec::new();
     let mut buf: Vec<RawSample> = Vec::new();
     loop {
-        for info in live::discover(bus.config())? {
-            if watches.iter().any(|w| w.info.name == info.name) {
-                continue;
-            }
-            let ch = if info.is_rop() {
-                live::subscribe(&bus, &info).ok()
-            } else {
-                None
-            };
-            watches.push(Watch {
-                info,
-                ch,
-                samples: 0,
-                window: 0,
-                last_at: None,
-                last_tick: None,
-                last_seq: Vec::new(),
-                lost: 0,
-            });
-        }
+        refresh(&bus, &mut watches)?;
         watches.sort_by(|a, b| a.info.name.cmp(&b.info.name));
         let start = clock.elapsed();
         for w in &mut watches {
             w.window = 0;
         }
+        let mut looked = clock.elapsed();
         while clock.elapsed() - start < interval && !shutdown.requested() {
+            if clock.elapsed() - looked > Duration::from_millis(100) {
+                refresh(&bus, &mut watches)?;
+                looked = clock.elapsed();
+            }
             for w in &mut watches {
                 let Some(ch) = w.ch.as_mut() else { continue };
                 buf.clear();
@@ -153,6 +139,32 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             return Ok(());
         }
     }
+}
+
+/// Watches every service that appeared since the last call.
+fn refresh(bus: &Bus, watches: &mut Vec<Watch>) -> anyhow::Result<()> {
+    for info in live::discover(bus.config())? {
+        if watches.iter().any(|w| w.info.name == info.name) {
+            continue;
+        }
+        let ch = if info.is_rop() {
+            live::subscribe(bus, &info).ok()
+        } else {
+            None
+        };
+        watches.push(Watch {
+            info,
+            ch,
+            samples: 0,
+            window: 0,
+            last_at: None,
+            last_tick: None,
+            last_seq: Vec::new(),
+            lost: 0,
+        });
+    }
+    watches.sort_by(|a, b| a.info.name.cmp(&b.info.name));
+    Ok(())
 }
 
 fn print(args: &Args, run: &RunId, rows: &[Row], nodes: &[String]) -> anyhow::Result<()> {

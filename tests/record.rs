@@ -1,0 +1,444 @@
+//! Multi-process tests of recording, replay and introspection: real `rop` processes, each
+//! test in its own iceoryx2 namespace, each child under a hard time bound, shared memory
+//! checked clean at the end.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use common::{Run, rop, spawn};
+use rop_services::cmd::selftest::pattern;
+use rop_services::msg::{self, ExtMan0, Header, Message, PlannedSegment, TypeVisitor, WorldEvent};
+use rop_services::names::Qos;
+use rop_services::record::analyze::analyze;
+use rop_services::record::codec::decode_message;
+use rop_services::record::live::ServiceInfo;
+use rop_services::record::{Codec, Compression, RecordingWriter, read_file};
+
+const LIMIT: Duration = Duration::from_secs(60);
+
+fn tmp(run: &Run) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("rop-{}", run.id));
+    std::fs::create_dir_all(&d).expect("tmp dir");
+    d
+}
+
+fn term(pid: u32) {
+    let ok = std::process::Command::new("kill")
+        .args(["-15", &pid.to_string()])
+        .status()
+        .expect("kill");
+    assert!(ok.success());
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf8 path")
+}
+
+struct Bytes(u64);
+impl TypeVisitor for Bytes {
+    type Out = Vec<u8>;
+    fn visit<T: Message>(self) -> Vec<u8> {
+        bytemuck::bytes_of(&pattern::<T>(self.0)).to_vec()
+    }
+}
+
+#[test]
+fn a_real_time_recording_reads_back_with_its_channels_schemas_and_counts() {
+    let run = Run::new("rec-rt");
+    let dir = tmp(&run);
+    let file = dir.join("rt.mcap");
+    let summary = dir.join("rt.json");
+    let rec = spawn(
+        "record",
+        &[
+            "record",
+            "--run",
+            &run.id,
+            "--out",
+            s(&file),
+            "--summary",
+            s(&summary),
+        ],
+    );
+    let topics = [
+        ("rop/t/state", ExtMan0::TYPE_NAME),
+        ("rop/t/world", WorldEvent::TYPE_NAME),
+        ("rop/t/segment", PlannedSegment::TYPE_NAME),
+    ];
+    let targs: Vec<String> = topics.iter().map(|(n, t)| format!("{n}={t}")).collect();
+    let mut args = vec!["record-fixture", "publish", "--run", &run.id];
+    for t in &targs {
+        args.extend(["--topic", t]);
+    }
+    args.extend([
+        "--count",
+        "40",
+        "--rate-hz",
+        "400",
+        "--wait-subscribers",
+        "1",
+    ]);
+    spawn("publish", &args).wait(LIMIT).ok("publish");
+    term(rec.pid());
+    rec.wait(LIMIT).ok("record");
+
+    // The project's own reader: names, schemas, encodings, counts, exact payloads.
+    let mut seen: Vec<(String, Header, Vec<u8>)> = Vec::new();
+    let report = read_file(&file, |r, m| {
+        let (h, raw) = decode_message(m.data).expect("decodable");
+        assert_eq!(m.log_time, h.time_ns);
+        assert_eq!(u64::from(m.sequence), h.seq);
+        seen.push((r.channels[m.channel].topic.clone(), h, raw));
+    })
+    .expect("read");
+    assert!(report.complete, "{:?}", report.damage);
+    assert_eq!(report.profile, "rop");
+    for (name, ty) in topics {
+        let c = &report.channels[report.channel_index(name).expect(name)];
+        assert_eq!(c.schema, ty);
+        assert_eq!(c.schema_encoding, "jsonschema");
+        assert_eq!(c.message_encoding, "json");
+        let schema: serde_json::Value = serde_json::from_slice(&c.schema_data).expect("schema");
+        assert_eq!(schema["title"], ty);
+        let mine: Vec<_> = seen.iter().filter(|(n, _, _)| n == name).collect();
+        assert_eq!(mine.len(), 40, "{name}");
+        for (k, (_, h, raw)) in mine.iter().enumerate() {
+            assert_eq!(h.seq, k as u64 + 1);
+            assert_eq!(
+                raw,
+                &msg::visit_type(ty, Bytes(k as u64)).expect("type"),
+                "{name} #{k}"
+            );
+        }
+    }
+    let sum: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&summary).expect("summary")).expect("json");
+    assert_eq!(sum["messages"], 120);
+    assert_eq!(sum["lost"], 0);
+    assert_eq!(sum["channels"]["rop/t/segment"]["messages"], 40);
+
+    // CSV export of one channel: a header and one row per sample.
+    let csv = dir.join("state.csv");
+    let out = rop()
+        .args([
+            "inspect",
+            s(&file),
+            "--csv",
+            "rop/t/state",
+            "--out",
+            s(&csv),
+        ])
+        .output()
+        .expect("inspect csv");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&csv).expect("csv");
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 41);
+    assert!(
+        lines[0].starts_with("log_time_ns,seq,tick,time_ns,source,"),
+        "{}",
+        lines[0]
+    );
+    assert!(lines[0].contains("pos_ned_m[2]"), "{}", lines[0]);
+    let _ = std::fs::remove_dir_all(&dir);
+    run.assert_clean();
+}
+
+/// One lockstep run of the fixtures (source, answerer, recorder, master); returns the
+/// summary JSON.
+fn lockstep_recording(run: &Run, file: &Path, ticks: u64) -> serde_json::Value {
+    let summary = file.with_extension("json");
+    let mut src = spawn(
+        "source",
+        &[
+            "record-fixture",
+            "ls-source",
+            "--run",
+            &run.id,
+            "--slot",
+            "0",
+        ],
+    );
+    let mut echo = spawn(
+        "echo",
+        &["record-fixture", "ls-echo", "--run", &run.id, "--slot", "1"],
+    );
+    // Start the recorder once the others have their services: nothing is missed.
+    src.wait_for_line("ready", LIMIT);
+    echo.wait_for_line("ready", LIMIT);
+    let rec = spawn(
+        "record",
+        &[
+            "record",
+            "--run",
+            &run.id,
+            "--slot",
+            "2",
+            "--out",
+            s(file),
+            "--summary",
+            s(&summary),
+        ],
+    );
+    let t = ticks.to_string();
+    spawn(
+        "master",
+        &[
+            "selftest",
+            "lockstep-master",
+            "--run",
+            &run.id,
+            "--participants",
+            "3",
+            "--ticks",
+            &t,
+        ],
+    )
+    .wait(LIMIT)
+    .ok("master");
+    for p in [src, echo, rec] {
+        let name = p.name.clone();
+        p.wait(LIMIT).ok(&name);
+    }
+    serde_json::from_slice(&std::fs::read(&summary).expect("summary")).expect("json")
+}
+
+#[test]
+fn a_lockstep_recording_hashes_the_same_twice_and_replay_reproduces_the_output() {
+    let ticks = 1500;
+    let (ra, rb) = (Run::new("rec-ls-a"), Run::new("rec-ls-b"));
+    let dir = tmp(&ra);
+    let (fa, fb) = (dir.join("a.mcap"), dir.join("b.mcap"));
+    let sa = lockstep_recording(&ra, &fa, ticks);
+    let sb = lockstep_recording(&rb, &fb, ticks);
+    ra.assert_clean();
+    rb.assert_clean();
+    for sm in [&sa, &sb] {
+        assert_eq!(sm["mode"], "lockstep");
+        assert_eq!(sm["lost"], 0, "{sm}");
+        assert_eq!(sm["missed_before_subscribe"], 0, "{sm}");
+        let c = &sm["channels"];
+        assert_eq!(c["rop/selftest/rec/in"]["messages"], ticks);
+        assert_eq!(c["rop/selftest/rec/out"]["messages"], ticks - 1);
+        assert_eq!(c["rop/selftest/rec/events"]["messages"], ticks / 10);
+        // Every tick plus the stop tick; the acknowledgements are not recorded.
+        assert_eq!(c["rop/clock/tick"]["messages"], ticks + 1);
+        assert!(c.get("rop/clock/ack").is_none());
+    }
+    assert_eq!(sa["sha256"], sb["sha256"], "two lockstep runs, one hash");
+    let (a, _) = analyze(&fa).expect("analyze");
+    assert_eq!(
+        serde_json::Value::from(a.sha256.clone()),
+        sa["sha256"],
+        "file agrees"
+    );
+
+    // Replay the recorded input and events into a fresh answerer, recording again.
+    let rr = Run::new("rec-replay");
+    let fr = dir.join("r.mcap");
+    let mut echo = spawn(
+        "echo",
+        &["record-fixture", "ls-echo", "--run", &rr.id, "--slot", "0"],
+    );
+    echo.wait_for_line("ready", LIMIT);
+    let rec = spawn(
+        "record",
+        &["record", "--run", &rr.id, "--slot", "1", "--out", s(&fr)],
+    );
+    spawn(
+        "replay",
+        &[
+            "replay",
+            s(&fa),
+            "--run",
+            &rr.id,
+            "--participants",
+            "2",
+            "--services",
+            "rop/selftest/rec/in,rop/selftest/rec/events",
+        ],
+    )
+    .wait(LIMIT)
+    .ok("replay");
+    echo.wait(LIMIT).ok("echo");
+    rec.wait(LIMIT).ok("record");
+    let out = rop()
+        .args([
+            "inspect",
+            s(&fa),
+            "--compare",
+            s(&fr),
+            "--channels",
+            "rop/selftest/rec/in,rop/selftest/rec/events,rop/selftest/rec/out",
+        ])
+        .output()
+        .expect("compare");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(text.matches("identical").count(), 3, "{text}");
+    let _ = std::fs::remove_dir_all(&dir);
+    rr.assert_clean();
+}
+
+#[test]
+fn a_damaged_recording_names_the_offset_and_inspect_reports_the_prefix() {
+    let run = Run::new("rec-damage");
+    let dir = tmp(&run);
+    let file = dir.join("whole.mcap");
+    let mut w = RecordingWriter::create(&file, Compression::Zstd).expect("create");
+    let info = ServiceInfo {
+        name: "rop/t/state".into(),
+        type_name: ExtMan0::TYPE_NAME.into(),
+        size: std::mem::size_of::<ExtMan0>(),
+        header_type: Header::TYPE_NAME.into(),
+        qos: Qos::stream(4),
+        nodes: 1,
+    };
+    let ch = w
+        .add_channel(&info, Codec::by_name("ExtMan0").expect("codec"))
+        .expect("channel");
+    for k in 0..2000u64 {
+        let h = Header {
+            seq: k + 1,
+            tick: k,
+            time_ns: k * 1_000_000,
+            source: 1,
+        };
+        w.write(ch, &h, bytemuck::bytes_of(&pattern::<ExtMan0>(k)))
+            .expect("write");
+        if k % 200 == 199 {
+            w.flush().expect("flush");
+        }
+    }
+    w.finish().expect("finish");
+    let bytes = std::fs::read(&file).expect("read");
+    let ok = rop().args(["inspect", s(&file)]).output().expect("inspect");
+    assert!(ok.status.success());
+    assert!(String::from_utf8_lossy(&ok.stdout).contains("complete  yes"));
+
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).expect("write");
+    let mut flipped = bytes.clone();
+    let mid = bytes.len() / 3;
+    flipped[mid] ^= 0xff;
+    let bad = dir.join("bad.mcap");
+    std::fs::write(&bad, &flipped).expect("write");
+    for (f, what) in [
+        (&cut, "truncated at byte offset"),
+        (&bad, "corrupted at byte offset"),
+    ] {
+        let out = rop().args(["inspect", s(f)]).output().expect("inspect");
+        let (so, se) = (
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr),
+        );
+        assert!(!out.status.success(), "damage must fail: {so}");
+        assert!(se.contains(what), "{se}");
+        assert!(so.contains("complete  no"), "{so}");
+        // The prefix is reported: the channel and the messages of the chunks before.
+        let line = so
+            .lines()
+            .find(|l| l.starts_with("rop/t/state"))
+            .unwrap_or_else(|| panic!("channel listed: {so}"));
+        let count: u64 = line
+            .split_whitespace()
+            .nth(2)
+            .and_then(|c| c.parse().ok())
+            .expect("count");
+        assert!(count >= 200 && count < 2000, "{line}");
+        let replay = rop()
+            .args(["replay", s(f), "--run", &run.id])
+            .output()
+            .expect("replay");
+        assert!(!replay.status.success());
+        assert!(String::from_utf8_lossy(&replay.stderr).contains("byte offset"));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    run.assert_clean();
+}
+
+#[test]
+fn echo_prints_json_lines_and_top_lists_the_services() {
+    let run = Run::new("rec-echo");
+    let mut p = spawn(
+        "publish",
+        &[
+            "record-fixture",
+            "publish",
+            "--run",
+            &run.id,
+            "--topic",
+            "rop/t/echo=ExtMan0",
+            "--topic",
+            "rop/t/world=WorldEvent",
+            "--count",
+            "300",
+            "--rate-hz",
+            "100",
+            "--wait-subscribers",
+            "1",
+        ],
+    );
+    let echo = spawn(
+        "echo",
+        &["echo", "rop/t/echo", "--run", &run.id, "--count", "5"],
+    );
+    // The publisher waits for a subscriber on every topic: give rop/t/world one via top.
+    let top = rop()
+        .args([
+            "top",
+            "--run",
+            &run.id,
+            "--once",
+            "--json",
+            "--interval-s",
+            "1.0",
+        ])
+        .output()
+        .expect("top");
+    assert!(
+        top.status.success(),
+        "{}",
+        String::from_utf8_lossy(&top.stderr)
+    );
+    let e = echo.wait(LIMIT).ok("echo");
+    let lines: Vec<&str> = e.stdout.lines().collect();
+    assert_eq!(lines.len(), 5, "{}", e.stdout);
+    for (k, l) in lines.iter().enumerate() {
+        let v: serde_json::Value = serde_json::from_str(l).expect("a JSON line");
+        assert_eq!(v["service"], "rop/t/echo");
+        assert_eq!(v["header"]["seq"], k as u64 + 1);
+        assert!(v["payload"]["pos_ned_m"].is_array(), "{l}");
+    }
+    let t: serde_json::Value =
+        serde_json::from_slice(&top.stdout).expect("top prints one JSON document");
+    let svc = t["services"].as_array().expect("services");
+    let world = svc
+        .iter()
+        .find(|s| s["service"] == "rop/t/world")
+        .unwrap_or_else(|| panic!("listed: {t}"));
+    assert_eq!(world["type"], WorldEvent::TYPE_NAME);
+    assert_eq!(world["publishers"], 1);
+    assert!(world["samples"].as_u64().is_some_and(|n| n > 0), "{t}");
+    assert!(svc.iter().any(|s| s["service"] == "rop/t/echo"), "{t}");
+    assert!(
+        t["nodes"]
+            .as_array()
+            .is_some_and(|n| n.iter().any(|x| x == "record-fixture-pub")),
+        "{t}"
+    );
+    p.wait_for_line("publishing", LIMIT);
+    term(p.pid());
+    p.wait(LIMIT).ok("publish");
+    run.assert_clean();
+}
