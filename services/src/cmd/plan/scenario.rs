@@ -8,8 +8,8 @@ use rop_planner::grid::{AsciiGrid, GeoReference, GridOptions, GridTerrain};
 use rop_planner::search::GaParams;
 use rop_planner::terrain::Extent;
 use rop_planner::{
-    CostParams, Formulation, Hill, Hills, IntegrationParams, SearchParams, Target, Terrain, Threat,
-    Vortex, Wind,
+    Airframe, CostParams, ExtendedSearch, Formulation, Hill, Hills, IntegrationParams, Model,
+    SearchParams, Separation, Target, Terrain, Threat, Vehicle, Vortex, Wind,
 };
 use serde::Deserialize;
 
@@ -42,6 +42,100 @@ impl LengthUnit {
             LengthUnit::Ft => "ft",
         }
     }
+}
+
+/// The equations of a scenario: the core's pseudo 3-D formulations or the 3-D ones.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlanFormulation {
+    /// Eq. 2.61–2.77.
+    Simplified,
+    /// Eq. 2.1–2.54.
+    LocalTangentPlane,
+    /// 3-D at constant speed (eq. 4.1–4.6).
+    ThreeD,
+    /// 3-D with the speed a state, thrust at its maximum (eq. 4.27).
+    ThreeDVaryingSpeed,
+}
+
+impl PlanFormulation {
+    /// The pseudo 3-D equations (the 3-D formulations use the LTP for their seed).
+    #[must_use]
+    pub fn pseudo(self) -> Formulation {
+        match self {
+            PlanFormulation::Simplified => Formulation::Simplified,
+            _ => Formulation::LocalTangentPlane,
+        }
+    }
+}
+
+/// The 3-D formulations' settings.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ThreeDSpec {
+    /// W of eq. 4.6, per lu² (C2 = W·(z − f − h_c)² in the scenario's unit; default 1e-3).
+    pub altitude_weight_w_per_lu2: Option<f64>,
+    /// Start altitude, lu (default: terrain + clearance).
+    pub start_altitude_lu: Option<f64>,
+}
+
+/// The airframe of the varying-speed formulation (SI; defaults: the Pioneer of
+/// `config/aircraft/pioneer_gt.toml`).
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct AirframeSpec {
+    /// Mass, kg.
+    pub mass_kg: Option<f64>,
+    /// Wing area, m².
+    pub wing_area_m2: Option<f64>,
+    /// C_D0.
+    pub drag_0: Option<f64>,
+    /// Induced drag factor k.
+    pub drag_induced_k: Option<f64>,
+    /// Thrust held constant, N (default the airframe's 250 N limit).
+    pub max_thrust_n: Option<f64>,
+    /// Use the level-flight trim thrust at the scenario's airspeed instead (the
+    /// report's Table 5.1 behaviour: the aircraft slows down climbing).
+    #[serde(default)]
+    pub thrust_at_level_trim: bool,
+    /// Air density, kg/m³.
+    pub density_kgpm3: Option<f64>,
+    /// Gravity, m/s².
+    pub gravity_mps2: Option<f64>,
+}
+
+/// Another vehicle of a cooperative scenario.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleSpec {
+    /// Start.
+    pub start: Point,
+    /// Fixed target.
+    pub target: Point,
+    /// Airspeed, lu/s (default the scenario's).
+    pub airspeed_lu_per_s: Option<Positive>,
+    /// Waypoints in order.
+    #[serde(default)]
+    pub waypoints: Vec<Point>,
+    /// Initial heading, deg (smooth-heading model; default free).
+    pub initial_heading_deg: Option<f64>,
+}
+
+/// Separation between the vehicles.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SeparationSpec {
+    /// Minimum distance, lu.
+    pub min_distance_lu: f64,
+    /// Weight K_s of the repulsion K_s·exp(−d²/b_s), penalty units (default 1).
+    #[serde(default = "one")]
+    pub weight: f64,
+    /// b_s, lu² (default (2·min distance)²).
+    pub width_b_lu2: Option<Positive>,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 /// K in [0, 1], refused with the file's line when out of range.
@@ -300,7 +394,7 @@ pub struct Scenario {
     /// Unit of every `*_lu` field and of the penalty in the cost.
     pub length_unit: LengthUnit,
     /// Equations of motion.
-    pub formulation: Formulation,
+    pub formulation: PlanFormulation,
     /// Weight K: 0 minimum time, 1 minimum exposure.
     pub k: Weight,
     /// Airspeed, lu/s.
@@ -330,6 +424,51 @@ pub struct Scenario {
     /// Output.
     #[serde(default)]
     pub output: OutputSpec,
+    /// Waypoints of the (first) vehicle, in order (section 2.3; needs `turn_weight_w`).
+    #[serde(default)]
+    pub waypoints: Vec<Point>,
+    /// W of eq. 2.86 (penalty units · s²/rad²): the heading becomes a state, its rate
+    /// the control.
+    pub turn_weight_w: Option<Positive>,
+    /// Initial heading of the smooth-heading model, deg (default free).
+    pub initial_heading_deg: Option<f64>,
+    /// 3-D settings.
+    #[serde(default)]
+    pub three_d: ThreeDSpec,
+    /// Airframe of the varying-speed formulation.
+    #[serde(default)]
+    pub airframe: AirframeSpec,
+    /// More vehicles planned jointly with the first (cooperative planning).
+    #[serde(default)]
+    pub vehicles: Vec<VehicleSpec>,
+    /// Separation between vehicles.
+    pub separation: Option<SeparationSpec>,
+}
+
+impl Scenario {
+    /// Whether the scenario needs the extended planner (3-D, waypoints, a smooth
+    /// heading or several vehicles) rather than the core's `solve`.
+    #[must_use]
+    pub fn is_extended(&self) -> bool {
+        matches!(
+            self.formulation,
+            PlanFormulation::ThreeD | PlanFormulation::ThreeDVaryingSpeed
+        ) || !self.waypoints.is_empty()
+            || self.turn_weight_w.is_some()
+            || !self.vehicles.is_empty()
+    }
+}
+
+/// The extended planner's inputs, SI.
+pub struct ExtendedInputs {
+    /// The vehicles, the first from the scenario's top level.
+    pub vehicles: Vec<Vehicle>,
+    /// Separation.
+    pub separation: Separation,
+    /// W of eq. 4.6 in penalty units.
+    pub altitude_weight_w: f64,
+    /// Search settings.
+    pub search: ExtendedSearch,
 }
 
 /// A scenario with its terrain loaded and everything in SI.
@@ -356,6 +495,8 @@ pub struct Loaded {
     pub integration: IntegrationParams,
     /// Search, SI.
     pub search: SearchParams,
+    /// The extended planner's inputs when [`Scenario::is_extended`].
+    pub extended: Option<ExtendedInputs>,
 }
 
 impl Scenario {
@@ -530,7 +671,12 @@ pub fn resolve(scenario: Scenario, dem: Option<(&Path, &str)>) -> anyhow::Result
         refine_candidates: s.refine_candidates.unwrap_or(sd.refine_candidates),
         refine_iterations: s.refine_iterations.unwrap_or(sd.refine_iterations),
     };
+    let extended = scenario
+        .is_extended()
+        .then(|| extended_inputs(&scenario, &search, &integration))
+        .transpose()?;
     Ok(Loaded {
+        extended,
         start_m: (scenario.start.north_lu * lu, scenario.start.east_lu * lu),
         clearance_m: scenario.clearance_lu * lu,
         scenario,
@@ -542,6 +688,95 @@ pub fn resolve(scenario: Scenario, dem: Option<(&Path, &str)>) -> anyhow::Result
         target,
         integration,
         search,
+    })
+}
+
+fn extended_inputs(
+    sc: &Scenario,
+    search: &SearchParams,
+    _integration: &IntegrationParams,
+) -> anyhow::Result<ExtendedInputs> {
+    let lu = sc.length_unit.metres();
+    let v0 = sc.airspeed_lu_per_s.0 * lu;
+    let a = &sc.airframe;
+    let d = Airframe::PIONEER_GT;
+    let mut af = Airframe {
+        mass_kg: a.mass_kg.unwrap_or(d.mass_kg),
+        wing_area_m2: a.wing_area_m2.unwrap_or(d.wing_area_m2),
+        drag_0: a.drag_0.unwrap_or(d.drag_0),
+        drag_induced_k: a.drag_induced_k.unwrap_or(d.drag_induced_k),
+        max_thrust_n: a.max_thrust_n.unwrap_or(d.max_thrust_n),
+        density_kgpm3: a.density_kgpm3.unwrap_or(d.density_kgpm3),
+        gravity_mps2: a.gravity_mps2.unwrap_or(d.gravity_mps2),
+    };
+    if a.thrust_at_level_trim {
+        af.max_thrust_n = af.level_trim_thrust_n(v0);
+    }
+    let model = match sc.formulation {
+        PlanFormulation::ThreeD => Model::ThreeD,
+        PlanFormulation::ThreeDVaryingSpeed => Model::ThreeDVarying(af),
+        _ => match sc.turn_weight_w {
+            Some(w) => Model::SmoothTurn { turn_weight_w: w.0 },
+            None if sc.waypoints.is_empty() => Model::Pseudo,
+            None => anyhow::bail!("waypoints need turn_weight_w (the smooth-heading model)"),
+        },
+    };
+    let pt = |p: &Point| (p.north_lu * lu, p.east_lu * lu);
+    let first = Vehicle {
+        model,
+        airspeed_mps: v0,
+        start_north_m: sc.start.north_lu * lu,
+        start_east_m: sc.start.east_lu * lu,
+        start_altitude_m: sc.three_d.start_altitude_lu.map(|z| z * lu),
+        initial_heading_rad: sc.initial_heading_deg.map(f64::to_radians),
+        waypoints: sc.waypoints.iter().map(pt).collect(),
+        target_north_m: sc.target.north_lu * lu,
+        target_east_m: sc.target.east_lu * lu,
+    };
+    if sc.target.speed_lu_per_s != 0.0 {
+        anyhow::bail!("the extended planner needs a fixed target");
+    }
+    let mut vehicles = vec![first];
+    for v in &sc.vehicles {
+        if !v.waypoints.is_empty() && !matches!(model, Model::SmoothTurn { .. }) {
+            anyhow::bail!("vehicle waypoints need turn_weight_w (the smooth-heading model)");
+        }
+        vehicles.push(Vehicle {
+            model,
+            airspeed_mps: v.airspeed_lu_per_s.map_or(v0, |p| p.0 * lu),
+            start_north_m: v.start.north_lu * lu,
+            start_east_m: v.start.east_lu * lu,
+            start_altitude_m: None,
+            initial_heading_rad: v.initial_heading_deg.map(f64::to_radians),
+            waypoints: v.waypoints.iter().map(pt).collect(),
+            target_north_m: v.target.north_lu * lu,
+            target_east_m: v.target.east_lu * lu,
+        });
+    }
+    let separation = sc.separation.map_or(Separation::default(), |s| {
+        let dmin = s.min_distance_lu * lu;
+        Separation {
+            min_distance_m: dmin,
+            weight: s.weight,
+            width_b_m2: s
+                .width_b_lu2
+                .map_or((2.0 * dmin).powi(2).max(1e-9), |b| b.0 * lu * lu),
+        }
+    });
+    let es = ExtendedSearch {
+        heading_offset_min_rad: search.heading_offset_min_rad,
+        heading_offset_max_rad: search.heading_offset_max_rad,
+        miss_tolerance_m: search.miss_tolerance_m,
+        ga: search.ga,
+        refine_candidates: search.refine_candidates,
+        refine_iterations: search.refine_iterations,
+        ..ExtendedSearch::default()
+    };
+    Ok(ExtendedInputs {
+        vehicles,
+        separation,
+        altitude_weight_w: sc.three_d.altitude_weight_w_per_lu2.unwrap_or(1e-3),
+        search: es,
     })
 }
 
@@ -597,9 +832,9 @@ mod tests {
                         (350.0, 0.0, f64::from(a), 10_000.0)
                     );
                     let want = if f == "ltp" {
-                        Formulation::LocalTangentPlane
+                        PlanFormulation::LocalTangentPlane
                     } else {
-                        Formulation::Simplified
+                        PlanFormulation::Simplified
                     };
                     assert_eq!(s.formulation, want);
                 }
