@@ -290,6 +290,20 @@ fn a_lockstep_recording_hashes_the_same_twice_and_replay_reproduces_the_output()
     rr.assert_clean();
 }
 
+/// File offsets of the chunk records of an MCAP file (opcode 0x06).
+fn chunk_offsets(b: &[u8]) -> Vec<usize> {
+    let mut out = Vec::new();
+    let mut off = 8;
+    while off + 9 <= b.len() {
+        let len = u64::from_le_bytes(b[off + 1..off + 9].try_into().expect("8 bytes")) as usize;
+        if b[off] == 0x06 {
+            out.push(off);
+        }
+        off += 9 + len;
+    }
+    out
+}
+
 #[test]
 fn a_damaged_recording_names_the_offset_and_inspect_reports_the_prefix() {
     let run = Run::new("rec-damage");
@@ -328,8 +342,9 @@ fn a_damaged_recording_names_the_offset_and_inspect_reports_the_prefix() {
 
     let cut = dir.join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).expect("write");
+    // One flipped byte inside the records of the fourth chunk.
     let mut flipped = bytes.clone();
-    let mid = bytes.len() / 3;
+    let mid = chunk_offsets(&bytes)[3] + 9 + 100;
     flipped[mid] ^= 0xff;
     let bad = dir.join("bad.mcap");
     std::fs::write(&bad, &flipped).expect("write");

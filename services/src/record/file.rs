@@ -636,6 +636,20 @@ mod tests {
         path
     }
 
+    /// File offsets of the chunk records of an MCAP file (opcode 0x06).
+    fn chunk_offsets(b: &[u8]) -> Vec<usize> {
+        let mut out = Vec::new();
+        let mut off = 8;
+        while off + 9 <= b.len() {
+            let len = u64::from_le_bytes(b[off + 1..off + 9].try_into().expect("8 bytes")) as usize;
+            if b[off] == 0x06 {
+                out.push(off);
+            }
+            off += 9 + len;
+        }
+        out
+    }
+
     fn tmp() -> PathBuf {
         let d = std::env::temp_dir().join(format!("rop-record-unit-{}", std::process::id()));
         std::fs::create_dir_all(&d).expect("tmp");
@@ -678,12 +692,14 @@ mod tests {
             let r = read_bytes(&bytes[..half], |_, _| {});
             assert!(r.messages >= 100, "prefix kept: {}", r.messages);
             assert!(format!("{}", r.damage.expect("damaged")).contains("truncated at byte offset"));
-            // Flip one byte in the middle of the data section.
+            // Flip one byte inside the third chunk's records.
+            let at = chunk_offsets(&bytes)[2] + 9 + 100;
             let mut bad = bytes.clone();
-            bad[half] ^= 0x5a;
+            bad[at] ^= 0x5a;
             let r = read_bytes(&bad, |_, _| {});
             let d = r.damage.expect("corruption found");
-            assert!(d.offset() <= half as u64, "{d}");
+            assert!(d.offset() <= at as u64, "{d}");
+            assert!(format!("{d}").contains("corrupted at byte offset"), "{d}");
             assert!(r.messages > 0 && r.messages < 500, "{}", r.messages);
         }
     }
