@@ -74,7 +74,8 @@ pub struct PlannedSegment {
     pub tf_s: f64,
     /// Miss distance at the end, m.
     pub miss_m: f64,
-    /// Wall time the solve took, ms (information only; never used for control).
+    /// Wall time the solve took, ms, in real-time runs (information only, never used for
+    /// control); 0 in lockstep, where wall time must not enter the record.
     pub solve_wall_ms: f64,
     /// Trajectory samples; only the first `n_points` are meaningful.
     #[serde(with = "BigArray")]

@@ -396,7 +396,8 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
                 p.cost = solved.cost;
                 p.tf_s = solved.tf_s;
                 p.miss_m = solved.miss_m;
-                p.solve_wall_ms = solved.wall_ms;
+                // Wall time never enters a lockstep record (it would differ run to run).
+                p.solve_wall_ms = if realtime { solved.wall_ms } else { 0.0 };
                 p.points[..solved.points.len()].copy_from_slice(&solved.points);
             })?;
             if solved.valid {

@@ -1,0 +1,177 @@
+//! The closed loop as its users run it: `rop run` starts every process of the flight
+//! demonstration, and the test checks the mission outcome, determinism across runs (one
+//! with random delays injected into every process), clean shared memory, and that bad
+//! scenarios are refused before any process starts.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use common::spawn;
+
+const LIMIT: Duration = Duration::from_secs(240);
+
+fn run_demo(tag: &str, extra: &[&str]) -> (serde_json::Value, PathBuf) {
+    let out = std::env::temp_dir().join(format!("rop-demo-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let mut args = vec!["run", "--quiet", "--out", out.to_str().expect("utf8")];
+    args.extend_from_slice(extra);
+    let done = spawn("rop run", &args).wait(LIMIT).ok("rop run");
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).expect("summary.json"))
+            .expect("summary is JSON");
+    assert_eq!(
+        serde_json::from_str::<serde_json::Value>(&done.stdout).expect("stdout is the summary"),
+        summary
+    );
+    (summary, out)
+}
+
+#[test]
+fn the_flight_demo_flies_around_the_hill_and_the_popup_deterministically() {
+    let (a, out) = run_demo("a", &[]);
+    assert_eq!(a["mode"], "lockstep");
+    assert_eq!(a["mission_complete"], true, "{a:#}");
+    assert_eq!(a["end"], "mission complete");
+    assert_eq!(a["valid"], true);
+    assert!(
+        a["replans"].as_u64().unwrap() >= 2,
+        "the operator's replan and the pop-up's: {a:#}"
+    );
+    assert!(
+        a["min_obstacle_margin_m"].as_f64().unwrap() > 0.0,
+        "flew into an obstacle core: {a:#}"
+    );
+    assert!(a["rms_cross_track_m"].as_f64().unwrap() <= 5.0, "{a:#}");
+    assert!(a["max_cross_track_m"].as_f64().unwrap() <= 10.0, "{a:#}");
+    assert!(a["final_miss_m"].as_f64().unwrap() < 5.0, "{a:#}");
+    assert_eq!(a["messages_lost"], 0);
+    assert_eq!(a["shared_memory_leftovers"], 0);
+    assert!(a["sim_s"].as_f64().unwrap() > 100.0);
+    for f in [
+        "history.csv",
+        "map.svg",
+        "tracking.svg",
+        "planner.json",
+        "gcs.json",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let history = std::fs::read_to_string(out.join("history.csv")).unwrap();
+    assert!(
+        history.lines().count() > 10_000,
+        "one history row per control tick"
+    );
+    // Same scenario again, and once with random delays in every process: same record.
+    let (b, _) = run_demo("b", &[]);
+    let (c, _) = run_demo("c", &["--jitter", "100"]);
+    let sha = a["record_sha256"].as_str().unwrap();
+    assert_eq!(sha.len(), 64);
+    assert_eq!(
+        b["record_sha256"].as_str(),
+        Some(sha),
+        "two lockstep runs differ"
+    );
+    assert_eq!(
+        c["record_sha256"].as_str(),
+        Some(sha),
+        "the jittered run differs"
+    );
+    assert_eq!(a["sim_s"], c["sim_s"]);
+    for d in ["a", "b", "c"] {
+        let _ = std::fs::remove_dir_all(
+            std::env::temp_dir().join(format!("rop-demo-{d}-{}", std::process::id())),
+        );
+    }
+}
+
+fn demo_text() -> String {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("config/scenarios/flight_demo.toml")).unwrap();
+    let aircraft = root.join("config/aircraft/pioneer_gt.toml");
+    text.replace(
+        "\"../aircraft/pioneer_gt.toml\"",
+        &format!("{:?}", aircraft.to_str().unwrap()),
+    )
+}
+
+fn refused(tag: &str, text: &str, expect: &[&str]) {
+    let dir = std::env::temp_dir().join(format!("rop-bad-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("bad.toml");
+    std::fs::write(&file, text).unwrap();
+    let out = dir.join("out");
+    let done = spawn(
+        "rop run",
+        &[
+            "run",
+            file.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ],
+    )
+    .wait(LIMIT);
+    assert!(
+        !done.status.success(),
+        "{tag}: a bad scenario must be refused"
+    );
+    for e in expect {
+        assert!(
+            done.stderr.contains(e),
+            "{tag}: the error should mention {e:?}: {}",
+            done.stderr
+        );
+    }
+    assert!(
+        done.stderr.contains("bad.toml"),
+        "{tag}: names the file: {}",
+        done.stderr
+    );
+    assert!(
+        !out.exists(),
+        "{tag}: nothing may start before the scenario is checked"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_scenarios_are_refused_before_any_process_starts() {
+    let good = demo_text();
+    refused(
+        "unknown-key",
+        &good.replace("seed = 7", "seed = 7\nsede = 8"),
+        &["unknown field `sede`", "line"],
+    );
+    let far = good.replacen(
+        "north_m = 1300.0\neast_m = 200.0",
+        "north_m = 9300.0\neast_m = 200.0",
+        1,
+    );
+    assert_ne!(far, good);
+    refused(
+        "outside",
+        &far,
+        &["line", "waypoint 1", "outside the terrain"],
+    );
+    refused(
+        "obstacle",
+        &good.replace("b_m2 = 32500.0", "b_m2 = -1.0"),
+        &["line", "obstacle 0", "width b must be positive"],
+    );
+    refused(
+        "popup",
+        &good.replace(
+            "popup 2 0.0 -1580.0 60.0 20000.0",
+            "popup 2 0.0 north 60.0 20000.0",
+        ),
+        &["line", "event 3", "not a number"],
+    );
+    let dem = good.replace(
+        "[terrain]\nbase_height_m = 0.0",
+        "[terrain]\ndem = { file = \"no-such-dem.asc\", origin_lat_deg = 36.3, origin_lon_deg = -84.2 }",
+    );
+    assert_ne!(dem, good);
+    refused("dem", &dem, &["DEM", "no-such-dem.asc"]);
+}
