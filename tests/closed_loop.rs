@@ -3,6 +3,9 @@
 //! with random delays injected into every process), clean shared memory, and that bad
 //! scenarios are refused before any process starts.
 
+// Test helpers fail the test on any surprise: unwrap is the point there.
+#![allow(clippy::unwrap_used)]
+
 mod common;
 
 use std::path::{Path, PathBuf};

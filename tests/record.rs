@@ -370,7 +370,7 @@ fn a_damaged_recording_names_the_offset_and_inspect_reports_the_prefix() {
             .nth(2)
             .and_then(|c| c.parse().ok())
             .expect("count");
-        assert!(count >= 200 && count < 2000, "{line}");
+        assert!((200..2000).contains(&count), "{line}");
         let replay = rop()
             .args(["replay", s(f), "--run", &run.id])
             .output()

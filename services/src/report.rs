@@ -224,7 +224,8 @@ fn tracking(path: &Path, rows: &[Row]) -> anyhow::Result<()> {
     root.fill(&WHITE)?;
     let panels = root.split_evenly((3, 1));
     let t1 = rows.last().map(|r| r.t).unwrap_or(1.0).max(1.0);
-    let series: [(&str, fn(&Row) -> (f64, f64)); 3] = [
+    type Pick = fn(&Row) -> (f64, f64);
+    let series: [(&str, Pick); 3] = [
         ("north, m", |r| (r.cmd.0, r.flown.0)),
         ("east, m", |r| (r.cmd.1, r.flown.1)),
         ("altitude, m", |r| (r.cmd.2, r.flown.2)),

@@ -96,6 +96,8 @@ pub fn visit_type<V: TypeVisitor>(name: &str, v: V) -> Option<V::Out> {
         Mission,
         ReplanRequest,
         WorldEvent,
+        AltitudeMapRequest,
+        AltitudeMap,
         GcsCommand,
         ClockTick,
         ClockAck,
