@@ -28,6 +28,10 @@
 //! closest approach), the arrival condition above, and the free final state's costates
 //! zero (λψ for the smooth heading, λz for 3-D, λz and λV for varying speed).
 
+// Index loops over vehicles mirror the equations (pairs i < j, components k); the
+// negated comparisons are written so that a NaN fails them.
+#![allow(clippy::needless_range_loop, clippy::nonminimal_bool)]
+
 use std::collections::BTreeMap;
 
 use crate::formulation::{Fields, Formulation};

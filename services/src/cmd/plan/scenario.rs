@@ -794,7 +794,13 @@ mod tests {
         let mut n = 0;
         for entry in std::fs::read_dir(scenarios_dir()).unwrap_or_else(|e| panic!("{e}")) {
             let path = entry.unwrap_or_else(|e| panic!("{e}")).path();
-            if path.extension().is_some_and(|x| x == "toml") {
+            // planning scenarios only (closed-loop scenarios such as flight_demo.toml
+            // live beside them with their own format)
+            let is_plan = std::fs::read_to_string(&path).is_ok_and(|t| {
+                t.parse::<toml::Table>()
+                    .is_ok_and(|v| v.contains_key("formulation"))
+            });
+            if path.extension().is_some_and(|x| x == "toml") && is_plan {
                 let l = load(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
                 assert_eq!(
                     l.scenario.name,
@@ -840,6 +846,54 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The 3-D and varying-speed single-hill files: the report's case, and the airframe
+    /// numbers are those of config/aircraft/pioneer_gt.toml.
+    #[test]
+    fn the_3d_hill_cases_use_the_pioneer_airframe() {
+        let ac: toml::Value = toml::from_str(
+            &std::fs::read_to_string(scenarios_dir().join("../aircraft/pioneer_gt.toml"))
+                .unwrap_or_else(|e| panic!("{e}")),
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        let num = |t: &str, k: &str| ac[t][k].as_float().unwrap_or(f64::NAN);
+        for k in [0, 1] {
+            for a in [30, 40, 50] {
+                for f in ["3d", "3dv"] {
+                    let path = scenarios_dir().join(format!("hill_k{k}_a{a}_{f}.toml"));
+                    let l = load(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+                    let s = &l.scenario;
+                    assert!(s.is_extended());
+                    assert_eq!(s.terrain.hills[0].height_lu, f64::from(a));
+                    let x = l
+                        .extended
+                        .as_ref()
+                        .unwrap_or_else(|| panic!("not extended"));
+                    match x.vehicles[0].model {
+                        Model::ThreeD => assert_eq!(f, "3d"),
+                        Model::ThreeDVarying(af) => {
+                            assert_eq!(f, "3dv");
+                            assert_eq!(af.mass_kg, num("mass", "mass_kg"));
+                            assert_eq!(af.wing_area_m2, num("geometry", "wing_area_m2"));
+                            assert_eq!(af.drag_0, num("aero", "drag_0"));
+                            assert_eq!(af.drag_induced_k, num("aero", "drag_induced_k"));
+                            assert_eq!(af.gravity_mps2, num("environment", "gravity_mps2"));
+                            assert!(af.max_thrust_n < num("propulsion", "max_thrust_n"));
+                            let trim = af.level_trim_thrust_n(30.48);
+                            assert!((af.max_thrust_n - trim).abs() < 1e-9);
+                        }
+                        m => panic!("{m:?}"),
+                    }
+                }
+            }
+        }
+        // the cooperative files: vehicles and a separation
+        let l =
+            load(&scenarios_dir().join("coop_4_vehicles.toml")).unwrap_or_else(|e| panic!("{e:#}"));
+        let x = l.extended.unwrap_or_else(|| panic!("not extended"));
+        assert_eq!(x.vehicles.len(), 4);
+        assert!((x.separation.min_distance_m - 50.0).abs() < 1e-12);
     }
 
     /// Bad input is refused with the line and the problem.
