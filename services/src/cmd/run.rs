@@ -39,6 +39,9 @@ pub struct Args {
     /// No progress lines on stderr.
     #[arg(long)]
     pub quiet: bool,
+    /// Also record every service into OUT/run.mcap (`rop record` as a lockstep participant).
+    #[arg(long)]
+    pub record: bool,
 }
 
 /// The participants, in lockstep slot order (the plant is the clock master).
@@ -129,7 +132,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             c.arg("--realtime");
         }
         if name == "sitl" {
-            c.args(["--participants", &PARTICIPANTS.len().to_string()]);
+            let n = PARTICIPANTS.len() + usize::from(args.record);
+            c.args(["--participants", &n.to_string()]);
         }
         if name == "gcs" && args.interactive {
             c.arg("--interactive");
@@ -147,6 +151,39 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         procs.push(spawn(name, slot)?);
     }
     procs.push(spawn("sitl", 0)?);
+    if args.record {
+        // The recorder discovers services at start: let every process create its ports first.
+        let config = run_id.config()?;
+        let clock = Monotonic::start();
+        while crate::health::live_node_names(&config)
+            .map(|n| n.len())
+            .unwrap_or(0)
+            < procs.len()
+            && clock.elapsed() < Duration::from_secs(30)
+        {
+            crate::clock::sleep(Duration::from_millis(20));
+        }
+        crate::clock::sleep(Duration::from_millis(300));
+        let mut c = Command::new(&exe);
+        c.args([
+            "record",
+            "--run",
+            run_id.as_str(),
+            "--slot",
+            &PARTICIPANTS.len().to_string(),
+        ]);
+        c.arg("--out")
+            .arg(out.join("run.mcap"))
+            .arg("--summary")
+            .arg(out.join("record.json"));
+        c.args(["--mode", &format!("{:?}", args.wait).to_lowercase()]);
+        let log = std::fs::File::create(logs.join("record.log"))?;
+        c.stdin(Stdio::null()).stdout(log.try_clone()?).stderr(log);
+        procs.push(Proc {
+            name: "record",
+            child: c.spawn().context("starting record")?,
+        });
+    }
     // Progress from the vehicle state (a passive subscriber: it never slows the run).
     let bus = Bus::new(&run_id, "launcher")?;
     let mut states = bus.subscriber(&EXTMAN0)?;
@@ -215,7 +252,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(f) = failure {
         bail!("the run failed: {f}");
     }
-    let summary = summarise(out, &scenario, mode, wall_s, leftovers.len())?;
+    let mut summary = summarise(out, &scenario, mode, wall_s, leftovers.len())?;
+    if args.record {
+        let rec = read_json(out, "record");
+        summary["recording"] = json!({ "file": out.join("run.mcap"), "summary": rec });
+        std::fs::write(
+            out.join("summary.json"),
+            serde_json::to_vec_pretty(&summary)?,
+        )?;
+    }
     crate::report::write_plots(out, &scenario)?;
     println!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())
