@@ -190,6 +190,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut last_print = Monotonic::start();
     let mut last_state = None;
     let mut failure: Option<String> = None;
+    let mut stopping = false;
     loop {
         while let Some(s) = states.receive()? {
             last_state = Some(*s.payload());
@@ -230,6 +231,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         if all_done || failure.is_some() || shutdown.requested() {
             break;
+        }
+        // In real time nothing ticks the others to a stop: once the plant has ended the
+        // run, ask every other process to leave (SIGTERM: they write their reports).
+        if args.realtime
+            && !stopping
+            && procs.iter_mut().any(|p| p.name == "sitl" && matches!(p.child.try_wait(), Ok(Some(st)) if st.success()))
+        {
+            stopping = true;
+            for p in procs.iter_mut() {
+                if let Ok(None) = p.child.try_wait() {
+                    let _ = Command::new("kill").args(["-TERM", &p.child.id().to_string()]).status();
+                }
+            }
         }
         states.wait(Duration::from_millis(100))?;
     }
