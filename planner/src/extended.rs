@@ -801,6 +801,7 @@ impl<'a> ExtendedProblem<'a> {
         let mut rates1: States = [[0.0; NV]; MAX_VEHICLES];
         let mut evals1 = [Eval::default(); MAX_VEHICLES];
         let mut scratch = [Eval::default(); MAX_VEHICLES];
+        let mut prev: States = [[0.0; NV]; MAX_VEHICLES];
         loop {
             if record {
                 for i in 0..n {
@@ -878,7 +879,8 @@ impl<'a> ExtendedProblem<'a> {
                     first = first.min(s);
                 }
             }
-            let prev = ys;
+            // only the first n entries are live: copying them alone keeps the step cheap
+            prev[..n].copy_from_slice(&ys[..n]);
             if first.is_finite() {
                 // restart every vehicle at the first event, on each step's Hermite cubic
                 let tc = t + first * h;
@@ -946,9 +948,9 @@ impl<'a> ExtendedProblem<'a> {
                     }
                 }
             } else {
-                ys = ys1;
-                rates = rates1;
-                evals = evals1;
+                ys[..n].copy_from_slice(&ys1[..n]);
+                rates[..n].copy_from_slice(&rates1[..n]);
+                evals[..n].copy_from_slice(&evals1[..n]);
                 self.track_separation(&prev, &ys, &flying, &mut jr);
                 t = if stop_now {
                     t_stop.unwrap_or(t + h)

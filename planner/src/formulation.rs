@@ -167,14 +167,34 @@ pub(crate) fn air_velocity_gradient_sc(
 ) -> ([f64; 2], [f64; 2]) {
     match form {
         Formulation::Simplified => ([0.0; 2], [0.0; 2]),
-        Formulation::LocalTangentPlane => {
-            let [d1, d2, d3, d4, d5, d6, d7] = d_terms(ts, v);
-            (
-                [(d2 * c + d3 * s) / d1, d4 * s / d1],
-                [(d5 * c + d6 * s) / d1, d7 * s / d1],
-            )
-        }
+        Formulation::LocalTangentPlane => gradient_from_d(&d_terms(ts, v), s, c),
     }
+}
+
+/// The local-tangent-plane gradient of F from its D terms (which depend on the point
+/// only, so one evaluation serves every heading).
+fn gradient_from_d(d: &[f64; 7], s: f64, c: f64) -> ([f64; 2], [f64; 2]) {
+    let [d1, d2, d3, d4, d5, d6, d7] = *d;
+    (
+        [(d2 * c + d3 * s) / d1, d4 * s / d1],
+        [(d5 * c + d6 * s) / d1, d7 * s / d1],
+    )
+}
+
+/// `hamiltonian_gradient_sc` given F's gradient.
+fn hamiltonian_gradient_from(
+    cp: &CostParams,
+    fl: &Fields,
+    grad: ([f64; 2], [f64; 2]),
+    lam: [f64; 2],
+) -> [f64; 2] {
+    let (fx, fy) = grad;
+    let w = &fl.wind;
+    let kg = cp.kg();
+    [
+        kg * fl.gx + lam[0] * (fx[0] + w.ux) + lam[1] * (fx[1] + w.vx),
+        kg * fl.gy + lam[0] * (fy[0] + w.uy) + lam[1] * (fy[1] + w.vy),
+    ]
 }
 
 /// The costate direction N(ψ) and denominator Den with λ = −(A4 − H)/Den · N
@@ -260,13 +280,8 @@ pub(crate) fn hamiltonian_gradient_sc(
     c: f64,
     lam: [f64; 2],
 ) -> [f64; 2] {
-    let (fx, fy) = air_velocity_gradient_sc(form, &fl.terrain, cp.airspeed_mps, s, c);
-    let w = &fl.wind;
-    let kg = cp.kg();
-    [
-        kg * fl.gx + lam[0] * (fx[0] + w.ux) + lam[1] * (fx[1] + w.vx),
-        kg * fl.gy + lam[0] * (fy[0] + w.uy) + lam[1] * (fy[1] + w.vy),
-    ]
+    let grad = air_velocity_gradient_sc(form, &fl.terrain, cp.airspeed_mps, s, c);
+    hamiltonian_gradient_from(cp, fl, grad, lam)
 }
 
 /// Everything the integrator needs at one state.
@@ -320,6 +335,15 @@ pub fn rates(
     let h_psi_psi = -(lam[0] * f[0] + lam[1] * f[1]);
     // F(ψ° + π) = −F(ψ°) since F is linear in (cos ψ, sin ψ)
     let weierstrass = lam[0] * (-f[0] - f[0]) + lam[1] * (-f[1] - f[1]);
+    // the D terms of the LTP gradient depend on the point only: computed once here
+    let d = match form {
+        Formulation::Simplified => None,
+        Formulation::LocalTangentPlane => Some(d_terms(&fl.terrain, v)),
+    };
+    let grad_at = |s: f64, c: f64| match &d {
+        Some(d) => gradient_from_d(d, s, c),
+        None => ([0.0; 2], [0.0; 2]),
+    };
     let psi_dot = match form {
         Formulation::Simplified => {
             // eq. 2.70–2.77, with K g_x read as K·penalty_per_m·g_x
@@ -338,12 +362,13 @@ pub fn rates(
                 / r7
         }
         Formulation::LocalTangentPlane => {
-            let hx = hamiltonian_gradient_sc(form, cp, fl, s, c, lam);
+            let grad = grad_at(s, c);
+            let hx = hamiltonian_gradient_from(cp, fl, grad, lam);
             let lam_dot = [-hx[0], -hx[1]];
             // F_ψ(ψ) = F(ψ + π/2) and its gradient likewise, since F is linear in (cos, sin):
             // (sin, cos)(ψ + π/2) = (cos ψ, −sin ψ)
             let fp = air_velocity_sc(form, &fl.terrain, v, c, -s);
-            let (fpx, fpy) = air_velocity_gradient_sc(form, &fl.terrain, v, c, -s);
+            let (fpx, fpy) = grad_at(c, -s);
             let num = lam[0] * (fpx[0] * north_dot + fpy[0] * east_dot)
                 + lam[1] * (fpx[1] * north_dot + fpy[1] * east_dot)
                 + fp[0] * lam_dot[0]
@@ -351,7 +376,7 @@ pub fn rates(
             -num / h_psi_psi
         }
     };
-    let hx_int = hamiltonian_gradient_sc(form, cp, fl, s, c, lam_int);
+    let hx_int = hamiltonian_gradient_from(cp, fl, grad_at(s, c), lam_int);
     Rates {
         north_dot,
         east_dot,

@@ -467,9 +467,20 @@ pub(crate) fn solve_dense(mut a: Vec<f64>, mut b: Vec<f64>, n: usize) -> Option<
             }
             b.swap(piv, col);
         }
+        // the pivot row's last non-zero: the systems of multiple shooting are banded, and
+        // skipping exact zeros (rows with nothing to eliminate, columns past the band)
+        // changes no value
+        let last = (col..n)
+            .rev()
+            .find(|&k| a[col * n + k] != 0.0)
+            .unwrap_or(col);
         for r in col + 1..n {
-            let f = a[r * n + col] / a[col * n + col];
-            for k in col..n {
+            let arc = a[r * n + col];
+            if arc == 0.0 {
+                continue;
+            }
+            let f = arc / a[col * n + col];
+            for k in col..=last {
                 a[r * n + k] -= f * a[col * n + k];
             }
             b[r] -= f * b[col];

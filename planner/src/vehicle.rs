@@ -474,6 +474,25 @@ pub fn eval(
     out
 }
 
+/// (sin γ, cos γ) at the sampled flight-path angles γ = k·π/12, k = −6..=6, as `f64::sin_cos`
+/// gives them (checked by `weierstrass_table_matches_sin_cos`): the check runs every step.
+#[allow(clippy::approx_constant, clippy::unreadable_literal)]
+const WEIERSTRASS_SIN_COS: [(f64, f64); 13] = [
+    (-1.0, 6.123233995736766e-17),
+    (-0.9659258262890683, 0.25881904510252074),
+    (-0.8660254037844386, 0.5000000000000001),
+    (-0.7071067811865475, 0.7071067811865476),
+    (-0.49999999999999994, 0.8660254037844387),
+    (-0.25881904510252074, 0.9659258262890683),
+    (0.0, 1.0),
+    (0.25881904510252074, 0.9659258262890683),
+    (0.49999999999999994, 0.8660254037844387),
+    (0.7071067811865475, 0.7071067811865476),
+    (0.8660254037844386, 0.5000000000000001),
+    (0.9659258262890683, 0.25881904510252074),
+    (1.0, 6.123233995736766e-17),
+];
+
 /// The Weierstrass excess min over test controls of H(u) − H(u°) (≥ 0 required,
 /// eq. 2.60 and its 3-D analogues). For the linear-in-velocity models it is exact in
 /// closed form and non-negative whenever Legendre-Clebsch holds; for the varying-speed
@@ -496,15 +515,12 @@ pub fn weierstrass_excess(model: &Model, y: &[f64; NV], ev: &Eval) -> f64 {
             let a = v * sig;
             let b = v * lz - af.gravity_mps2 * lv;
             let c = 2.0 * db * lv / (af.mass_kg * v * v);
-            let h = |g: f64| {
-                let (s, co) = g.sin_cos();
-                -a * co + b * s - 0.5 * c * co * co
-            };
-            let h0 = h(ev.controls.gamma);
+            let hsc = |s: f64, co: f64| -a * co + b * s - 0.5 * c * co * co;
+            let (s0, c0) = ev.controls.gamma.sin_cos();
+            let h0 = hsc(s0, c0);
             let mut m = f64::INFINITY;
-            for k in -6..=6 {
-                let g = f64::from(k) * std::f64::consts::FRAC_PI_2 / 6.0;
-                m = m.min(h(g) - h0);
+            for &(s, co) in &WEIERSTRASS_SIN_COS {
+                m = m.min(hsc(s, co) - h0);
             }
             // tolerance for the sampled points that sit next to the optimum
             m + 1e-12 * (a.abs() + b.abs() + c.abs())
@@ -634,4 +650,20 @@ pub fn initial_state(
         }
     }
     y.iter().all(|v| v.is_finite()).then_some(y)
+}
+
+#[cfg(test)]
+mod table_tests {
+    #[test]
+    fn weierstrass_table_matches_sin_cos() {
+        for (k, &(s, c)) in (-6..=6).zip(&super::WEIERSTRASS_SIN_COS) {
+            let g = f64::from(k) * std::f64::consts::FRAC_PI_2 / 6.0;
+            let (s1, c1) = g.sin_cos();
+            assert_eq!(
+                (s.to_bits(), c.to_bits()),
+                (s1.to_bits(), c1.to_bits()),
+                "k = {k}"
+            );
+        }
+    }
 }

@@ -1,0 +1,315 @@
+//! The benchmark cases, one solve each (or `N` repetitions), for `valgrind --tool=callgrind`
+//! and for checking that a speed-up leaves the results unchanged:
+//! `cargo run --release -p rop-planner --example profile -- CASE [N]`, CASE one of
+//! single_hill_simplified_k0.5, single_hill_ltp_k0, single_hill_simplified_k1, dem_ltp_k1,
+//! hill_a40_3d, hill_a40_3d_varying_speed, waypoints_2, coop_2_pseudo, coop_3_pseudo,
+//! coop_4_pseudo, coop_2_3d, or `all` (prints each result).
+
+use rop_planner::grid::{AsciiGrid, GeoReference, GridOptions, GridTerrain};
+use rop_planner::terrain::Extent;
+use rop_planner::{
+    Airframe, CostParams, ExtendedProblem, ExtendedSearch, Flat, Formulation, Hill, Hills,
+    IntegrationParams, Model, Problem, SearchParams, Separation, Target, Terrain, Vehicle, Wind,
+    solve, solve_extended,
+};
+
+const FT: f64 = 0.3048;
+
+fn hill() -> Hills {
+    Hills {
+        base_height_m: 0.0,
+        hills: vec![Hill {
+            north_m: 350.0 * FT,
+            east_m: 0.0,
+            height_m: 40.0 * FT,
+            width_b_m2: 10_000.0 * FT * FT,
+        }],
+    }
+}
+
+fn core(name: &str, n: usize) -> Option<String> {
+    let wind = Wind::calm();
+    let (form, k, ter, start, target, v, per_m): (_, _, Box<dyn Terrain>, _, _, _, _) = match name {
+        "single_hill_simplified_k0.5" => (
+            Formulation::Simplified,
+            0.5,
+            Box::new(hill()),
+            (0.0, 0.0),
+            (700.0 * FT, 0.0),
+            100.0 * FT,
+            1.0 / FT,
+        ),
+        "single_hill_ltp_k0" => (
+            Formulation::LocalTangentPlane,
+            0.0,
+            Box::new(hill()),
+            (0.0, 0.0),
+            (700.0 * FT, 0.0),
+            100.0 * FT,
+            1.0 / FT,
+        ),
+        "single_hill_simplified_k1" => (
+            Formulation::Simplified,
+            1.0,
+            Box::new(hill()),
+            (0.0, 0.0),
+            (700.0 * FT, 0.0),
+            100.0 * FT,
+            1.0 / FT,
+        ),
+        "dem_ltp_k1" => {
+            let text = std::fs::read_to_string(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../config/terrain/jacksboro_fault_dem.asc"
+            ))
+            .ok()?;
+            let grid = AsciiGrid::parse(&text).ok()?;
+            let geo = GeoReference::Geographic {
+                origin_lat_deg: 36.59,
+                origin_lon_deg: -84.25,
+            };
+            let opt = GridOptions {
+                crop: Some(Extent {
+                    north_min_m: -4000.0,
+                    north_max_m: 4000.0,
+                    east_min_m: -4000.0,
+                    east_max_m: 4000.0,
+                }),
+                smoothing_sigma_m: 150.0,
+                value_unit_m: 1.0,
+            };
+            (
+                Formulation::LocalTangentPlane,
+                1.0,
+                Box::new(GridTerrain::new(&grid, geo, &opt).ok()?),
+                (-2000.0, -1500.0),
+                (2500.0, 1500.0),
+                30.0,
+                1.0,
+            )
+        }
+        _ => return None,
+    };
+    let p = Problem {
+        formulation: form,
+        terrain: ter.as_ref(),
+        threats: &[],
+        wind: &wind,
+        cost: CostParams {
+            k,
+            airspeed_mps: v,
+            penalty_per_m: per_m,
+        },
+        start_north_m: start.0,
+        start_east_m: start.1,
+        target: Target::fixed(target.0, target.1),
+        clearance_m: 0.0,
+        integration: IntegrationParams::default(),
+    };
+    let search = SearchParams::default();
+    let mut out = String::new();
+    for _ in 0..n {
+        let s = solve(&p, &search).ok()?;
+        let b = s.best.as_ref();
+        out = format!(
+            "valid {} tf {:.10} cost {:.10} heading {:.10} shots {} extremals {} others {:?}",
+            s.valid,
+            b.map_or(f64::NAN, |e| e.tf_s),
+            b.map_or(f64::NAN, |e| e.cost),
+            b.map_or(f64::NAN, |e| e.heading0_rad),
+            s.diagnostics.shots,
+            s.diagnostics.extremals,
+            s.others
+                .iter()
+                .map(|e| format!("{:.8}", e.cost))
+                .collect::<Vec<_>>()
+        );
+    }
+    Some(out)
+}
+
+fn crossing(model: Model, n: usize) -> Vec<Vehicle> {
+    (0..n)
+        .map(|i| {
+            let (pair, q) = (i / 2, i % 2);
+            let a = std::f64::consts::FRAC_PI_2 * q as f64 + 0.15;
+            let r = 300.0 + 25.0 * q as f64;
+            let ce = 800.0 * pair as f64;
+            Vehicle {
+                model,
+                airspeed_mps: 30.0,
+                start_north_m: r * a.cos(),
+                start_east_m: ce + r * a.sin(),
+                start_altitude_m: None,
+                initial_heading_rad: None,
+                waypoints: vec![],
+                target_north_m: -r * a.cos(),
+                target_east_m: ce - r * a.sin(),
+            }
+        })
+        .collect()
+}
+
+fn one(model: Model) -> Vec<Vehicle> {
+    vec![Vehicle {
+        model,
+        airspeed_mps: 100.0 * FT,
+        start_north_m: 0.0,
+        start_east_m: 0.0,
+        start_altitude_m: None,
+        initial_heading_rad: None,
+        waypoints: vec![],
+        target_north_m: 700.0 * FT,
+        target_east_m: 0.0,
+    }]
+}
+
+fn extended(name: &str, n: usize) -> Option<String> {
+    let wind = Wind::calm();
+    let mut af = Airframe::PIONEER_GT;
+    af.max_thrust_n = af.level_trim_thrust_n(100.0 * FT);
+    let coop_hill = Hills {
+        base_height_m: 0.0,
+        hills: vec![Hill {
+            north_m: 80.0,
+            east_m: 60.0,
+            height_m: 20.0,
+            width_b_m2: 8000.0,
+        }],
+    };
+    let sep = Separation {
+        min_distance_m: 50.0,
+        weight: 1.0,
+        width_b_m2: 6400.0,
+    };
+    let (ter, vehicles, per_m, hc, w, sep): (Box<dyn Terrain>, _, _, _, _, _) = match name {
+        "hill_a40_3d" => (
+            Box::new(hill()),
+            one(Model::ThreeD),
+            1.0 / FT,
+            30.0 * FT,
+            1e-3,
+            Separation::default(),
+        ),
+        "hill_a40_3d_varying_speed" => (
+            Box::new(hill()),
+            one(Model::ThreeDVarying(af)),
+            1.0 / FT,
+            30.0 * FT,
+            1e-3,
+            Separation::default(),
+        ),
+        "waypoints_2" => (
+            Box::new(Flat { height_m: 0.0 }),
+            vec![Vehicle {
+                model: Model::SmoothTurn { turn_weight_w: 8.0 },
+                airspeed_mps: 30.0,
+                start_north_m: 0.0,
+                start_east_m: 0.0,
+                start_altitude_m: None,
+                initial_heading_rad: Some(0.4f64.atan()),
+                waypoints: vec![(100.0, 40.0), (220.0, -30.0)],
+                target_north_m: 320.0,
+                target_east_m: 0.0,
+            }],
+            1.0,
+            30.0,
+            1e-3,
+            Separation::default(),
+        ),
+        "coop_2_pseudo" => (
+            Box::new(coop_hill),
+            crossing(Model::Pseudo, 2),
+            1.0,
+            30.0,
+            1e-4,
+            sep,
+        ),
+        "coop_3_pseudo" => (
+            Box::new(coop_hill),
+            crossing(Model::Pseudo, 3),
+            1.0,
+            30.0,
+            1e-4,
+            sep,
+        ),
+        "coop_4_pseudo" => (
+            Box::new(coop_hill),
+            crossing(Model::Pseudo, 4),
+            1.0,
+            30.0,
+            1e-4,
+            sep,
+        ),
+        "coop_2_3d" => (
+            Box::new(Hills::default()),
+            crossing(Model::ThreeD, 2),
+            1.0,
+            30.0,
+            1e-4,
+            sep,
+        ),
+        _ => return None,
+    };
+    let p = ExtendedProblem {
+        formulation: Formulation::Simplified,
+        terrain: ter.as_ref(),
+        threats: &[],
+        wind: &wind,
+        k: 0.0,
+        penalty_per_m: per_m,
+        clearance_m: hc,
+        altitude_weight_w: w,
+        vehicles: &vehicles,
+        separation: sep,
+        integration: IntegrationParams::default(),
+    };
+    let search = ExtendedSearch::default();
+    let mut out = String::new();
+    for _ in 0..n {
+        let s = solve_extended(&p, &search).ok()?;
+        out = format!(
+            "valid {} cost {:.10} tf {:?} shots {} gens {} extremals {} method {:?}",
+            s.valid,
+            s.cost,
+            s.vehicles
+                .iter()
+                .map(|v| format!("{:.8}", v.tf_s))
+                .collect::<Vec<_>>(),
+            s.diagnostics.shots,
+            s.diagnostics.generations,
+            s.diagnostics.extremals,
+            s.diagnostics.method,
+        );
+    }
+    Some(out)
+}
+
+const CASES: [&str; 11] = [
+    "single_hill_simplified_k0.5",
+    "single_hill_ltp_k0",
+    "single_hill_simplified_k1",
+    "dem_ltp_k1",
+    "hill_a40_3d",
+    "hill_a40_3d_varying_speed",
+    "waypoints_2",
+    "coop_2_pseudo",
+    "coop_3_pseudo",
+    "coop_4_pseudo",
+    "coop_2_3d",
+];
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let case = args.get(1).map_or("all", String::as_str);
+    let n: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1);
+    let names: Vec<&str> = if case == "all" {
+        CASES.to_vec()
+    } else {
+        vec![case]
+    };
+    for name in names {
+        let r = core(name, n).or_else(|| extended(name, n));
+        println!("{name}: {}", r.unwrap_or_else(|| "unknown case".into()));
+    }
+}
