@@ -337,8 +337,21 @@ impl Model {
         air: &AirMotion,
         rho: f64,
     ) -> (State, AirData) {
+        self.evaluate(x, &quat_to_dcm(&x.attitude), e, air, rho)
+    }
+
+    /// The derivative evaluation with the state's body→NED rotation already known; inlined
+    /// into each RK4 stage, where the unused air data then costs nothing.
+    #[inline(always)]
+    fn evaluate(
+        &self,
+        x: &State,
+        r_bn: &Matrix3<f64>,
+        e: &Effectors,
+        air: &AirMotion,
+        rho: f64,
+    ) -> (State, AirData) {
         let inv_mass = 1.0 / self.params.mass.mass_kg;
-        let r_bn = quat_to_dcm(&x.attitude);
         let w = x.rates_body_rps;
         let vb = x.velocity_body_mps;
         let wind_body = r_bn.transpose() * air.wind_ned_mps;
@@ -439,14 +452,16 @@ impl Model {
     /// thrust time constant the thrust state jumps to the command.
     pub fn rk4_step(&self, x: &State, e: &Effectors, air: &AirMotion, dt: f64) -> State {
         let (rho0, drho) = self.density_and_gradient(x.altitude_m());
-        self.rk4_step_at_density(x, e, air, dt, rho0, drho)
+        self.rk4_step_at_density(x, &quat_to_dcm(&x.attitude), e, air, dt, rho0, drho)
     }
 
-    /// [`Model::rk4_step`] with the density and its altitude gradient at the step's start
-    /// already known.
+    /// [`Model::rk4_step`] with the body→NED rotation of `x`, the density and its altitude
+    /// gradient at the step's start already known.
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn rk4_step_at_density(
         &self,
         x: &State,
+        r_bn0: &Matrix3<f64>,
         e: &Effectors,
         air: &AirMotion,
         dt: f64,
@@ -460,13 +475,13 @@ impl Model {
         // Density once per step, linear in altitude within it (error ~1e-11 relative).
         let h0 = x0.altitude_m();
         let rho_at = |s: &State| rho0 + drho * (s.altitude_m() - h0);
-        let (k1, _) = self.derivatives_at_density(&x0, e, air, rho0);
+        let (k1, _) = self.evaluate(&x0, r_bn0, e, air, rho0);
         let x1 = x0.add_scaled(&k1, 0.5 * dt);
-        let (k2, _) = self.derivatives_at_density(&x1, e, air, rho_at(&x1));
+        let (k2, _) = self.evaluate(&x1, &quat_to_dcm(&x1.attitude), e, air, rho_at(&x1));
         let x2 = x0.add_scaled(&k2, 0.5 * dt);
-        let (k3, _) = self.derivatives_at_density(&x2, e, air, rho_at(&x2));
+        let (k3, _) = self.evaluate(&x2, &quat_to_dcm(&x2.attitude), e, air, rho_at(&x2));
         let x3 = x0.add_scaled(&k3, dt);
-        let (k4, _) = self.derivatives_at_density(&x3, e, air, rho_at(&x3));
+        let (k4, _) = self.evaluate(&x3, &quat_to_dcm(&x3.attitude), e, air, rho_at(&x3));
         let mut out = State {
             position_ned_m: x0.position_ned_m
                 + (k1.position_ned_m

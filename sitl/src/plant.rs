@@ -257,18 +257,26 @@ impl Plant {
             rudder_rad: r,
             thrust_command_n,
         };
+        // The rotation at the step's start serves the turbulence airspeed and the first RK4
+        // stage.
+        let r_bn = crate::math::quat_to_dcm(&self.state.attitude);
         let speed = (self.state.velocity_body_mps
-            - crate::math::quat_to_dcm(&self.state.attitude).transpose()
-                * self.atmosphere.mean_wind_ned_mps)
+            - r_bn.transpose() * self.atmosphere.mean_wind_ned_mps)
             .norm();
         self.gust_body_mps = self.dryden.step(dt, speed, h);
         let air = AirMotion {
             wind_ned_mps: self.atmosphere.mean_wind_ned_mps,
             gust_body_mps: self.gust_body_mps,
         };
-        self.state =
-            self.model
-                .rk4_step_at_density(&self.state, &self.effectors, &air, dt, rho0, drho);
+        self.state = self.model.rk4_step_at_density(
+            &self.state,
+            &r_bn,
+            &self.effectors,
+            &air,
+            dt,
+            rho0,
+            drho,
+        );
         self.time_s += dt;
     }
 }
