@@ -334,19 +334,35 @@ pub(crate) fn solve_3d_single(p: &ExtendedProblem, sp: &ExtendedSearch) -> Optio
         cont_ok && miss_ok && term_ok
     };
     let mut converged = conv(&res, &ms);
-    for _ in 0..sp.refine_iterations.max(20) {
+    // Levenberg-Marquardt with Broyden updates of the Jacobian between finite-difference
+    // ones: a fresh Jacobian costs a run per unknown (more than a hundred segment runs),
+    // a residual one run per segment. A fresh one is taken after a rejected or a poor
+    // step (the squared norm not down to a quarter), so the iteration is never worse
+    // than LM with fresh Jacobians, only cheaper where the update is good enough.
+    let full_limit = sp.refine_iterations.max(20);
+    let mut fulls = 0;
+    let mut jac: Option<Vec<f64>> = None;
+    for _ in 0..4 * full_limit {
         if converged {
             break;
         }
         let nres = res.len();
-        let Some(jac) = ms.jacobian(&u, &res, nres) else {
+        let fresh = jac.is_none();
+        if fresh {
+            if fulls >= full_limit {
+                break;
+            }
+            fulls += 1;
+            jac = ms.jacobian(&u, &res, nres);
+        }
+        let Some(jm) = jac.as_mut() else {
             break;
         };
-        let mut improved = false;
+        let mut accepted: Option<(Vec<f64>, Vec<f64>)> = None;
         let mut jtj = vec![0.0; n * n];
         let mut g = vec![0.0; n];
         for i in 0..nres {
-            let row = &jac[i * n..(i + 1) * n];
+            let row = &jm[i * n..(i + 1) * n];
             for (rr, &x) in row.iter().enumerate() {
                 if x == 0.0 {
                     continue;
@@ -376,17 +392,43 @@ pub(crate) fn solve_3d_single(p: &ExtendedProblem, sp: &ExtendedSearch) -> Optio
             if let Some((rq, _)) = ms.residual(&q)
                 && norm(&rq) < norm(&res)
             {
-                u = q;
-                res = rq;
                 mu = (mu / 5.0).max(1e-12);
-                improved = true;
+                accepted = Some((q, rq));
                 break;
             }
             mu *= 5.0;
+            if !fresh {
+                // a stale Jacobian: take a fresh one before damping further
+                break;
+            }
         }
-        if !improved {
-            break;
+        let Some((q, rq)) = accepted else {
+            if fresh {
+                break;
+            }
+            jac = None;
+            continue;
+        };
+        let good = norm(&rq) <= 0.25 * norm(&res);
+        // Broyden: J += (Δr − J Δu) Δuᵀ / |Δu|²
+        let du: Vec<f64> = q.iter().zip(&u).map(|(a, b)| a - b).collect();
+        let du2: f64 = du.iter().map(|x| x * x).sum();
+        if good && du2 > 0.0 {
+            for i in 0..nres {
+                let row = &mut jm[i * n..(i + 1) * n];
+                let jd: f64 = row.iter().zip(&du).map(|(a, b)| a * b).sum();
+                let c = (rq[i] - res[i] - jd) / du2;
+                if c != 0.0 {
+                    for (x, d) in row.iter_mut().zip(&du) {
+                        *x += c * d;
+                    }
+                }
+            }
+        } else {
+            jac = None;
         }
+        u = q;
+        res = rq;
         converged = conv(&res, &ms);
     }
     // the whole run, segments joined
