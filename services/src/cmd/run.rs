@@ -13,7 +13,7 @@ use crate::bus::{Bus, RunId};
 use crate::clock::Monotonic;
 use crate::lockstep::WaitMode;
 use crate::mission::Scenario;
-use crate::names::EXTMAN0;
+use crate::names::{EXTMAN0, HEARTBEAT};
 use crate::runtime::Shutdown;
 
 /// Arguments of `rop run`.
@@ -187,6 +187,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // Progress from the vehicle state (a passive subscriber: it never slows the run).
     let bus = Bus::new(&run_id, "launcher")?;
     let mut states = bus.subscriber(&EXTMAN0)?;
+    let mut beats = bus.subscriber(&HEARTBEAT)?;
+    // Last heartbeat of each process, by wall time: a process silent for longer than
+    // STALE is reported (in lockstep a long solve stalls everyone, so it is a warning).
+    let mut last_beat: std::collections::BTreeMap<String, Monotonic> = Default::default();
+    const STALE: Duration = Duration::from_secs(5);
     let mut last_print = Monotonic::start();
     let mut last_state = None;
     let mut failure: Option<String> = None;
@@ -194,6 +199,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     loop {
         while let Some(s) = states.receive()? {
             last_state = Some(*s.payload());
+        }
+        while let Some(h) = beats.receive()? {
+            last_beat.insert(crate::msg::name32_str(&h.name), Monotonic::start());
+        }
+        for (name, t) in last_beat.iter_mut() {
+            if t.elapsed() > STALE {
+                eprintln!(
+                    "rop run: warning: no heartbeat from {name} for {:.0} s",
+                    t.elapsed().as_secs_f64()
+                );
+                *t = Monotonic::start();
+            }
         }
         if !args.quiet && last_print.elapsed() > Duration::from_secs(1) {
             if let Some(s) = last_state {
@@ -236,12 +253,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         // run, ask every other process to leave (SIGTERM: they write their reports).
         if args.realtime
             && !stopping
-            && procs.iter_mut().any(|p| p.name == "sitl" && matches!(p.child.try_wait(), Ok(Some(st)) if st.success()))
+            && procs.iter_mut().any(|p| {
+                p.name == "sitl" && matches!(p.child.try_wait(), Ok(Some(st)) if st.success())
+            })
         {
             stopping = true;
             for p in procs.iter_mut() {
                 if let Ok(None) = p.child.try_wait() {
-                    let _ = Command::new("kill").args(["-TERM", &p.child.id().to_string()]).status();
+                    let _ = Command::new("kill")
+                        .args(["-TERM", &p.child.id().to_string()])
+                        .status();
                 }
             }
         }
@@ -255,6 +276,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let wall_s = wall.elapsed().as_secs_f64();
     drop(states);
+    drop(beats);
     drop(bus);
     let leftovers = match crate::health::remove_run_domain(&run_id.config()?) {
         Ok(()) => crate::health::leftovers(&run_id.config()?),

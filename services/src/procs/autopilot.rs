@@ -139,6 +139,7 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
             updates += 1;
         }
         ctx.jitter.delay();
+        ctx.beat.tick(&tick, ticker.deadline_misses())?;
         ticker.done()?;
     }
     ctx.report(&json!({

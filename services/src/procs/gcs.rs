@@ -286,6 +286,7 @@ pub fn run(args: GcsArgs) -> anyhow::Result<()> {
             }
         }
         ctx.jitter.delay();
+        ctx.beat.tick(&tick, ticker.deadline_misses())?;
         ticker.done()?;
     }
     let lost = s_e0.lost()

@@ -598,6 +598,7 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
             last_heading = s.vel_ned_mps[1].atan2(s.vel_ned_mps[0]);
         }
         ctx.jitter.delay();
+        ctx.beat.tick(&tick, ticker.deadline_misses())?;
         ticker.done()?;
     }
     ctx.report(&json!({

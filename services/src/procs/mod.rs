@@ -14,11 +14,12 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use crate::bus::{Bus, BusError, RunId, Subscriber};
+use crate::bus::{Bus, BusError, Publisher, RunId, Subscriber};
 use crate::clock::Monotonic;
 use crate::lockstep::WaitMode;
 use crate::mission::Scenario;
-use crate::msg::{Header, Message};
+use crate::msg::{Header, Heartbeat, Message, name32};
+use crate::names::HEARTBEAT;
 use crate::runtime::{Jitter, Shutdown, Tick, Ticker};
 
 /// Command-line arguments shared by every process of a run.
@@ -64,7 +65,38 @@ pub struct Ctx {
     pub jitter: Jitter,
     /// Wall clock for reports.
     pub wall: Monotonic,
+    /// Heartbeats.
+    pub beat: Beat,
 }
+
+/// Publishes this process's heartbeat every [`HEARTBEAT_TICKS`] ticks.
+pub struct Beat {
+    publisher: Publisher<Heartbeat>,
+    name: crate::msg::Name32,
+    count: u64,
+}
+
+impl Beat {
+    /// Called at the end of every tick.
+    pub fn tick(&mut self, tick: &Tick, deadline_misses: u64) -> Result<(), BusError> {
+        if tick.k % HEARTBEAT_TICKS == 0 {
+            self.count += 1;
+            let hb = Heartbeat {
+                name: self.name,
+                counter: self.count,
+                ticks: tick.k,
+                deadline_misses,
+                pid: std::process::id(),
+                state: 1,
+            };
+            self.publisher.send(tick.stamp(), &hb)?;
+        }
+        Ok(())
+    }
+}
+
+/// A heartbeat goes out every this many ticks (1 s of simulated or wall time at 100 Hz).
+pub const HEARTBEAT_TICKS: u64 = 100;
 
 impl Ctx {
     /// Loads the scenario and joins the bus as `name`.
@@ -77,6 +109,11 @@ impl Ctx {
         let run = RunId::new(&args.run)?;
         let bus = Bus::new(&run, name)?;
         let jitter = Jitter::new(args.jitter_us, crate::msg::source_id(name));
+        let beat = Beat {
+            publisher: bus.publisher(&HEARTBEAT)?,
+            name: name32(name),
+            count: 0,
+        };
         Ok(Self {
             bus,
             scenario,
@@ -84,6 +121,7 @@ impl Ctx {
             shutdown,
             jitter,
             wall: Monotonic::start(),
+            beat,
         })
     }
 

@@ -418,6 +418,7 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
             }));
         }
         ctx.jitter.delay();
+        ctx.beat.tick(&tick, ticker.deadline_misses())?;
         ticker.done()?;
     }
     ctx.report(&json!({

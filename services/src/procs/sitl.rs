@@ -140,6 +140,7 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
             plant.step(dt, &cmd);
         }
         ctx.jitter.delay();
+        ctx.beat.tick(&tick, pacer.misses())?;
         if let Some(m) = master.as_mut() {
             m.end(&ctx.shutdown)?;
         }
