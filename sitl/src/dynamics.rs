@@ -357,7 +357,7 @@ impl Model {
         let wind_body = r_bn.transpose() * air.wind_ned_mps;
         let v_air = vb - wind_body - air.gust_body_mps;
         let speed = v_air.norm();
-        let alpha = v_air.z.atan2(v_air.x);
+        let alpha = crate::math::atan2(v_air.z, v_air.x);
         let beta = if speed > 1e-9 {
             (v_air.y / speed).clamp(-1.0, 1.0).asin()
         } else {

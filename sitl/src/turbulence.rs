@@ -122,7 +122,7 @@ impl Dryden {
         let a: f64 = 1.0 - self.rng.random::<f64>();
         let b: f64 = self.rng.random::<f64>();
         let r = (-2.0 * a.ln()).sqrt();
-        let (s, c) = (std::f64::consts::TAU * b).sin_cos();
+        let (s, c) = crate::math::sin_cos_turns(b);
         self.spare = Some(r * s);
         r * c
     }
