@@ -1435,7 +1435,10 @@ pub fn solve_extended(
         if k >= search.refine_candidates && !found.is_empty() {
             break;
         }
-        if let Some(c) = search::refine_lm(&mut ad, p, search.refine_iterations) {
+        // once an extremal is in hand, a later candidate that does not close in fast is
+        // dropped (the failing ones otherwise take every iteration)
+        let stall = (!found.is_empty()).then_some(5);
+        if let Some(c) = search::refine_lm_stalling(&mut ad, p, search.refine_iterations, stall) {
             found.push(c);
         }
     }

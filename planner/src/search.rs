@@ -379,6 +379,20 @@ pub fn genetic_seeded(
 /// Levenberg-Marquardt on the terminal residual from `p0`, with a forward-difference
 /// Jacobian. Returns the converged candidate, if any.
 pub fn refine_lm(prob: &mut dyn ShootingProblem, p0: &[f64], max_iter: usize) -> Option<Candidate> {
+    refine_lm_stalling(prob, p0, max_iter, None)
+}
+
+/// [`refine_lm`] that gives up early on a slow start: with `stall = Some(k)`, once the
+/// squared residual norm has not dropped to a quarter over the last `k` iterations (the
+/// residual not halved), the candidate is dropped. For the later candidates of a
+/// search that already has an extremal: a hopeless refinement otherwise takes every
+/// iteration.
+pub fn refine_lm_stalling(
+    prob: &mut dyn ShootingProblem,
+    p0: &[f64],
+    max_iter: usize,
+    stall: Option<usize>,
+) -> Option<Candidate> {
     let bounds = prob.bounds().to_vec();
     let n = bounds.len();
     let mut p = p0.to_vec();
@@ -388,9 +402,17 @@ pub fn refine_lm(prob: &mut dyn ShootingProblem, p0: &[f64], max_iter: usize) ->
     }
     let norm = |s: &Shot| s.residual.iter().map(|r| r * r).sum::<f64>();
     let mut mu = 1e-3;
-    for _ in 0..max_iter {
+    let mut history: Vec<f64> = Vec::new();
+    for it in 0..max_iter {
         if prob.converged(&shot) {
             return Some(Candidate { p, shot });
+        }
+        history.push(norm(&shot));
+        if let Some(k) = stall
+            && it >= k
+            && history[it] > 0.25 * history[it - k]
+        {
+            return None;
         }
         let m = shot.residual.len();
         // Jacobian m x n
