@@ -206,18 +206,17 @@ impl<T: Probe> Link<T> for TypedLink<T> {
     }
     fn recv(&mut self, timeout: Duration) -> anyhow::Result<Option<T>> {
         let clock = Monotonic::start();
+        let mut polls: u64 = 0;
         loop {
             if let Some(s) = self.rx.receive()? {
                 return Ok(Some(*s.payload()));
             }
-            if clock.elapsed() > timeout {
+            polls += 1;
+            if polls % 256 == 0 && clock.elapsed() > timeout {
                 return Ok(None);
             }
-            match self.mode {
-                WaitMode::Event => {
-                    self.rx.wait(timeout)?;
-                }
-                WaitMode::Poll | WaitMode::Hybrid => std::hint::spin_loop(),
+            if self.mode == WaitMode::Event {
+                self.rx.wait(timeout)?;
             }
         }
     }
@@ -273,6 +272,7 @@ impl<T: Probe> Link<T> for RawLink<T> {
     }
     fn recv(&mut self, timeout: Duration) -> anyhow::Result<Option<T>> {
         let clock = Monotonic::start();
+        let mut polls: u64 = 0;
         loop {
             if let Some(s) = self
                 .rx
@@ -281,16 +281,14 @@ impl<T: Probe> Link<T> for RawLink<T> {
             {
                 return Ok(Some(*s.payload()));
             }
-            if clock.elapsed() > timeout {
+            polls += 1;
+            if polls % 256 == 0 && clock.elapsed() > timeout {
                 return Ok(None);
             }
-            match self.mode {
-                WaitMode::Event => {
-                    self.listener
-                        .timed_wait(|_| {}, timeout)
-                        .map_err(|e| anyhow::anyhow!("wait: {e:?}"))?;
-                }
-                WaitMode::Poll | WaitMode::Hybrid => std::hint::spin_loop(),
+            if self.mode == WaitMode::Event {
+                self.listener
+                    .timed_wait(|_| {}, timeout)
+                    .map_err(|e| anyhow::anyhow!("wait: {e:?}"))?;
             }
         }
     }
