@@ -3,6 +3,14 @@
 
 use crate::params::ActuatorParams;
 
+/// `x` limited to [lo, hi] with the semantics of [`f64::clamp`] (NaN passes through) but
+/// without its `lo ≤ hi` assertion: a hot-path helper that cannot panic.
+#[inline(always)]
+fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
+    let x = if x < lo { lo } else { x };
+    if x > hi { hi } else { x }
+}
+
 /// One servo's state and limits (SI).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Actuator {
@@ -33,12 +41,12 @@ impl Actuator {
 
     /// Advances the servo by `dt` toward a command; returns the new position. A non-finite
     /// command holds the position.
-    #[inline]
+    #[inline(always)]
     pub fn step(&mut self, dt: f64, command_rad: f64) -> f64 {
         if !(command_rad.is_finite() && dt.is_finite() && dt > 0.0) {
             return self.position_rad;
         }
-        let target = command_rad.clamp(-self.limit_rad, self.limit_rad);
+        let target = clamp(command_rad, -self.limit_rad, self.limit_rad);
         let err = target - self.position_rad;
         let lag_step = if self.time_constant_s > 1e-9 {
             let tau = self.time_constant_s;
@@ -50,8 +58,11 @@ impl Actuator {
             err
         };
         let max_step = self.rate_limit_rps * dt;
-        self.position_rad = (self.position_rad + lag_step.clamp(-max_step, max_step))
-            .clamp(-self.limit_rad, self.limit_rad);
+        self.position_rad = clamp(
+            self.position_rad + clamp(lag_step, -max_step, max_step),
+            -self.limit_rad,
+            self.limit_rad,
+        );
         self.position_rad
     }
 }

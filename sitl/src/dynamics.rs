@@ -16,7 +16,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 use crate::atmosphere::density_ratio;
-use crate::math::{Quat, quat_derivative, quat_normalize, quat_to_dcm};
+use crate::math::{Quat, atan2, exp_bounded, quat_derivative, quat_normalize, quat_to_dcm};
 use crate::params::AircraftParams;
 
 /// Airspeed below which rate non-dimensionalisation uses this floor, m/s.
@@ -160,6 +160,27 @@ pub struct AirData {
     pub specific_force_body_mps2: Vector3<f64>,
 }
 
+/// Reciprocals taken once per step rather than in every derivative evaluation (the
+/// parameters stay public and mutable, so nothing derived from them is cached across steps).
+#[derive(Debug, Clone, Copy)]
+struct StepConstants {
+    inv_mass: f64,
+    lagged_thrust: bool,
+    inv_tau: f64,
+}
+
+impl StepConstants {
+    #[inline(always)]
+    fn of(m: &Model) -> Self {
+        let tau = m.params.propulsion.thrust_time_constant_s;
+        Self {
+            inv_mass: 1.0 / m.params.mass.mass_kg,
+            lagged_thrust: tau > 1e-9,
+            inv_tau: 1.0 / tau,
+        }
+    }
+}
+
 /// Precomputed model of one airframe: parameters plus the inertia inverse and constants.
 #[derive(Debug, Clone)]
 pub struct Model {
@@ -241,23 +262,23 @@ impl Model {
     }
 
     /// Sigmoid stall blend σ(α): ≈0 in the linear range, →1 beyond ±stall.
-    #[inline]
+    #[inline(always)]
     fn stall_blend(&self, alpha: f64) -> f64 {
         let m = self.params.aero.stall_blend_per_rad;
         let a0 = self.stall_alpha_rad;
         let x1 = -m * (alpha - a0);
         let x2 = m * (alpha + a0);
-        let e1 = x1.clamp(-50.0, 50.0).exp();
+        let e1 = exp_bounded(x1.clamp(-50.0, 50.0));
         // e1·e2 = exp(2·M·α0) while neither exponent is clamped: one exp instead of two.
         let e2 = if x1.abs() < 50.0 && x2.abs() < 50.0 {
             self.stall_exp_product / e1
         } else {
-            x2.clamp(-50.0, 50.0).exp()
+            exp_bounded(x2.clamp(-50.0, 50.0))
         };
         (1.0 + e1 + e2) / ((1.0 + e1) * (1.0 + e2))
     }
 
-    #[inline]
+    #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn coefficients(
         &self,
@@ -308,7 +329,7 @@ impl Model {
     }
 
     /// Drag coefficient for a total lift coefficient.
-    #[inline]
+    #[inline(always)]
     fn drag(&self, c: &Coefficients, lift: f64) -> f64 {
         let a = &self.params.aero;
         let sa = c.sin_alpha;
@@ -337,7 +358,8 @@ impl Model {
         air: &AirMotion,
         rho: f64,
     ) -> (State, AirData) {
-        self.evaluate(x, &quat_to_dcm(&x.attitude), e, air, rho)
+        let k = StepConstants::of(self);
+        self.evaluate(x, &quat_to_dcm(&x.attitude), e, air, rho, &k)
     }
 
     /// The derivative evaluation with the state's body→NED rotation already known; inlined
@@ -350,16 +372,20 @@ impl Model {
         e: &Effectors,
         air: &AirMotion,
         rho: f64,
+        k: &StepConstants,
     ) -> (State, AirData) {
-        let inv_mass = 1.0 / self.params.mass.mass_kg;
+        let inv_mass = k.inv_mass;
         let w = x.rates_body_rps;
         let vb = x.velocity_body_mps;
         let wind_body = r_bn.transpose() * air.wind_ned_mps;
         let v_air = vb - wind_body - air.gust_body_mps;
         let speed = v_air.norm();
-        let alpha = crate::math::atan2(v_air.z, v_air.x);
+        let alpha = atan2(v_air.z, v_air.x);
+        let uw2 = v_air.x * v_air.x + v_air.z * v_air.z;
+        let uw = uw2.sqrt();
+        // β = asin(v/V) = atan2(v, √(u² + w²)): the inlined arctangent, no libm call.
         let beta = if speed > 1e-9 {
-            (v_air.y / speed).clamp(-1.0, 1.0).asin()
+            atan2(v_air.y, uw)
         } else {
             0.0
         };
@@ -375,10 +401,9 @@ impl Model {
         };
         let thrust = Vector3::new(x.thrust_n, 0.0, 0.0);
         let coriolis = w.cross(&vb);
-        let uw2 = v_air.x * v_air.x + v_air.z * v_air.z;
-        let uw = uw2.sqrt();
+        let inv_uw = if uw > 1e-12 { 1.0 / uw } else { 0.0 };
         let (sa, ca) = if uw > 1e-12 {
-            (v_air.z / uw, v_air.x / uw)
+            (v_air.z * inv_uw, v_air.x * inv_uw)
         } else {
             (0.0, 1.0)
         };
@@ -390,7 +415,6 @@ impl Model {
             // non-aerodynamic accelerations enter: the implicit α̇ is solved exactly.
             // With a constant NED wind, d/dt(Rᵀ·w) = −ω×(Rᵀ·w) adds ω×(Rᵀ·w) to v̇_air.
             let alpha_dot = if uw2 > 1e-6 {
-                let inv_uw = 1.0 / uw;
                 let other = thrust * inv_mass + gravity_body - coriolis + w.cross(&wind_body);
                 let ad0 = (-qs * c.lift * inv_mass + ca * other.z - sa * other.x) * inv_uw;
                 let den = 1.0 + qs * c.lift_per_alpha_dot * inv_mass * inv_uw;
@@ -422,9 +446,8 @@ impl Model {
             &self.inertia_inv,
             &(moment - w.cross(&sparse_mul(&self.inertia, &w))),
         );
-        let tau = self.params.propulsion.thrust_time_constant_s;
-        let tdot = if tau > 1e-9 {
-            (e.thrust_command_n - x.thrust_n) / tau
+        let tdot = if k.lagged_thrust {
+            (e.thrust_command_n - x.thrust_n) * k.inv_tau
         } else {
             0.0
         };
@@ -475,13 +498,14 @@ impl Model {
         // Density once per step, linear in altitude within it (error ~1e-11 relative).
         let h0 = x0.altitude_m();
         let rho_at = |s: &State| rho0 + drho * (s.altitude_m() - h0);
-        let (k1, _) = self.evaluate(&x0, r_bn0, e, air, rho0);
+        let k = StepConstants::of(self);
+        let (k1, _) = self.evaluate(&x0, r_bn0, e, air, rho0, &k);
         let x1 = x0.add_scaled(&k1, 0.5 * dt);
-        let (k2, _) = self.evaluate(&x1, &quat_to_dcm(&x1.attitude), e, air, rho_at(&x1));
+        let (k2, _) = self.evaluate(&x1, &quat_to_dcm(&x1.attitude), e, air, rho_at(&x1), &k);
         let x2 = x0.add_scaled(&k2, 0.5 * dt);
-        let (k3, _) = self.evaluate(&x2, &quat_to_dcm(&x2.attitude), e, air, rho_at(&x2));
+        let (k3, _) = self.evaluate(&x2, &quat_to_dcm(&x2.attitude), e, air, rho_at(&x2), &k);
         let x3 = x0.add_scaled(&k3, dt);
-        let (k4, _) = self.evaluate(&x3, &quat_to_dcm(&x3.attitude), e, air, rho_at(&x3));
+        let (k4, _) = self.evaluate(&x3, &quat_to_dcm(&x3.attitude), e, air, rho_at(&x3), &k);
         let mut out = State {
             position_ned_m: x0.position_ned_m
                 + (k1.position_ned_m

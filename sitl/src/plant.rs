@@ -281,7 +281,7 @@ impl Plant {
     }
 }
 
-#[inline]
+#[inline(always)]
 fn surface(act: &mut Actuator, failure: SurfaceFailure, dt: f64, cmd: f64) -> f64 {
     match failure {
         SurfaceFailure::Healthy => act.step(dt, cmd),
