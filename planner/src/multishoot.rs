@@ -342,6 +342,7 @@ pub(crate) fn solve_3d_single(p: &ExtendedProblem, sp: &ExtendedSearch) -> Optio
     let full_limit = sp.refine_iterations.max(20);
     let mut fulls = 0;
     let mut jac: Option<Vec<f64>> = None;
+    let mut pattern: Vec<bool> = Vec::new();
     for _ in 0..4 * full_limit {
         if converged {
             break;
@@ -354,6 +355,9 @@ pub(crate) fn solve_3d_single(p: &ExtendedProblem, sp: &ExtendedSearch) -> Optio
             }
             fulls += 1;
             jac = ms.jacobian(&u, &res, nres);
+            if let Some(j) = &jac {
+                pattern = j.iter().map(|x| *x != 0.0).collect();
+            }
         }
         let Some(jm) = jac.as_mut() else {
             break;
@@ -410,17 +414,28 @@ pub(crate) fn solve_3d_single(p: &ExtendedProblem, sp: &ExtendedSearch) -> Optio
             continue;
         };
         let good = norm(&rq) <= 0.25 * norm(&res);
-        // Broyden: J += (Δr − J Δu) Δuᵀ / |Δu|²
+        // Schubert's sparse Broyden update, row by row on the fresh Jacobian's pattern
+        // (which keeps the system banded): J_i += (Δr_i − J_i Δu) Δu_iᵀ / |Δu_i|², Δu_i
+        // the step restricted to row i's non-zeros
         let du: Vec<f64> = q.iter().zip(&u).map(|(a, b)| a - b).collect();
-        let du2: f64 = du.iter().map(|x| x * x).sum();
-        if good && du2 > 0.0 {
+        if good {
             for i in 0..nres {
                 let row = &mut jm[i * n..(i + 1) * n];
-                let jd: f64 = row.iter().zip(&du).map(|(a, b)| a * b).sum();
-                let c = (rq[i] - res[i] - jd) / du2;
-                if c != 0.0 {
-                    for (x, d) in row.iter_mut().zip(&du) {
-                        *x += c * d;
+                let pat = &pattern[i * n..(i + 1) * n];
+                let mut jd = 0.0;
+                let mut d2 = 0.0;
+                for k in 0..n {
+                    if pat[k] {
+                        jd += row[k] * du[k];
+                        d2 += du[k] * du[k];
+                    }
+                }
+                if d2 > 0.0 {
+                    let c = (rq[i] - res[i] - jd) / d2;
+                    for k in 0..n {
+                        if pat[k] {
+                            row[k] += c * du[k];
+                        }
                     }
                 }
             }
