@@ -378,7 +378,10 @@ impl Model {
         let w = x.rates_body_rps;
         let vb = x.velocity_body_mps;
         let wind_body = r_bn.transpose() * air.wind_ned_mps;
-        let v_air = vb - wind_body - air.gust_body_mps;
+        // Velocity relative to the mean wind (its rotation rate enters α̇ below), then to the
+        // air including the gust.
+        let v_rel = vb - wind_body;
+        let v_air = v_rel - air.gust_body_mps;
         let speed = v_air.norm();
         let alpha = atan2(v_air.z, v_air.x);
         let uw2 = v_air.x * v_air.x + v_air.z * v_air.z;
@@ -399,7 +402,6 @@ impl Model {
         } else {
             Vector3::zeros()
         };
-        let thrust = Vector3::new(x.thrust_n, 0.0, 0.0);
         let coriolis = w.cross(&vb);
         let inv_uw = if uw > 1e-12 { 1.0 / uw } else { 0.0 };
         let (sa, ca) = if uw > 1e-12 {
@@ -415,8 +417,11 @@ impl Model {
             // non-aerodynamic accelerations enter: the implicit α̇ is solved exactly.
             // With a constant NED wind, d/dt(Rᵀ·w) = −ω×(Rᵀ·w) adds ω×(Rᵀ·w) to v̇_air.
             let alpha_dot = if uw2 > 1e-6 {
-                let other = thrust * inv_mass + gravity_body - coriolis + w.cross(&wind_body);
-                let ad0 = (-qs * c.lift * inv_mass + ca * other.z - sa * other.x) * inv_uw;
+                // Thrust, gravity and −ω×(v − Rᵀ·w), x and z only (one cross product).
+                let other_x =
+                    x.thrust_n * inv_mass + gravity_body.x - (w.y * v_rel.z - w.z * v_rel.y);
+                let other_z = gravity_body.z - (w.x * v_rel.y - w.y * v_rel.x);
+                let ad0 = (-qs * c.lift * inv_mass + ca * other_z - sa * other_x) * inv_uw;
                 let den = 1.0 + qs * c.lift_per_alpha_dot * inv_mass * inv_uw;
                 if den.abs() > 0.1 { ad0 / den } else { ad0 }
             } else {
@@ -440,7 +445,11 @@ impl Model {
             (Vector3::zeros(), Vector3::zeros(), 0.0, 0.0)
         };
 
-        let specific = (force + thrust) * inv_mass;
+        let specific = Vector3::new(
+            (force.x + x.thrust_n) * inv_mass,
+            force.y * inv_mass,
+            force.z * inv_mass,
+        );
         let vdot = specific + gravity_body - coriolis;
         let wdot = sparse_mul(
             &self.inertia_inv,
