@@ -94,11 +94,13 @@ pub fn atan2(y: f64, x: f64) -> f64 {
 /// `exp(x)` for |x| ≤ 700 (callers clamp far tighter): the fdlibm algorithm (reduction by
 /// k·ln 2 in two parts, a degree-10 rational kernel, error below one ulp) inlined, so a
 /// derivative evaluation makes no libm call that would spill its live registers.
+// The published coefficients, digit for digit.
+#[allow(clippy::excessive_precision)]
 #[inline]
 pub fn exp_bounded(x: f64) -> f64 {
     const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
     const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
-    const INV_LN2: f64 = 1.442_695_040_888_963_387_00e0;
+    const INV_LN2: f64 = std::f64::consts::LOG2_E;
     const P: [f64; 5] = [
         1.666_666_666_666_660_190_37e-1,
         -2.777_777_777_701_559_338_42e-3,
@@ -106,7 +108,7 @@ pub fn exp_bounded(x: f64) -> f64 {
         -1.653_390_220_546_525_153_90e-6,
         4.138_136_797_057_238_460_39e-8,
     ];
-    if !(x.abs() <= 700.0) {
+    if x.is_nan() || x.abs() > 700.0 {
         return x.exp();
     }
     if x.abs() < 0.5 * std::f64::consts::LN_2 {
@@ -128,13 +130,15 @@ pub fn exp_bounded(x: f64) -> f64 {
 
 /// fdlibm `atan` for finite `x`: reduction to |t| < 7/16 around atan(0.5), atan(1),
 /// atan(1.5) or π/2, then an odd polynomial of degree 23.
+// The published coefficients, digit for digit.
+#[allow(clippy::excessive_precision)]
 #[inline]
 fn atan(x: f64) -> f64 {
     const ATAN_HI: [f64; 4] = [
         4.636_476_090_008_060_935_15e-1,
-        7.853_981_633_974_482_789_99e-1,
+        std::f64::consts::FRAC_PI_4,
         9.827_937_232_473_290_540_82e-1,
-        1.570_796_326_794_896_558_00e0,
+        std::f64::consts::FRAC_PI_2,
     ];
     const ATAN_LO: [f64; 4] = [
         2.269_877_745_296_168_709_24e-17,
@@ -185,6 +189,8 @@ fn atan(x: f64) -> f64 {
 /// (`b − k/4` is exact for the multiples of 2⁻⁵³ a uniform sample is), then the fdlibm
 /// sine and cosine kernels on |2πf| ≤ π/4 (errors below one ulp). About a fifth of a libm
 /// `sin_cos`, whose argument reduction dominates over a full turn.
+// The published coefficients, digit for digit.
+#[allow(clippy::excessive_precision)]
 #[inline]
 pub fn sin_cos_turns(b: f64) -> (f64, f64) {
     const S: [f64; 6] = [
