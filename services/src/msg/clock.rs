@@ -35,27 +35,15 @@ pub struct ClockTick {
     pub flags: u64,
 }
 
-/// What a [`ClockAck`] says.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[repr(u32)]
-pub enum AckKind {
-    /// The participant is ready for tick 0.
-    Join = 1,
-    /// The participant finished `tick`.
-    Done = 2,
-    /// The participant leaves the run.
-    Leave = 3,
-}
-
-impl AckKind {
-    /// Decodes the wire value.
-    pub fn from_u32(v: u32) -> Option<Self> {
-        match v {
-            1 => Some(Self::Join),
-            2 => Some(Self::Done),
-            3 => Some(Self::Leave),
-            _ => None,
-        }
+wire_enum! {
+    /// What a [`ClockAck`] says.
+    pub enum AckKind {
+        /// The participant is ready for tick 0.
+        Join = 1,
+        /// The participant finished `tick`.
+        Done = 2,
+        /// The participant leaves the run.
+        Leave = 3,
     }
 }
 

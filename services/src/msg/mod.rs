@@ -14,6 +14,26 @@
 //! - [`clock`]: lockstep ticks and acknowledgements
 //! - [`health`](mod@health): heartbeats
 
+/// Declares a `#[repr(u32)]` enum carried in a `u32` message field, with `from_u32`.
+macro_rules! wire_enum {
+    ($(#[$m:meta])* $vis:vis enum $name:ident { $($(#[$vm:meta])* $v:ident = $n:literal),* $(,)? }) => {
+        $(#[$m])*
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+        #[repr(u32)]
+        $vis enum $name { $($(#[$vm])* $v = $n),* }
+
+        impl $name {
+            /// Decodes the wire value (`None` for a value no variant has).
+            pub fn from_u32(v: u32) -> Option<Self> {
+                match v {
+                    $($n => Some(Self::$v),)*
+                    _ => None,
+                }
+            }
+        }
+    };
+}
+
 pub mod clock;
 pub mod gcs;
 pub mod health;

@@ -44,30 +44,17 @@ pub struct ExtMan0 {
     pub maneuver_type: u32,
 }
 
-/// Where an [`ExtMan1`] command came from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[repr(u32)]
-pub enum CommandSource {
-    /// No command (hold).
-    None = 0,
-    /// Interpolated along a valid planned segment.
-    Planner = 1,
-    /// Plain waypoint guidance (no valid plan).
-    Waypoint = 2,
-    /// Safe hold after stale input.
-    Hold = 3,
-}
-
-impl CommandSource {
-    /// Decodes the wire value; unknown values are `None` to the caller as an error.
-    pub fn from_u32(v: u32) -> Option<Self> {
-        match v {
-            0 => Some(Self::None),
-            1 => Some(Self::Planner),
-            2 => Some(Self::Waypoint),
-            3 => Some(Self::Hold),
-            _ => None,
-        }
+wire_enum! {
+    /// Where an [`ExtMan1`] command came from.
+    pub enum CommandSource {
+        /// No command (hold).
+        None = 0,
+        /// Interpolated along a valid planned segment.
+        Planner = 1,
+        /// Plain waypoint guidance (no valid plan).
+        Waypoint = 2,
+        /// Safe hold after stale input.
+        Hold = 3,
     }
 }
 

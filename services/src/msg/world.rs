@@ -41,30 +41,17 @@ pub struct Obstacle {
     pub threat: u32,
 }
 
-/// What a [`WorldEvent`] does.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[repr(u32)]
-pub enum WorldEventKind {
-    /// Obstacle added (at load time).
-    Add = 1,
-    /// Obstacle removed.
-    Remove = 2,
-    /// Obstacle popped up during the mission.
-    Popup = 3,
-    /// Obstacle moved.
-    Move = 4,
-}
-
-impl WorldEventKind {
-    /// Decodes the wire value.
-    pub fn from_u32(v: u32) -> Option<Self> {
-        match v {
-            1 => Some(Self::Add),
-            2 => Some(Self::Remove),
-            3 => Some(Self::Popup),
-            4 => Some(Self::Move),
-            _ => None,
-        }
+wire_enum! {
+    /// What a [`WorldEvent`] does.
+    pub enum WorldEventKind {
+        /// Obstacle added (at load time).
+        Add = 1,
+        /// Obstacle removed.
+        Remove = 2,
+        /// Obstacle popped up during the mission.
+        Popup = 3,
+        /// Obstacle moved.
+        Move = 4,
     }
 }
 
