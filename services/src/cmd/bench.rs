@@ -212,7 +212,7 @@ impl<T: Probe> Link<T> for TypedLink<T> {
                 return Ok(Some(*s.payload()));
             }
             polls += 1;
-            if polls % 256 == 0 && clock.elapsed() > timeout {
+            if polls.is_multiple_of(256) && clock.elapsed() > timeout {
                 return Ok(None);
             }
             if self.mode == WaitMode::Event {
@@ -282,7 +282,7 @@ impl<T: Probe> Link<T> for RawLink<T> {
                 return Ok(Some(*s.payload()));
             }
             polls += 1;
-            if polls % 256 == 0 && clock.elapsed() > timeout {
+            if polls.is_multiple_of(256) && clock.elapsed() > timeout {
                 return Ok(None);
             }
             if self.mode == WaitMode::Event {
