@@ -79,7 +79,7 @@ pub struct Beat {
 impl Beat {
     /// Called at the end of every tick.
     pub fn tick(&mut self, tick: &Tick, deadline_misses: u64) -> Result<(), BusError> {
-        if tick.k % HEARTBEAT_TICKS == 0 {
+        if tick.k.is_multiple_of(HEARTBEAT_TICKS) {
             self.count += 1;
             let hb = Heartbeat {
                 name: self.name,
