@@ -16,7 +16,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 use crate::atmosphere::density_ratio;
-use crate::math::{Quat, atan2, exp_bounded, quat_derivative, quat_normalize, quat_to_dcm};
+use crate::math::{Quat, atan2, quat_derivative, quat_normalize, quat_to_dcm};
 use crate::params::AircraftParams;
 
 /// Airspeed below which rate non-dimensionalisation uses this floor, m/s.
@@ -268,12 +268,14 @@ impl Model {
         let a0 = self.stall_alpha_rad;
         let x1 = -m * (alpha - a0);
         let x2 = m * (alpha + a0);
-        let e1 = exp_bounded(x1.clamp(-50.0, 50.0));
+        // libm's table-driven exp: an inlined fdlibm exp saves instructions but its division
+        // lengthens the dependency chain through α, and each stage waits on that chain.
+        let e1 = x1.clamp(-50.0, 50.0).exp();
         // e1·e2 = exp(2·M·α0) while neither exponent is clamped: one exp instead of two.
         let e2 = if x1.abs() < 50.0 && x2.abs() < 50.0 {
             self.stall_exp_product / e1
         } else {
-            exp_bounded(x2.clamp(-50.0, 50.0))
+            x2.clamp(-50.0, 50.0).exp()
         };
         (1.0 + e1 + e2) / ((1.0 + e1) * (1.0 + e2))
     }
@@ -363,7 +365,7 @@ impl Model {
     }
 
     /// The derivative evaluation with the state's body→NED rotation already known; inlined
-    /// into each RK4 stage, where the unused air data then costs nothing.
+    /// into the RK4 stage loop, where the unused air data then costs nothing.
     #[inline(always)]
     fn evaluate(
         &self,
@@ -508,13 +510,21 @@ impl Model {
         let h0 = x0.altitude_m();
         let rho_at = |s: &State| rho0 + drho * (s.altitude_m() - h0);
         let k = StepConstants::of(self);
-        let (k1, _) = self.evaluate(&x0, r_bn0, e, air, rho0, &k);
-        let x1 = x0.add_scaled(&k1, 0.5 * dt);
-        let (k2, _) = self.evaluate(&x1, &quat_to_dcm(&x1.attitude), e, air, rho_at(&x1), &k);
-        let x2 = x0.add_scaled(&k2, 0.5 * dt);
-        let (k3, _) = self.evaluate(&x2, &quat_to_dcm(&x2.attitude), e, air, rho_at(&x2), &k);
-        let x3 = x0.add_scaled(&k3, dt);
-        let (k4, _) = self.evaluate(&x3, &quat_to_dcm(&x3.attitude), e, air, rho_at(&x3), &k);
+        // The four stages run as a loop over one inlined copy of the evaluation: four
+        // copies overflow the decoded-instruction cache and cost more than they save.
+        let mut ks = [State::default(); 4];
+        let mut xs = x0;
+        let mut r_bn = *r_bn0;
+        let mut rho = rho0;
+        for (i, h) in [0.5 * dt, 0.5 * dt, dt, 0.0].into_iter().enumerate() {
+            ks[i] = self.evaluate(&xs, &r_bn, e, air, rho, &k).0;
+            if i < 3 {
+                xs = x0.add_scaled(&ks[i], h);
+                r_bn = quat_to_dcm(&xs.attitude);
+                rho = rho_at(&xs);
+            }
+        }
+        let [k1, k2, k3, k4] = ks;
         let mut out = State {
             position_ned_m: x0.position_ned_m
                 + (k1.position_ned_m

@@ -91,43 +91,6 @@ pub fn atan2(y: f64, x: f64) -> f64 {
     y.atan2(x)
 }
 
-/// `exp(x)` for |x| ≤ 700 (callers clamp far tighter): the fdlibm algorithm (reduction by
-/// k·ln 2 in two parts, a degree-10 rational kernel, error below one ulp) inlined, so a
-/// derivative evaluation makes no libm call that would spill its live registers.
-// The published coefficients, digit for digit.
-#[allow(clippy::excessive_precision)]
-#[inline]
-pub fn exp_bounded(x: f64) -> f64 {
-    const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
-    const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
-    const INV_LN2: f64 = std::f64::consts::LOG2_E;
-    const P: [f64; 5] = [
-        1.666_666_666_666_660_190_37e-1,
-        -2.777_777_777_701_559_338_42e-3,
-        6.613_756_321_437_934_361_17e-5,
-        -1.653_390_220_546_525_153_90e-6,
-        4.138_136_797_057_238_460_39e-8,
-    ];
-    if x.is_nan() || x.abs() > 700.0 {
-        return x.exp();
-    }
-    if x.abs() < 0.5 * std::f64::consts::LN_2 {
-        let t = x * x;
-        let c = x - t * (P[0] + t * (P[1] + t * (P[2] + t * (P[3] + t * P[4]))));
-        return 1.0 - ((x * c) / (c - 2.0) - x);
-    }
-    let k = (INV_LN2 * x + 0.5f64.copysign(x)) as i32;
-    let kf = f64::from(k);
-    let hi = x - kf * LN2_HI;
-    let lo = kf * LN2_LO;
-    let r = hi - lo;
-    let t = r * r;
-    let c = r - t * (P[0] + t * (P[1] + t * (P[2] + t * (P[3] + t * P[4]))));
-    let y = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi);
-    // 2^k is a normal number for |k| ≤ 1010.
-    y * f64::from_bits(((1023 + k) as u64) << 52)
-}
-
 /// fdlibm `atan` for finite `x`: reduction to |t| < 7/16 around atan(0.5), atan(1),
 /// atan(1.5) or π/2, then an odd polynomial of degree 23.
 // The published coefficients, digit for digit.
@@ -305,26 +268,6 @@ mod tests {
             // The reference rounds 2πb (up to 4.4e-16 in the angle); this does not.
             assert!((a - ea).abs() < 7e-16 && (c - ec).abs() < 7e-16, "{b}");
         }
-    }
-
-    #[test]
-    fn bounded_exp_within_an_ulp_of_libm() {
-        let mut s: u64 = 777;
-        let mut worst: f64 = 0.0;
-        for i in 0..200_000 {
-            s = s.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
-            let m = (s >> 11) as f64 / (1u64 << 53) as f64;
-            let x = if i % 2 == 0 {
-                100.0 * (m - 0.5)
-            } else {
-                m - 0.5
-            };
-            let (a, b) = (exp_bounded(x), x.exp());
-            worst = worst.max((a - b).abs() / (f64::EPSILON * b));
-        }
-        assert!(worst <= 1.0, "worst {worst} ulp");
-        assert_eq!(exp_bounded(0.0), 1.0);
-        assert!(exp_bounded(f64::NAN).is_nan());
     }
 
     #[test]
