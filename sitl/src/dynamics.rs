@@ -271,13 +271,16 @@ impl Model {
         // libm's table-driven exp: an inlined fdlibm exp saves instructions but its division
         // lengthens the dependency chain through α, and each stage waits on that chain.
         let e1 = x1.clamp(-50.0, 50.0).exp();
-        // e1·e2 = exp(2·M·α0) while neither exponent is clamped: one exp instead of two.
-        let e2 = if x1.abs() < 50.0 && x2.abs() < 50.0 {
-            self.stall_exp_product / e1
+        if x1.abs() < 50.0 && x2.abs() < 50.0 {
+            // e1·e2 = P = exp(2·M·α0) while neither exponent is clamped: one exp, and with
+            // numerator and denominator scaled by e1 one division instead of two.
+            let p = self.stall_exp_product;
+            let one_e1 = 1.0 + e1;
+            (e1 * one_e1 + p) / (one_e1 * (e1 + p))
         } else {
-            x2.clamp(-50.0, 50.0).exp()
-        };
-        (1.0 + e1 + e2) / ((1.0 + e1) * (1.0 + e2))
+            let e2 = x2.clamp(-50.0, 50.0).exp();
+            (1.0 + e1 + e2) / ((1.0 + e1) * (1.0 + e2))
+        }
     }
 
     #[inline(always)]
@@ -304,7 +307,7 @@ impl Model {
         let lift = (1.0 - blend) * (attached + a.lift_q_per_rad * q * kc) + blend * flat;
         Coefficients {
             lift,
-            lift_per_alpha_dot: (1.0 - blend) * a.lift_alpha_dot_per_rad * kc,
+            lift_per_alpha_dot: (1.0 - blend) * (a.lift_alpha_dot_per_rad * kc),
             side: a.side_beta_per_rad * beta
                 + a.side_p_per_rad * p * kb
                 + a.side_r_per_rad * r * kb
@@ -423,8 +426,11 @@ impl Model {
                 let other_x =
                     x.thrust_n * inv_mass + gravity_body.x - (w.y * v_rel.z - w.z * v_rel.y);
                 let other_z = gravity_body.z - (w.x * v_rel.y - w.y * v_rel.x);
-                let ad0 = (-qs * c.lift * inv_mass + ca * other_z - sa * other_x) * inv_uw;
-                let den = 1.0 + qs * c.lift_per_alpha_dot * inv_mass * inv_uw;
+                // Grouped so the terms known before the stall blend are formed while it is
+                // computed: the blend-dependent lift enters last (shorter dependency chain).
+                let qmu = qs * inv_mass * inv_uw;
+                let ad0 = (ca * other_z - sa * other_x) * inv_uw - c.lift * qmu;
+                let den = 1.0 + c.lift_per_alpha_dot * qmu;
                 if den.abs() > 0.1 { ad0 / den } else { ad0 }
             } else {
                 0.0
