@@ -139,8 +139,12 @@ fn atan(x: f64) -> f64 {
     };
     let z = t * t;
     let w = z * z;
-    let s1 = z * (AT[0] + w * (AT[2] + w * (AT[4] + w * (AT[6] + w * (AT[8] + w * AT[10])))));
-    let s2 = w * (AT[1] + w * (AT[3] + w * (AT[5] + w * (AT[7] + w * AT[9]))));
+    // fdlibm's two Horner chains in w = t⁴, regrouped (Estrin) in powers w² and w⁴: the
+    // same polynomial with a dependency chain half as long, since each RK4 stage waits on α.
+    let w2 = w * w;
+    let w4 = w2 * w2;
+    let s1 = z * ((AT[0] + w * AT[2]) + w2 * (AT[4] + w * AT[6]) + w4 * (AT[8] + w * AT[10]));
+    let s2 = w * ((AT[1] + w * AT[3]) + w2 * (AT[5] + w * AT[7]) + w4 * AT[9]);
     if id == usize::MAX {
         return t - t * (s1 + s2);
     }
