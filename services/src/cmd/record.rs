@@ -51,6 +51,10 @@ pub struct Args {
     /// Lockstep: look for new services every this many ticks (and on ticks 0 to 2).
     #[arg(long, default_value_t = 100)]
     pub discover_every_ticks: u64,
+    /// Lockstep: before the first listing, wait until the participants in slots 0..N have
+    /// joined (they create their services first), so nothing is missed at the start.
+    #[arg(long, default_value_t = 0)]
+    pub await_slots: u32,
     /// Real time: look for new services this often, s.
     #[arg(long, default_value_t = 0.2)]
     pub discover_every_s: f64,
@@ -84,7 +88,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut rec = Recorder::new(&run, &args.name, opts)
         .with_context(|| format!("starting the recorder of run {run}"))?;
     let result = match args.slot {
-        Some(slot) => rec.run_lockstep(slot, args.mode, args.discover_every_ticks, &shutdown),
+        Some(slot) => rec.run_lockstep(
+            slot,
+            args.mode,
+            args.discover_every_ticks,
+            args.await_slots,
+            &shutdown,
+        ),
         None => rec.run_realtime(
             Duration::from_secs_f64(args.discover_every_s.max(0.01)),
             Duration::from_millis(50),

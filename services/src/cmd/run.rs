@@ -39,8 +39,12 @@ pub struct Args {
     /// No progress lines on stderr.
     #[arg(long)]
     pub quiet: bool,
-    /// Also record every service into OUT/run.mcap (`rop record` as a lockstep participant).
+    /// Do not record: without it every service is recorded into OUT/run.mcap (`rop record`
+    /// as one more lockstep participant; in real time, a real-time recorder).
     #[arg(long)]
+    pub no_record: bool,
+    /// Record (the default; kept for scripts that ask for it).
+    #[arg(long, conflicts_with = "no_record", hide = true)]
     pub record: bool,
 }
 
@@ -106,6 +110,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     ] {
         let _ = std::fs::remove_file(out.join(stale));
     }
+    let record = !args.no_record;
+    if !record {
+        let _ = std::fs::remove_file(out.join("run.mcap"));
+    }
+    let _ = std::fs::remove_file(out.join("record.json"));
     let run_id = RunId::new(&format!("run{}", std::process::id()))?;
     let exe = std::env::current_exe().context("locating the rop binary")?;
     let mode = if args.realtime {
@@ -132,7 +141,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             c.arg("--realtime");
         }
         if name == "sitl" {
-            let n = PARTICIPANTS.len() + usize::from(args.record);
+            let n = PARTICIPANTS.len() + usize::from(record && !args.realtime);
             c.args(["--participants", &n.to_string()]);
         }
         if name == "gcs" && args.interactive {
@@ -151,32 +160,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         procs.push(spawn(name, slot)?);
     }
     procs.push(spawn("sitl", 0)?);
-    if args.record {
-        // The recorder discovers services at start: let every process create its ports first.
-        let config = run_id.config()?;
-        let clock = Monotonic::start();
-        while crate::health::live_node_names(&config)
-            .map(|n| n.len())
-            .unwrap_or(0)
-            < procs.len()
-            && clock.elapsed() < Duration::from_secs(30)
-        {
-            crate::clock::sleep(Duration::from_millis(20));
-        }
-        crate::clock::sleep(Duration::from_millis(300));
+    if record {
+        // Started with the others: in lockstep it waits for their `Join`s (they create
+        // their services first) before it lists the services and joins as the last slot.
         let mut c = Command::new(&exe);
-        c.args([
-            "record",
-            "--run",
-            run_id.as_str(),
-            "--slot",
-            &PARTICIPANTS.len().to_string(),
-        ]);
+        c.args(["record", "--run", run_id.as_str()]);
+        if !args.realtime {
+            let n = PARTICIPANTS.len().to_string();
+            c.args(["--slot", &n, "--await-slots", &n]);
+            // It only drains between its ticks: sleeping on the event leaves the cores to
+            // the others (a spinning recorder slows the lockstep on small machines).
+            c.args(["--mode", "event"]);
+        }
         c.arg("--out")
             .arg(out.join("run.mcap"))
             .arg("--summary")
             .arg(out.join("record.json"));
-        c.args(["--mode", &format!("{:?}", args.wait).to_lowercase()]);
         let log = std::fs::File::create(logs.join("record.log"))?;
         c.stdin(Stdio::null()).stdout(log.try_clone()?).stderr(log);
         procs.push(Proc {
@@ -289,8 +288,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("the run failed: {f}");
     }
     let mut summary = summarise(out, &scenario, mode, wall_s, leftovers.len())?;
-    if args.record {
+    if record {
         let rec = read_json(out, "record");
+        if rec.is_null() {
+            bail!(
+                "the recorder did not write its summary (see {}/record.log)",
+                logs.display()
+            );
+        }
+        // The record hash is the recorder's: every hashed service, in canonical order.
+        summary["record_sha256"] = rec["sha256"].clone();
+        summary["messages_recorded"] = rec["messages"].clone();
         summary["recording"] = json!({ "file": out.join("run.mcap"), "summary": rec });
         std::fs::write(
             out.join("summary.json"),
@@ -351,8 +359,10 @@ fn summarise(
         "final_miss_m": gcs["final_miss_m"],
         "deadline_misses": sum("deadline_misses"),
         "messages_lost": sum("messages_lost"),
-        "record_sha256": gcs["history_sha256"],
-        "messages_recorded": gcs["messages_seen"],
+        "record_sha256": Value::Null,
+        "messages_recorded": Value::Null,
+        "gcs_sha256": gcs["history_sha256"],
+        "gcs_messages_seen": gcs["messages_seen"],
         "shared_memory_leftovers": leftovers,
         "plant_rate_hz": sitl["plant_rate_hz"],
         "tick_hz": sitl["tick_hz"],

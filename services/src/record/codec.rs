@@ -107,8 +107,13 @@ impl Codec {
                 found: payload.len(),
             });
         }
-        out.extend_from_slice(b"{\"header\":");
-        serde_json::to_writer(&mut *out, &header_value(header))?;
+        // The header by hand: four integers, no allocation (this runs once per sample).
+        use std::io::Write as _;
+        let _ = write!(
+            out,
+            "{{\"header\":{{\"seq\":{},\"source\":{},\"tick\":{},\"time_ns\":{}}}",
+            header.seq, header.source, header.tick, header.time_ns
+        );
         out.extend_from_slice(b",\"payload\":");
         (self.payload_json)(payload, out)?;
         out.extend_from_slice(b",\"raw\":\"");

@@ -89,6 +89,8 @@ impl RecordingWriter {
                 Compression::None => None,
                 Compression::Zstd => Some(mcap::Compression::Zstd),
             })
+            // zstd level 1: about twice as fast as the default 3 on rop's JSON, a little larger.
+            .compression_level(1)
             // No compression threads: the recorder must not take cores from the run.
             .compression_threads(0);
         let w = opts.create(BufWriter::with_capacity(1 << 20, file))?;

@@ -17,7 +17,8 @@
 //! whose heartbeats carry process ids) are recorded but not hashed.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::time::Duration;
 
 use iceoryx2::port::listener::Listener;
@@ -115,7 +116,7 @@ pub struct ChannelSummary {
 }
 
 /// The summary of a recording (`--summary FILE`, and the `rop.summary` metadata record).
-#[derive(Clone, Debug, Default, Serialize, PartialEq, Eq)]
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
 pub struct Summary {
     /// Output file.
     pub file: String,
@@ -139,30 +140,224 @@ pub struct Summary {
     pub channels: BTreeMap<String, ChannelSummary>,
     /// Services seen but not recorded, with the reason.
     pub skipped: BTreeMap<String, String>,
+    /// Lockstep: services that appeared once the ticks ran (recorded, not hashed).
+    pub late: Vec<String>,
+    /// Batches handed to the writer thread.
+    pub writer_jobs: u64,
+    /// Times the writer thread was [`WRITER_QUEUE`] batches behind and the recorder waited.
+    pub writer_stalls: u64,
+    /// CPU time of the recorder's threads (not part of any comparison: wall-clock figures).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cpu_s: Option<CpuSummary>,
+}
+
+/// CPU time of the recorder's threads, s.
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct CpuSummary {
+    /// The thread that discovers, drains and acknowledges.
+    pub recorder: Option<f64>,
+    /// The thread that encodes, compresses, writes and hashes.
+    pub writer: Option<f64>,
 }
 
 struct Chan {
     name: &'static str,
     live: Box<dyn LiveChannel>,
-    out: usize,
-    hashed: bool,
     qos: crate::names::Qos,
     last_seq: Vec<(u64, u64)>,
     stats: ChannelSummary,
+}
+
+/// Work for the writer thread, in order.
+enum Job {
+    /// A new channel (its index is the number of channels sent before).
+    Channel(ServiceInfo, Codec, bool),
+    /// Samples to write and hash, in any order (the writer sorts them).
+    Batch(Vec<RawSample>),
+}
+
+/// What the writer thread owns: the file, the hash, the per-channel write counts.
+struct WriterSide {
+    writer: RecordingWriter,
+    names: Vec<&'static str>,
+    hashed: Vec<bool>,
+    written: Vec<(u64, Option<u64>, Option<u64>)>,
+    hasher: Sha256,
+    flushed: Monotonic,
+    flush_every: Duration,
+}
+
+impl WriterSide {
+    fn run(mut self, jobs: Receiver<Job>, back: SyncSender<Vec<RawSample>>) -> WriterDone {
+        let mut error = None;
+        for job in jobs {
+            if error.is_some() {
+                continue; // keep draining, so the recorder never blocks on a dead writer
+            }
+            let r = match job {
+                Job::Channel(info, codec, hashed) => self.channel(&info, codec, hashed),
+                Job::Batch(mut batch) => {
+                    let r = self.batch(&mut batch);
+                    batch.clear();
+                    let _ = back.try_send(batch);
+                    r
+                }
+            };
+            if let Err(e) = r {
+                error = Some(e);
+            }
+        }
+        WriterDone {
+            side: self,
+            error: error.map(|e: WriteError| e.to_string()),
+            cpu_s: thread_cpu_s(),
+        }
+    }
+
+    fn channel(
+        &mut self,
+        info: &ServiceInfo,
+        codec: Codec,
+        hashed: bool,
+    ) -> Result<(), WriteError> {
+        self.writer.add_channel(info, codec)?;
+        self.names.push(live::intern(&info.name));
+        self.hashed.push(hashed);
+        self.written.push((0, None, None));
+        Ok(())
+    }
+
+    fn batch(&mut self, batch: &mut [RawSample]) -> Result<(), WriteError> {
+        let names = &self.names;
+        batch.sort_unstable_by(|a, b| {
+            (
+                a.header.time_ns,
+                names[a.channel],
+                a.header.source,
+                a.header.seq,
+            )
+                .cmp(&(
+                    b.header.time_ns,
+                    names[b.channel],
+                    b.header.source,
+                    b.header.seq,
+                ))
+        });
+        for s in batch.iter() {
+            self.writer.write(s.channel, &s.header, &s.payload)?;
+            let w = &mut self.written[s.channel];
+            w.0 += 1;
+            w.1.get_or_insert(s.header.time_ns);
+            w.2 = Some(s.header.time_ns);
+            if self.hashed[s.channel] {
+                hash_sample(
+                    &mut self.hasher,
+                    self.names[s.channel],
+                    &s.header,
+                    &s.payload,
+                );
+            }
+        }
+        if self.flushed.elapsed() >= self.flush_every {
+            self.writer.flush()?;
+            self.flushed = Monotonic::start();
+        }
+        Ok(())
+    }
+}
+
+struct WriterDone {
+    side: WriterSide,
+    error: Option<String>,
+    cpu_s: Option<f64>,
+}
+
+/// CPU time of the calling thread, s (Linux `/proc/thread-self/schedstat`; `None` elsewhere).
+fn thread_cpu_s() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: u64 = s.split_whitespace().next()?.parse().ok()?;
+    Some(ns as f64 * 1e-9)
+}
+
+/// The writer thread and its queue.
+struct WriterThread {
+    jobs: Option<SyncSender<Job>>,
+    back: Receiver<Vec<RawSample>>,
+    handle: Option<std::thread::JoinHandle<WriterDone>>,
+    queued: u64,
+    stalls: u64,
+}
+
+/// How many jobs (about one per tick) may wait for the writer thread before the recorder
+/// waits for it (bounded memory: a tick of the demo is a few kB).
+pub const WRITER_QUEUE: usize = 8192;
+
+impl WriterThread {
+    fn start(side: WriterSide) -> Result<Self, RecordError> {
+        let (tx, rx) = std::sync::mpsc::sync_channel(WRITER_QUEUE);
+        let (btx, brx) = std::sync::mpsc::sync_channel(64);
+        let handle = std::thread::Builder::new()
+            .name("record-writer".into())
+            .spawn(move || side.run(rx, btx))
+            .map_err(|e| RecordError::Wait(format!("cannot start the writer thread: {e}")))?;
+        Ok(Self {
+            jobs: Some(tx),
+            back: brx,
+            handle: Some(handle),
+            queued: 0,
+            stalls: 0,
+        })
+    }
+
+    fn send(&mut self, job: Job) -> Result<(), RecordError> {
+        let Some(tx) = &self.jobs else {
+            return Err(RecordError::Wait("the writer thread is finished".into()));
+        };
+        self.queued += 1;
+        match tx.try_send(job) {
+            Ok(()) => Ok(()),
+            Err(TrySendError::Full(job)) => {
+                // The writer fell behind: wait for it (nothing is dropped), and say so.
+                if self.stalls == 0 {
+                    tracing::warn!(
+                        queue = WRITER_QUEUE,
+                        "the recording writer fell behind; the recorder waits for it"
+                    );
+                }
+                self.stalls += 1;
+                tx.send(job).map_err(|_| writer_gone())
+            }
+            Err(TrySendError::Disconnected(_)) => Err(writer_gone()),
+        }
+    }
+
+    fn recycled(&self) -> Vec<RawSample> {
+        self.back.try_recv().unwrap_or_default()
+    }
+
+    fn join(&mut self) -> Option<WriterDone> {
+        self.jobs = None;
+        self.handle.take().and_then(|h| h.join().ok())
+    }
+}
+
+fn writer_gone() -> RecordError {
+    RecordError::Wait("the writer thread died".into())
 }
 
 /// The recorder; see the module docs.
 pub struct Recorder {
     bus: Bus,
     opts: RecorderOptions,
-    writer: Option<RecordingWriter>,
+    writer: WriterThread,
+    done: Option<WriterDone>,
     chans: Vec<Chan>,
     known: BTreeSet<String>,
     skipped: BTreeMap<String, String>,
+    late: BTreeSet<String>,
     pending: Vec<RawSample>,
-    batch: Vec<RawSample>,
-    hasher: Sha256,
-    flushed: Monotonic,
+    service_dir: PathBuf,
+    dir_stamp: Option<(std::time::SystemTime, u64)>,
     ticks: u64,
     mode: &'static str,
 }
@@ -177,7 +372,7 @@ impl std::fmt::Debug for Recorder {
 }
 
 impl Recorder {
-    /// Joins `run` as node `name` and creates the output file.
+    /// Joins `run` as node `name`, creates the output file and starts the writer thread.
     pub fn new(run: &RunId, name: &str, opts: RecorderOptions) -> Result<Self, RecordError> {
         let bus = Bus::new(run, name)?;
         let mut writer = RecordingWriter::create(&opts.out, opts.compression)?;
@@ -192,17 +387,28 @@ impl Recorder {
             .into_iter()
             .collect(),
         )?;
+        let side = WriterSide {
+            writer,
+            names: Vec::new(),
+            hashed: Vec::new(),
+            written: Vec::new(),
+            hasher: Sha256::new(),
+            flushed: Monotonic::start(),
+            flush_every: opts.flush_every,
+        };
+        let service_dir = PathBuf::from(bus.config().global.service_dir().to_string());
         Ok(Self {
             bus,
             opts,
-            writer: Some(writer),
+            writer: WriterThread::start(side)?,
+            done: None,
             chans: Vec::new(),
             known: BTreeSet::new(),
             skipped: BTreeMap::new(),
+            late: BTreeSet::new(),
             pending: Vec::new(),
-            batch: Vec::new(),
-            hasher: Sha256::new(),
-            flushed: Monotonic::start(),
+            service_dir,
+            dir_stamp: None,
             ticks: 0,
             mode: "realtime",
         })
@@ -218,9 +424,18 @@ impl Recorder {
         self.chans.iter().map(|c| c.name).collect()
     }
 
+    /// Whether the service directory changed since the last [`Self::discover`] (one
+    /// `stat`: iceoryx2 adds a static config file there for every new service). Errs on
+    /// the side of "changed".
+    pub fn services_changed(&self) -> bool {
+        self.dir_stamp.is_none() || self.dir_stamp != dir_stamp(&self.service_dir)
+    }
+
     /// Subscribes to every matching service that appeared since the last call; returns how
     /// many channels were added.
     pub fn discover(&mut self) -> Result<usize, RecordError> {
+        // Stamp first: a service created while listing changes the stamp again.
+        self.dir_stamp = dir_stamp(&self.service_dir);
         let found = live::discover(self.bus.config())?;
         let mut added = 0;
         for info in found {
@@ -254,22 +469,26 @@ impl Recorder {
             ));
         };
         let live = live::subscribe(&self.bus, info).map_err(|e| format!("{e}"))?;
-        let Some(writer) = self.writer.as_mut() else {
-            return Err("recording finished".into());
-        };
-        let out = writer
-            .add_channel(info, codec)
+        // In lockstep, a service that appears once the ticks run is found at a tick that
+        // depends on scheduling, so what it had sent before is too: such a channel is
+        // recorded but left out of the hash (and listed in the summary as `late`).
+        let late = self.mode == "lockstep" && self.ticks > 0;
+        let hashed = !late && !matches(&self.opts.hash_exclude, &info.name);
+        if late {
+            tracing::warn!(service = %info.name, tick = self.ticks, "service appeared during the run: recorded, not hashed");
+            self.late.insert(info.name.clone());
+        }
+        self.writer
+            .send(Job::Channel(info.clone(), codec, hashed))
             .map_err(|e| format!("{e}"))?;
         self.chans.push(Chan {
             name: live.name(),
             live,
-            out,
-            hashed: !matches(&self.opts.hash_exclude, &info.name),
             qos: info.qos,
             last_seq: Vec::new(),
             stats: ChannelSummary {
                 type_name: codec.type_name.to_owned(),
-                hashed: !matches(&self.opts.hash_exclude, &info.name),
+                hashed,
                 ..Default::default()
             },
         });
@@ -289,63 +508,43 @@ impl Recorder {
         Ok(n)
     }
 
-    /// Writes and hashes every pending sample published before tick `tick`, in canonical order.
+    /// Hands every pending sample published before tick `tick` to the writer thread, which
+    /// writes and hashes them in canonical order.
     pub fn commit_before(&mut self, tick: u64) -> Result<(), RecordError> {
+        let mut batch = self.writer.recycled();
         let mut i = 0;
         while i < self.pending.len() {
             if self.pending[i].header.tick < tick {
-                self.batch.push(self.pending.swap_remove(i));
+                batch.push(self.pending.swap_remove(i));
             } else {
                 i += 1;
             }
         }
-        self.write_batch()
+        self.send_batch(batch)
     }
 
-    /// Writes and hashes every pending sample.
+    /// Hands every pending sample to the writer thread.
     pub fn commit_all(&mut self) -> Result<(), RecordError> {
-        self.batch.append(&mut self.pending);
-        self.write_batch()
+        let mut batch = self.writer.recycled();
+        batch.append(&mut self.pending);
+        self.send_batch(batch)
     }
 
-    fn write_batch(&mut self) -> Result<(), RecordError> {
-        let chans = &self.chans;
-        self.batch.sort_by(|a, b| {
-            (
-                a.header.time_ns,
-                chans[a.channel].name,
-                a.header.source,
-                a.header.seq,
-            )
-                .cmp(&(
-                    b.header.time_ns,
-                    chans[b.channel].name,
-                    b.header.source,
-                    b.header.seq,
-                ))
-        });
-        let Some(writer) = self.writer.as_mut() else {
-            self.batch.clear();
+    fn send_batch(&mut self, batch: Vec<RawSample>) -> Result<(), RecordError> {
+        if batch.is_empty() {
             return Ok(());
-        };
-        for s in self.batch.drain(..) {
-            let c = &mut self.chans[s.channel];
-            writer.write(c.out, &s.header, &s.payload)?;
-            c.stats.messages += 1;
-            c.stats.first_time_ns.get_or_insert(s.header.time_ns);
-            c.stats.last_time_ns = Some(s.header.time_ns);
-            if c.hashed {
-                hash_sample(&mut self.hasher, c.name, &s.header, &s.payload);
-            }
         }
-        if self.flushed.elapsed() >= self.opts.flush_every {
-            writer.flush()?;
-            self.flushed = Monotonic::start();
+        for s in &batch {
+            let st = &mut self.chans[s.channel].stats;
+            st.messages += 1;
+            st.first_time_ns.get_or_insert(s.header.time_ns);
+            st.last_time_ns = Some(s.header.time_ns);
         }
-        Ok(())
+        self.writer.send(Job::Batch(batch))
     }
 
-    /// The summary so far (the hash of what was committed so far).
+    /// The summary: counts of what was committed so far; the hash once [`Self::finish`]ed
+    /// (the writer thread holds it until then).
     pub fn summary(&self) -> Summary {
         let channels: BTreeMap<String, ChannelSummary> = self
             .chans
@@ -359,62 +558,99 @@ impl Recorder {
             messages: channels.values().map(|c| c.messages).sum(),
             lost: channels.values().map(|c| c.lost).sum(),
             missed_before_subscribe: channels.values().map(|c| c.missed_before_subscribe).sum(),
-            sha256: hex(&self.hasher.clone().finalize()),
+            sha256: self
+                .done
+                .as_ref()
+                .map(|d| hex(&d.side.hasher.clone().finalize()))
+                .unwrap_or_default(),
             hash_exclude: self.opts.hash_exclude.clone(),
             ticks: self.ticks,
             channels,
             skipped: self.skipped.clone(),
+            late: self.late.iter().cloned().collect(),
+            writer_jobs: self.writer.queued,
+            writer_stalls: self.writer.stalls,
+            cpu_s: Some(CpuSummary {
+                recorder: thread_cpu_s(),
+                writer: self.done.as_ref().and_then(|d| d.cpu_s),
+            }),
         }
     }
 
-    /// Drains and commits what is left, writes the `rop.summary` metadata and the MCAP
-    /// summary, closes the file, and returns the summary.
+    /// Drains and commits what is left, waits for the writer thread, writes the
+    /// `rop.summary` metadata and the MCAP summary, closes the file, and returns the summary.
     pub fn finish(&mut self) -> Result<Summary, RecordError> {
-        self.poll()?;
-        self.commit_all()?;
-        let summary = self.summary();
-        if let Some(mut w) = self.writer.take() {
-            let json = serde_json::to_string(&summary).unwrap_or_default();
-            w.metadata(
-                "rop.summary",
-                [
-                    ("messages".to_owned(), summary.messages.to_string()),
-                    ("lost".to_owned(), summary.lost.to_string()),
-                    (
-                        "missed_before_subscribe".to_owned(),
-                        summary.missed_before_subscribe.to_string(),
-                    ),
-                    ("sha256".to_owned(), summary.sha256.clone()),
-                    ("json".to_owned(), json),
-                ]
-                .into_iter()
-                .collect(),
-            )?;
-            w.finish()?;
+        if self.done.is_none() {
+            self.poll()?;
+            self.commit_all()?;
+            self.done = self.writer.join();
         }
+        let Some(done) = self.done.as_mut() else {
+            return Err(writer_gone());
+        };
+        if let Some(e) = &done.error {
+            return Err(RecordError::Wait(format!(
+                "writing the recording failed: {e}"
+            )));
+        }
+        let summary = self.summary();
+        let Some(done) = self.done.as_mut() else {
+            return Err(writer_gone());
+        };
+        let w = &mut done.side.writer;
+        let json = serde_json::to_string(&summary).unwrap_or_default();
+        w.metadata(
+            "rop.summary",
+            [
+                ("messages".to_owned(), summary.messages.to_string()),
+                ("lost".to_owned(), summary.lost.to_string()),
+                (
+                    "missed_before_subscribe".to_owned(),
+                    summary.missed_before_subscribe.to_string(),
+                ),
+                ("sha256".to_owned(), summary.sha256.clone()),
+                ("json".to_owned(), json),
+            ]
+            .into_iter()
+            .collect(),
+        )?;
+        if let Some(done) = self.done.take() {
+            done.side.writer.finish()?;
+        }
+        self.done = None;
         Ok(summary)
     }
 
     /// Records as lockstep participant `slot` until the stop tick or shutdown.
     ///
-    /// Each tick: discover (on the first ticks, then every `discover_every` ticks), drain
-    /// every channel, acknowledge, then write the samples of the ticks before. Draining
-    /// before the acknowledgement means no publisher can run ahead of the recorder, so no
-    /// sample is lost however slowly the file is written; writing after it lets the
-    /// encoding overlap the other processes' next tick.
+    /// Each tick: look for new services (a full listing before the first tick and on ticks
+    /// 0 to 2; afterwards only when the service directory changed, checked every
+    /// `discover_every` ticks with one `stat`), drain every channel, acknowledge, then hand
+    /// the samples of the ticks before to the writer thread. Draining before the
+    /// acknowledgement means no publisher can run ahead of the recorder, so no sample is
+    /// lost however slowly the file is written; encoding, compressing, writing and hashing
+    /// on the writer thread overlap the other processes' next ticks (and if the writer
+    /// falls [`WRITER_QUEUE`] ticks behind, the recorder waits for it: `writer_stalls`).
+    ///
+    /// With `await_slots` > 0 the recorder first waits (up to 30 s) until the participants
+    /// in slots `0..await_slots` have sent `Join`: they create their services before they
+    /// join, so the first listing finds every service and nothing is missed at the start
+    /// (`rop run` starts the recorder together with the others this way).
     pub fn run_lockstep(
         &mut self,
         slot: u32,
         mode: WaitMode,
         discover_every: u64,
+        await_slots: u32,
         shutdown: &Shutdown,
     ) -> Result<Summary, RecordError> {
         self.mode = "lockstep";
+        self.await_joins(slot, await_slots, shutdown)?;
         self.discover()?;
         let mut part = Participant::join_with(&self.bus, slot, mode)?;
         let every = discover_every.max(1);
         while let Some(t) = part.next_tick(shutdown)? {
-            if t.tick < 3 || t.tick % every == 0 {
+            if t.tick < 3 || (t.tick % every == 0 && self.services_changed()) {
                 self.discover()?;
             }
             self.poll()?;
@@ -423,6 +659,40 @@ impl Recorder {
             self.commit_before(t.tick)?;
         }
         self.finish()
+    }
+
+    fn await_joins(&self, own: u32, slots: u32, shutdown: &Shutdown) -> Result<(), RecordError> {
+        let want: u64 = (0..slots.min(64))
+            .filter(|s| *s != own)
+            .fold(0, |m, s| m | (1u64 << s));
+        if want == 0 {
+            return Ok(());
+        }
+        let mut acks = self.bus.subscriber(&crate::names::CLOCK_ACK)?;
+        let mut seen = 0u64;
+        let clock = Monotonic::start();
+        while seen & want != want {
+            while let Some(a) = acks.receive()? {
+                let a = *a.payload();
+                if a.kind == crate::msg::AckKind::Join as u32 && a.slot < 64 {
+                    seen |= 1u64 << a.slot;
+                }
+            }
+            if shutdown.requested() {
+                return Err(LockstepError::Interrupted.into());
+            }
+            if clock.elapsed() > Duration::from_secs(30) {
+                return Err(LockstepError::JoinTimeout {
+                    missing: (0..64)
+                        .filter(|s| want & !seen & (1u64 << s) != 0)
+                        .collect(),
+                    waited: clock.elapsed(),
+                }
+                .into());
+            }
+            acks.wait(Duration::from_millis(5))?;
+        }
+        Ok(())
     }
 
     /// Records in real time: sleeps on the services' events (a `WaitSet`), drains on every
@@ -499,6 +769,12 @@ fn account(c: &mut Chan, h: &crate::msg::Header) {
         c.stats.missed_before_subscribe += h.seq.saturating_sub(1);
     }
     *last = h.seq;
+}
+
+/// Modification time and size of the service directory, if it can be read.
+fn dir_stamp(dir: &Path) -> Option<(std::time::SystemTime, u64)> {
+    let m = std::fs::metadata(dir).ok()?;
+    Some((m.modified().ok()?, m.len()))
 }
 
 /// Lower-case hex of bytes.
