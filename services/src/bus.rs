@@ -577,11 +577,13 @@ impl<T: Message> Subscriber<T> {
 
     /// Sleeps until a publisher notifies or `timeout` passes. True if notified.
     pub fn wait(&self, timeout: Duration) -> Result<bool, BusError> {
-        let n = self
-            .listener
-            .timed_wait(|_| {}, timeout)
-            .map_err(|e| self.io("wait", e))?;
-        Ok(n > 0)
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(n) => Ok(n > 0),
+            // A signal (SIGINT/SIGTERM) interrupted the wait: the caller's loop checks its
+            // shutdown flag next, so this is an early wake-up, not a failure.
+            Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(false),
+            Err(e) => Err(self.io("wait", e)),
+        }
     }
 
     /// Polls for up to `spin` (yielding the core between polls), then sleeps on the event

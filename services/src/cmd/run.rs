@@ -65,7 +65,7 @@ fn terminate(procs: &mut [Proc]) {
         }
     }
     let clock = Monotonic::start();
-    while clock.elapsed() < Duration::from_secs(5) {
+    while clock.elapsed() < Duration::from_secs(15) {
         if procs
             .iter_mut()
             .all(|p| !matches!(p.child.try_wait(), Ok(None)))
@@ -285,6 +285,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     };
     if let Some(f) = failure {
+        if !leftovers.is_empty() {
+            eprintln!(
+                "rop run: {} files of the run remain in shared memory: {:?}",
+                leftovers.len(),
+                &leftovers[..leftovers.len().min(3)]
+            );
+        }
         bail!("the run failed: {f}");
     }
     let mut summary = summarise(out, &scenario, mode, wall_s, leftovers.len())?;

@@ -159,7 +159,9 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
     }
     let departures: Vec<_> = match master.as_mut() {
         Some(m) => {
-            m.finish(Duration::from_secs(10))?;
+            // On a signal everybody is leaving anyway: do not hold the launcher up.
+            let wait = if ctx.shutdown.requested() { 1 } else { 10 };
+            m.finish(Duration::from_secs(wait))?;
             m.departures()
                 .iter()
                 .filter(|d| d.died)
