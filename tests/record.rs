@@ -457,3 +457,98 @@ fn echo_prints_json_lines_and_top_lists_the_services() {
     p.wait(LIMIT).ok("publish");
     run.assert_clean();
 }
+
+/// Issue 7's acceptance on the real flight demo: `rop run` records the demo; replaying the
+/// planner's and interpolator's inputs (vehicle state, world events, ground-station
+/// commands, and the altitude maps wdb answered with) into fresh `rop planner` and
+/// `rop interp` processes, with `rop replay` as the lockstep master, reproduces the recorded
+/// `rop/vehicle/extman1` stream (and the planned segments and map requests) bit for bit.
+#[test]
+fn replaying_the_demo_into_a_fresh_planner_and_interp_reproduces_extman1() {
+    let run = Run::new("rec-demo");
+    let dir = tmp(&run);
+    let rec = dir.join("rec");
+    let _ = std::fs::remove_dir_all(&rec);
+    let demo = spawn("rop run", &["run", "--quiet", "--out", s(&rec)])
+        .wait(Duration::from_secs(120))
+        .ok("rop run");
+    let summary: serde_json::Value = serde_json::from_str(&demo.stdout).expect("summary");
+    assert_eq!(summary["mission_complete"], true, "{summary:#}");
+    let r = &summary["recording"]["summary"];
+    assert_eq!(r["lost"], 0, "{r:#}");
+    assert_eq!(r["missed_before_subscribe"], 0, "{r:#}");
+    assert_eq!(summary["record_sha256"], r["sha256"]);
+    let original = rec.join("run.mcap");
+    let replayed = dir.join("replay.mcap");
+    let pout = dir.join("procs");
+    let planner = spawn(
+        "planner",
+        &[
+            "planner",
+            "--run",
+            &run.id,
+            "--slot",
+            "0",
+            "--out",
+            s(&pout),
+        ],
+    );
+    let interp = spawn(
+        "interp",
+        &["interp", "--run", &run.id, "--slot", "1", "--out", s(&pout)],
+    );
+    let recorder = spawn(
+        "record",
+        &[
+            "record",
+            "--run",
+            &run.id,
+            "--slot",
+            "2",
+            "--await-slots",
+            "2",
+            "--mode",
+            "event",
+            "--out",
+            s(&replayed),
+        ],
+    );
+    spawn(
+        "replay",
+        &[
+            "replay",
+            s(&original),
+            "--run",
+            &run.id,
+            "--participants",
+            "3",
+            "--services",
+            "rop/vehicle/extman0,rop/world/events,rop/gcs/commands,rop/world/map",
+        ],
+    )
+    .wait(Duration::from_secs(120))
+    .ok("replay");
+    for p in [planner, interp, recorder] {
+        let name = p.name.clone();
+        p.wait(LIMIT).ok(&name);
+    }
+    run.assert_clean();
+    let cmp = rop()
+        .args(["inspect", s(&original), "--compare", s(&replayed)])
+        .args([
+            "--channels",
+            "rop/vehicle/extman1,rop/plan/segment,rop/world/map_request,rop/vehicle/extman0",
+        ])
+        .output()
+        .expect("inspect");
+    let out = String::from_utf8_lossy(&cmp.stdout);
+    assert!(
+        cmp.status.success(),
+        "{out}{}",
+        String::from_utf8_lossy(&cmp.stderr)
+    );
+    assert!(out.contains("rop/vehicle/extman1"), "{out}");
+    let a = analyze(&original).expect("original").0;
+    assert!(a.channels["rop/vehicle/extman1"].messages > 20_000, "{out}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
