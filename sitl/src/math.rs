@@ -2,6 +2,10 @@
 //!
 //! Quaternion `q = [q0, q1, q2, q3]` (scalar first) rotates body vectors into NED:
 //! `v_ned = R(q)·v_body`. Euler angles are the 3-2-1 (yaw ψ, pitch θ, roll φ) sequence.
+//!
+//! Also the few elementary functions of the plant's hot path, inlined (fdlibm arctangent,
+//! sine and cosine kernels, error below one ulp): a libm call per RK4 stage costs more than
+//! the function itself, in the call and in the registers it spills.
 
 use nalgebra::{Matrix3, Vector3};
 
