@@ -83,6 +83,8 @@ pub struct Dryden {
     rng: ChaCha8Rng,
     spare: Option<f64>,
     scales: DrydenScales,
+    /// 1/L_u and 1/L_w of `scales` (the plant steps faster than they change).
+    inv_length_u_w: (f64, f64),
     scales_altitude_m: f64,
     u: f64,
     v1: f64,
@@ -99,6 +101,7 @@ impl Dryden {
             rng: ChaCha8Rng::seed_from_u64(seed),
             spare: None,
             scales: dryden_scales(&params, 0.0),
+            inv_length_u_w: (0.0, 0.0),
             scales_altitude_m: f64::NAN,
             u: 0.0,
             v1: 0.0,
@@ -141,6 +144,7 @@ impl Dryden {
         let near = (altitude_m - self.scales_altitude_m).abs() < 1.0; // false for NaN
         if !near {
             self.scales = dryden_scales(&self.params, altitude_m);
+            self.inv_length_u_w = (1.0 / self.scales.length_m[0], 1.0 / self.scales.length_m[2]);
             self.scales_altitude_m = altitude_m;
         }
         let s = self.scales;
@@ -148,7 +152,10 @@ impl Dryden {
         let n_v = self.normal();
         let n_w = self.normal();
         // u: exact AR(1) with stationary σ_u (L_v = L_u: the v channel shares `au`).
-        let au = exp_neg(dt * v / s.length_m[0]);
+        // dt·V/L by a multiplication: the gust feeds the first RK4 stage, so its divisions
+        // sit on the step's dependency chain.
+        let (inv_lu, inv_lw) = self.inv_length_u_w;
+        let au = exp_neg(dt * v * inv_lu);
         self.u = au * self.u + s.sigma_mps[0] * (1.0 - au * au).sqrt() * n_u;
         // v, w: (1 + √3τs)/(1 + τs)² = √3 + (1 − √3)/(1 + τs) applied after 1/(1 + τs):
         // x1 = lag(noise), x2 = lag(x1), gust = √3·x1 + (1 − √3)·x2. Driving noise of
@@ -162,7 +169,7 @@ impl Dryden {
             sqrt3 * *x1 + (1.0 - sqrt3) * *x2
         };
         let (mut v1, mut v2, mut w1, mut w2) = (self.v1, self.v2, self.w1, self.w2);
-        let aw = exp_neg(dt * v / s.length_m[2]);
+        let aw = exp_neg(dt * v * inv_lw);
         let gv = second(&mut v1, &mut v2, s.sigma_mps[1], au, n_v);
         let gw = second(&mut w1, &mut w2, s.sigma_mps[2], aw, n_w);
         self.v1 = v1;
