@@ -178,3 +178,53 @@ fn bad_scenarios_are_refused_before_any_process_starts() {
     assert_ne!(dem, good);
     refused("dem", &dem, &["DEM", "no-such-dem.asc"]);
 }
+
+#[test]
+fn sigterm_to_the_launcher_stops_every_process_and_leaves_nothing() {
+    for round in 0..2 {
+        let out = std::env::temp_dir().join(format!("rop-term-{round}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        let p = spawn(
+            "rop run",
+            &[
+                "run",
+                "--quiet",
+                "--jitter",
+                "2000",
+                "--out",
+                out.to_str().unwrap(),
+            ],
+        );
+        let run = rop_services::bus::RunId::new(&format!("run{}", p.pid())).unwrap();
+        // Wait until the processes are up and ticking, then ask the launcher to stop.
+        let clock = rop_services::clock::Monotonic::start();
+        while rop_services::health::live_node_names(&run.config().unwrap())
+            .map(|n| n.len())
+            .unwrap_or(0)
+            < 7
+        {
+            assert!(
+                clock.elapsed() < Duration::from_secs(60),
+                "the run never came up"
+            );
+            rop_services::clock::sleep(Duration::from_millis(50));
+        }
+        rop_services::clock::sleep(Duration::from_millis(500 + 300 * round));
+        let status = std::process::Command::new("kill")
+            .args(["-TERM", &p.pid().to_string()])
+            .status()
+            .unwrap();
+        assert!(status.success());
+        let done = p.wait(LIMIT);
+        assert!(!done.status.success(), "an interrupted run reports failure");
+        assert!(done.stderr.contains("interrupted"), "{}", done.stderr);
+        let left = rop_services::health::leftovers(&run.config().unwrap());
+        assert!(left.is_empty(), "round {round}: files left: {left:?}");
+        assert!(
+            rop_services::health::live_node_names(&run.config().unwrap())
+                .unwrap()
+                .is_empty()
+        );
+        let _ = std::fs::remove_dir_all(&out);
+    }
+}
