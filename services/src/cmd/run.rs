@@ -168,9 +168,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if !args.realtime {
             let n = PARTICIPANTS.len().to_string();
             c.args(["--slot", &n, "--await-slots", &n]);
-            // It only drains between its ticks: sleeping on the event leaves the cores to
-            // the others (a spinning recorder slows the lockstep on small machines).
-            c.args(["--mode", "event"]);
+            // Same wait mode as the others (measured: event mode wakes too late per tick).
+            c.args(["--mode", &format!("{:?}", args.wait).to_lowercase()]);
         }
         c.arg("--out")
             .arg(out.join("run.mcap"))

@@ -14,11 +14,13 @@
 //! wrote.
 //!
 //! ## Embedding in `rop run`
-//! `rop run` should spawn `rop record --run RUN --out DIR/run.mcap --slot N
-//! --summary DIR/record.json` as a separate process (its own core, its own failure domain)
-//! and count it as lockstep participant N; or, in real time, the same without `--slot`.
-//! The same loop is available in-process as
-//! [`Recorder::new`] + [`Recorder::run_lockstep`] (or [`Recorder::run_realtime`]).
+//! `rop run` records by default (`--no-record` turns it off): it starts
+//! `rop record --run RUN --slot N --await-slots N --out DIR/run.mcap --summary
+//! DIR/record.json` with the other processes, as a separate process (its own failure
+//! domain) and lockstep participant N; in real time, the same without `--slot`. The
+//! recorder drains on its lockstep thread and encodes, compresses, writes and hashes on a
+//! writer thread. The same loop is available in-process as [`Recorder::new`] +
+//! [`Recorder::run_lockstep`] (or [`Recorder::run_realtime`]).
 
 pub mod analyze;
 pub mod codec;

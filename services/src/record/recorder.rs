@@ -288,9 +288,12 @@ struct WriterThread {
     stalls: u64,
 }
 
-/// How many jobs (about one per tick) may wait for the writer thread before the recorder
-/// waits for it (bounded memory: a tick of the demo is a few kB).
-pub const WRITER_QUEUE: usize = 8192;
+/// How many batches may wait for the writer thread before the recorder waits for it
+/// (bounded memory: at most this many times [`BATCH`] samples are queued).
+pub const WRITER_QUEUE: usize = 128;
+/// Samples gathered before they are handed to the writer thread in one batch (so the writer
+/// wakes once per a few hundred ticks, not every tick).
+pub const BATCH: usize = 1024;
 
 impl WriterThread {
     fn start(side: WriterSide) -> Result<Self, RecordError> {
@@ -356,6 +359,7 @@ pub struct Recorder {
     skipped: BTreeMap<String, String>,
     late: BTreeSet<String>,
     pending: Vec<RawSample>,
+    outgoing: Vec<RawSample>,
     service_dir: PathBuf,
     dir_stamp: Option<(std::time::SystemTime, u64)>,
     ticks: u64,
@@ -407,6 +411,7 @@ impl Recorder {
             skipped: BTreeMap::new(),
             late: BTreeSet::new(),
             pending: Vec::new(),
+            outgoing: Vec::with_capacity(BATCH),
             service_dir,
             dir_stamp: None,
             ticks: 0,
@@ -510,36 +515,48 @@ impl Recorder {
 
     /// Hands every pending sample published before tick `tick` to the writer thread, which
     /// writes and hashes them in canonical order.
+    /// (Batches of whole ticks, at least [`BATCH`] samples, so the order stays canonical.)
     pub fn commit_before(&mut self, tick: u64) -> Result<(), RecordError> {
-        let mut batch = self.writer.recycled();
         let mut i = 0;
         while i < self.pending.len() {
             if self.pending[i].header.tick < tick {
-                batch.push(self.pending.swap_remove(i));
+                let s = self.pending.swap_remove(i);
+                self.count(&s);
+                self.outgoing.push(s);
             } else {
                 i += 1;
             }
         }
-        self.send_batch(batch)
+        if self.outgoing.len() >= BATCH {
+            self.send_batch()?;
+        }
+        Ok(())
     }
 
     /// Hands every pending sample to the writer thread.
     pub fn commit_all(&mut self) -> Result<(), RecordError> {
-        let mut batch = self.writer.recycled();
-        batch.append(&mut self.pending);
-        self.send_batch(batch)
+        let pending = std::mem::take(&mut self.pending);
+        for s in &pending {
+            self.count(s);
+        }
+        self.outgoing.extend(pending);
+        self.send_batch()
     }
 
-    fn send_batch(&mut self, batch: Vec<RawSample>) -> Result<(), RecordError> {
-        if batch.is_empty() {
+    fn count(&mut self, s: &RawSample) {
+        let st = &mut self.chans[s.channel].stats;
+        st.messages += 1;
+        st.first_time_ns.get_or_insert(s.header.time_ns);
+        st.last_time_ns = Some(s.header.time_ns);
+    }
+
+    fn send_batch(&mut self) -> Result<(), RecordError> {
+        if self.outgoing.is_empty() {
             return Ok(());
         }
-        for s in &batch {
-            let st = &mut self.chans[s.channel].stats;
-            st.messages += 1;
-            st.first_time_ns.get_or_insert(s.header.time_ns);
-            st.last_time_ns = Some(s.header.time_ns);
-        }
+        let mut next = self.writer.recycled();
+        next.reserve(BATCH);
+        let batch = std::mem::replace(&mut self.outgoing, next);
         self.writer.send(Job::Batch(batch))
     }
 
