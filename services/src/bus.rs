@@ -324,11 +324,7 @@ impl Bus {
 
     /// A typed publisher on `topic` that notifies listeners after every send.
     pub fn publisher<T: Message>(&self, topic: &Topic<T>) -> Result<Publisher<T>, BusError> {
-        let port_err = |port, e: Cause| BusError::Port {
-            service: topic.name.to_owned(),
-            port,
-            source: e,
-        };
+        let port_err = |port, e: Cause| port_error(topic.name, port, e);
         let port = self
             .pubsub(topic)?
             .publisher_builder()
@@ -351,11 +347,7 @@ impl Bus {
 
     /// A typed subscriber on `topic` with its event listener.
     pub fn subscriber<T: Message>(&self, topic: &Topic<T>) -> Result<Subscriber<T>, BusError> {
-        let port_err = |port, e: Cause| BusError::Port {
-            service: topic.name.to_owned(),
-            port,
-            source: e,
-        };
+        let port_err = |port, e: Cause| port_error(topic.name, port, e);
         let port = self
             .pubsub(topic)?
             .subscriber_builder()
@@ -375,6 +367,14 @@ impl Bus {
             received: 0,
             pending: Vec::new(),
         })
+    }
+}
+
+fn port_error(service: &str, port: &'static str, source: Cause) -> BusError {
+    BusError::Port {
+        service: service.to_owned(),
+        port,
+        source,
     }
 }
 
