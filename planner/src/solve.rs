@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 
 use crate::formulation::Formulation;
 use crate::search::{self, Candidate, GaParams, ShootingProblem, Shot};
-use crate::shoot::{EndReason, Problem, Run};
+use crate::shoot::{EndReason, IntegrationParams, Problem, Run};
 use crate::trajectory::{Sample, Trajectory, unwrap_near};
 
 /// Settings of the search over initial conditions.
@@ -160,6 +160,13 @@ pub struct Solution {
 
 struct Adapter<'p, 'a> {
     problem: &'p Problem<'a>,
+    /// The problem with the sweep's coarse integration (see [`coarse_integration`]).
+    coarse: Problem<'a>,
+    /// Whether full shots record their nodes (the refinement: a converged shot is then
+    /// returned as it is, not integrated again).
+    record: bool,
+    /// Converged recorded runs, by unknowns.
+    converged_runs: Vec<(Vec<f64>, Run)>,
     bounds: Vec<(f64, f64)>,
     bearing: f64,
     unknown_h: bool,
@@ -181,16 +188,9 @@ impl Adapter<'_, '_> {
         };
         (self.bearing + p.first().copied().unwrap_or(0.0), h0)
     }
-}
 
-impl ShootingProblem for Adapter<'_, '_> {
-    fn bounds(&self) -> &[(f64, f64)] {
-        &self.bounds
-    }
-
-    fn shoot(&mut self, p: &[f64]) -> Shot {
-        let (heading, h0) = self.unpack(p);
-        let run = self.problem.shoot(heading, h0, false);
+    /// The search's view of a run from unknowns `p`.
+    fn shot_of(&mut self, run: &Run, p: &[f64]) -> Shot {
         self.shots += 1;
         let reached = run.end == EndReason::ClosestApproach;
         if !reached {
@@ -218,6 +218,43 @@ impl ShootingProblem for Adapter<'_, '_> {
             cost: run.cost,
             fitness,
         }
+    }
+}
+
+/// The sweep's coarse integration: three times the far step and the heading change per
+/// step, no fine step near the target (the closest approach is still located on the
+/// step's Hermite interpolant). Over the report's single hill the residual it gives
+/// differs from the full one by under 2 % of the grid spacing's change and never in
+/// sign at the 35 grid points; it only brackets roots, which full shots then polish.
+#[must_use]
+pub fn coarse_integration(ip: &IntegrationParams) -> IntegrationParams {
+    IntegrationParams {
+        dt_far_s: 3.0 * ip.dt_far_s,
+        near_distance_m: Some(0.0),
+        max_heading_step_rad: 3.0 * ip.max_heading_step_rad,
+        ..*ip
+    }
+}
+
+impl ShootingProblem for Adapter<'_, '_> {
+    fn bounds(&self) -> &[(f64, f64)] {
+        &self.bounds
+    }
+
+    fn shoot(&mut self, p: &[f64]) -> Shot {
+        let (heading, h0) = self.unpack(p);
+        let run = self.problem.shoot(heading, h0, self.record);
+        let shot = self.shot_of(&run, p);
+        if self.record && self.converged(&shot) {
+            self.converged_runs.push((p.to_vec(), run));
+        }
+        shot
+    }
+
+    fn shoot_coarse(&mut self, p: &[f64]) -> Option<Shot> {
+        let (heading, h0) = self.unpack(p);
+        let run = self.coarse.shoot(heading, h0, false);
+        Some(self.shot_of(&run, p))
     }
 
     fn converged(&self, s: &Shot) -> bool {
@@ -292,6 +329,12 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
     }
     let mut ad = Adapter {
         problem,
+        coarse: Problem {
+            integration: coarse_integration(&problem.integration),
+            ..*problem
+        },
+        record: false,
+        converged_runs: Vec::new(),
         bounds,
         bearing: de.atan2(dn),
         unknown_h,
@@ -322,6 +365,7 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
             }
         }
         let mut found = Vec::new();
+        ad.record = true;
         for p in picked {
             if let Some(c) = search::refine_lm(&mut ad, &p, search.refine_iterations) {
                 found.push(c);
@@ -329,6 +373,7 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
         }
         (found, Method::GeneticThenLm, gens)
     } else {
+        ad.record = true;
         let found = search::sweep_1d(&mut ad, search.sweep_points, search.refine_iterations);
         (found, Method::Sweep, 0)
     };
@@ -351,12 +396,17 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
             distinct.push(c);
         }
     }
-    let extremal = |ad: &Adapter, p: &[f64]| {
-        let (heading, h0) = ad.unpack(p);
-        let run = problem.shoot(heading, h0, true);
+    let extremal = |ad: &mut Adapter, p: &[f64]| {
+        let run = match ad.converged_runs.iter().position(|(q, _)| q == p) {
+            Some(i) => ad.converged_runs.swap_remove(i).1,
+            None => {
+                let (heading, h0) = ad.unpack(p);
+                problem.shoot(heading, h0, true)
+            }
+        };
         to_extremal(problem, run)
     };
-    let mut exts: Vec<Extremal> = distinct.iter().map(|c| extremal(&ad, &c.p)).collect();
+    let mut exts: Vec<Extremal> = distinct.iter().map(|c| extremal(&mut ad, &c.p)).collect();
     let best = if exts.is_empty() {
         None
     } else {
@@ -369,8 +419,8 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
     } else {
         Some(SolveFailure::NoRunReachedTarget)
     };
-    let fallback = match (&best, &ad.closest) {
-        (None, Some((_, p))) => Some(extremal(&ad, p)),
+    let fallback = match (&best, ad.closest.clone()) {
+        (None, Some((_, p))) => Some(extremal(&mut ad, &p)),
         _ => None,
     };
     let diagnostics = Diagnostics {
