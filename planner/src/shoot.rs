@@ -9,7 +9,7 @@
 
 use crate::formulation::{self, CostParams, Fields, Formulation, Rates};
 use crate::terrain::Terrain;
-use crate::world::{Target, Threat, Wind, threats_sample};
+use crate::world::{Target, Threat, Wind, WindSample, threats_sample};
 
 /// Integration settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -174,8 +174,29 @@ impl<'a> Problem<'a> {
             .unwrap_or(1.5 * self.cost.airspeed_mps * self.integration.dt_far_s)
     }
 
-    fn eval(&self, t: f64, y: &[f64; NS]) -> (Rates, [f64; NS], [f64; 2]) {
-        let fl = self.fields(y[IX], y[IY], t);
+    /// [`Problem::fields`] with the wind sampled only when the field is not calm
+    /// (a calm field samples to zeros).
+    #[inline]
+    fn fields_in(&self, calm: bool, north_m: f64, east_m: f64, t_s: f64) -> Fields {
+        let terrain = self.terrain.sample(north_m, east_m);
+        let th = threats_sample(self.threats, north_m, east_m, t_s);
+        Fields {
+            terrain,
+            g: terrain.f + th.f,
+            gx: terrain.fx + th.fx,
+            gy: terrain.fy + th.fy,
+            gt: th.ft,
+            wind: if calm {
+                WindSample::default()
+            } else {
+                self.wind.sample(north_m, east_m)
+            },
+        }
+    }
+
+    #[inline]
+    fn eval(&self, calm: bool, t: f64, y: &[f64; NS]) -> (Rates, [f64; NS], [f64; 2]) {
+        let fl = self.fields_in(calm, y[IX], y[IY], t);
         let r = formulation::rates(
             self.formulation,
             &self.cost,
@@ -197,10 +218,12 @@ impl<'a> Problem<'a> {
         (r, d, lam)
     }
 
-    /// Range rate to the target: (r − r_T)·(ṙ − ṙ_T).
-    fn range_rate(&self, t: f64, pos: [f64; 2], vel: [f64; 2]) -> f64 {
-        let (tn, te) = self.target.position(t);
-        let (vn, ve) = self.target.velocity();
+    /// Range rate to the target: (r − r_T)·(ṙ − ṙ_T), with the target's velocity
+    /// `tv` (its position at t is r_T(0) + tv·t, as [`Target::position`]).
+    #[inline]
+    fn range_rate(&self, tv: (f64, f64), t: f64, pos: [f64; 2], vel: [f64; 2]) -> f64 {
+        let (vn, ve) = tv;
+        let (tn, te) = (self.target.north_m + vn * t, self.target.east_m + ve * t);
         (pos[0] - tn) * (vel[0] - vn) + (pos[1] - te) * (vel[1] - ve)
     }
 
@@ -221,7 +244,9 @@ impl<'a> Problem<'a> {
             0.0,
         ];
         let mut t = 0.0;
-        let (mut r, mut dy, mut lam) = self.eval(t, &y);
+        let calm = self.wind.is_calm();
+        let tv = self.target.velocity();
+        let (mut r, mut dy, mut lam) = self.eval(calm, t, &y);
         let mut run = Run {
             end: EndReason::TimeLimit,
             heading0_rad,
@@ -241,15 +266,20 @@ impl<'a> Problem<'a> {
             return self.finish(run, t, &y, &dy);
         }
         let near = self.near_distance();
-        let mut rr = self.range_rate(t, [y[IX], y[IY]], [dy[IX], dy[IY]]);
+        let near2 = near * near;
+        let mut rr = self.range_rate(tv, t, [y[IX], y[IY]], [dy[IX], dy[IY]]);
         let extent = self.terrain.extent();
+        // the largest squared costate drift, its root taken at the end
+        let mut drift2: f64 = 0.0;
         loop {
             if record {
                 run.nodes.push(node(t, &y, &dy, r.h_psi_psi, lam));
             }
-            let (tn, te) = self.target.position(t);
-            let dist = (y[IX] - tn).hypot(y[IY] - te);
-            let mut h = if dist < near {
+            let (dn, de) = (
+                y[IX] - (self.target.north_m + tv.0 * t),
+                y[IY] - (self.target.east_m + tv.1 * t),
+            );
+            let mut h = if dn * dn + de * de < near2 {
                 ip.dt_near_s
             } else {
                 ip.dt_far_s
@@ -261,26 +291,27 @@ impl<'a> Problem<'a> {
             // RK4 with k1 = dy
             let k1 = dy;
             let y2 = axpy(&y, 0.5 * h, &k1);
-            let (_, k2, _) = self.eval(t + 0.5 * h, &y2);
+            let (_, k2, _) = self.eval(calm, t + 0.5 * h, &y2);
             let y3 = axpy(&y, 0.5 * h, &k2);
-            let (_, k3, _) = self.eval(t + 0.5 * h, &y3);
+            let (_, k3, _) = self.eval(calm, t + 0.5 * h, &y3);
             let y4 = axpy(&y, h, &k3);
-            let (_, k4, _) = self.eval(t + h, &y4);
+            let (_, k4, _) = self.eval(calm, t + h, &y4);
             let mut y1 = y;
             for i in 0..NS {
                 y1[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
             }
             let t1 = t + h;
-            let (r1, dy1, lam1) = self.eval(t1, &y1);
+            let (r1, dy1, lam1) = self.eval(calm, t1, &y1);
             run.steps += 1;
-            let rr1 = self.range_rate(t1, [y1[IX], y1[IY]], [dy1[IX], dy1[IY]]);
+            let rr1 = self.range_rate(tv, t1, [y1[IX], y1[IY]], [dy1[IX], dy1[IY]]);
             if rr < 0.0 && rr1 >= 0.0 {
                 // closest approach inside [t, t1]
-                let (tc, yc, dyc) = self.locate(t, &y, &dy, h, &y1, &dy1);
-                let (rc, dyc2, lamc) = self.eval(tc, &yc);
+                let (tc, yc, dyc) = self.locate(tv, t, &y, &dy, h, &y1, &dy1);
+                let (rc, dyc2, lamc) = self.eval(calm, tc, &yc);
                 let _ = dyc;
                 run.min_h_psi_psi = run.min_h_psi_psi.min(rc.h_psi_psi);
-                run.max_costate_drift = run.max_costate_drift.max(drift(&yc, lamc));
+                drift2 = drift2.max(drift_squared(&yc, lamc));
+                run.max_costate_drift = drift2.sqrt();
                 run.end = EndReason::ClosestApproach;
                 if record {
                     run.nodes.push(node(tc, &yc, &dyc2, rc.h_psi_psi, lamc));
@@ -294,7 +325,7 @@ impl<'a> Problem<'a> {
             lam = lam1;
             rr = rr1;
             run.min_h_psi_psi = run.min_h_psi_psi.min(r.h_psi_psi);
-            run.max_costate_drift = run.max_costate_drift.max(drift(&y, lam));
+            drift2 = drift2.max(drift_squared(&y, lam));
             let mut end = check(&r, &y, &dy);
             if end.is_none()
                 && let Some(ex) = extent
@@ -307,6 +338,7 @@ impl<'a> Problem<'a> {
             }
             if let Some(e) = end {
                 run.end = e;
+                run.max_costate_drift = drift2.sqrt();
                 if record {
                     run.nodes.push(node(t, &y, &dy, r.h_psi_psi, lam));
                 }
@@ -316,8 +348,10 @@ impl<'a> Problem<'a> {
     }
 
     /// Finds the time of zero range rate on the Hermite interpolant of one step.
+    #[allow(clippy::too_many_arguments)]
     fn locate(
         &self,
+        tv: (f64, f64),
         t0: f64,
         y0: &[f64; NS],
         d0: &[f64; NS],
@@ -327,7 +361,7 @@ impl<'a> Problem<'a> {
     ) -> (f64, [f64; NS], [f64; NS]) {
         let f = |s: f64| {
             let (p, v) = hermite(y0, d0, y1, d1, h, s);
-            self.range_rate(t0 + s * h, [p[IX], p[IY]], [v[IX], v[IY]])
+            self.range_rate(tv, t0 + s * h, [p[IX], p[IY]], [v[IX], v[IY]])
         };
         let (mut a, mut b) = (0.0f64, 1.0f64);
         let (mut fa, mut fb) = (f(a), f(b));
@@ -405,10 +439,12 @@ fn node(t: f64, y: &[f64; NS], dy: &[f64; NS], hpp: f64, lam: [f64; 2]) -> Node 
     }
 }
 
-fn drift(y: &[f64; NS], lam: [f64; 2]) -> f64 {
-    let dl = (y[ILX] - lam[0]).hypot(y[ILY] - lam[1]);
-    let n = lam[0].hypot(lam[1]);
-    if n > 0.0 { dl / n } else { dl }
+/// (|λ_integrated − λ_algebraic| / |λ|)², or the squared difference when λ = 0.
+fn drift_squared(y: &[f64; NS], lam: [f64; 2]) -> f64 {
+    let (a, b) = (y[ILX] - lam[0], y[ILY] - lam[1]);
+    let dl2 = a * a + b * b;
+    let n2 = lam[0] * lam[0] + lam[1] * lam[1];
+    if n2 > 0.0 { dl2 / n2 } else { dl2 }
 }
 
 fn check(r: &Rates, y: &[f64; NS], dy: &[f64; NS]) -> Option<EndReason> {

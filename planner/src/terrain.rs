@@ -106,6 +106,7 @@ pub struct Hill {
 impl Hill {
     /// Exact height and derivatives at a point.
     #[must_use]
+    #[inline]
     pub fn sample(&self, north_m: f64, east_m: f64) -> TerrainSample {
         gaussian(
             north_m - self.north_m,
@@ -118,6 +119,7 @@ impl Hill {
 
 /// A·exp(−(dx²+dy²)/b) and its exact derivatives with respect to dx, dy.
 #[must_use]
+#[inline]
 pub fn gaussian(dx: f64, dy: f64, a: f64, b: f64) -> TerrainSample {
     let f = a * (-(dx * dx + dy * dy) / b).exp();
     let inv_b = 1.0 / b;
@@ -148,9 +150,18 @@ impl Terrain for Hills {
             f: self.base_height_m,
             ..TerrainSample::default()
         };
-        self.hills
-            .iter()
-            .fold(base, |acc, h| acc.plus(h.sample(north_m, east_m)))
+        let mut hills = self.hills.iter();
+        match hills.next() {
+            // 0 + x = x: on a zero base the sum starts at the first hill (the same sum)
+            Some(first) if self.base_height_m == 0.0 => hills
+                .fold(first.sample(north_m, east_m), |acc, h| {
+                    acc.plus(h.sample(north_m, east_m))
+                }),
+            _ => self
+                .hills
+                .iter()
+                .fold(base, |acc, h| acc.plus(h.sample(north_m, east_m))),
+        }
     }
 }
 
