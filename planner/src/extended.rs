@@ -171,6 +171,9 @@ pub struct ExtendedSearch {
     pub refine_candidates: usize,
     /// Levenberg-Marquardt iterations per candidate.
     pub refine_iterations: usize,
+    /// One vehicle: first try Levenberg-Marquardt (with Broyden updates) from the
+    /// straight-leg guess, and run the GA only when that does not converge.
+    pub lm_from_guess: bool,
 }
 
 impl Default for ExtendedSearch {
@@ -189,6 +192,7 @@ impl Default for ExtendedSearch {
             ga: GaParams::default(),
             refine_candidates: 6,
             refine_iterations: 40,
+            lm_from_guess: true,
         }
     }
 }
@@ -1219,6 +1223,9 @@ pub struct VehiclePlan {
 pub enum ExtendedMethod {
     /// The report's GA over every unknown, then Levenberg-Marquardt (single shooting).
     GeneticThenLm,
+    /// One vehicle: Levenberg-Marquardt from the straight-leg guess converged, so no GA
+    /// ran (single shooting; see [`ExtendedSearch::lm_from_guess`]).
+    LmFromGuess,
     /// One 3-D vehicle: multiple shooting seeded by the pseudo-3-D LTP extremal, solved
     /// by Levenberg-Marquardt (see [`crate::multishoot`]).
     MultipleShooting {
@@ -1374,7 +1381,10 @@ impl ShootingProblem for Adapter<'_, '_> {
 
 /// Solves an extended problem: the report's GA over every unknown of every vehicle,
 /// then Levenberg-Marquardt from the best distinct members; returns the cheapest
-/// joint extremal meeting every condition.
+/// joint extremal meeting every condition. One 3-D vehicle is solved by multiple
+/// shooting instead; one other vehicle first by Levenberg-Marquardt (Broyden updates)
+/// from the straight-leg guess, the GA running only when that does not converge
+/// ([`ExtendedSearch::lm_from_guess`]).
 ///
 /// # Errors
 /// [`ExtendedError`] when the problem is ill-posed. A well-posed problem that finds no
@@ -1411,8 +1421,24 @@ pub fn solve_extended(
         closest: None,
     };
     let guess = problem.straight_guess(&ad.lay);
-    let (pop, generations) = search::genetic_seeded(&mut ad, &search.ga, &[guess]);
     let spans: Vec<f64> = ad.lay.bounds.iter().map(|(lo, hi)| hi - lo).collect();
+    // one vehicle: Levenberg-Marquardt from the guess, the GA only when it fails
+    let first = if search.lm_from_guess && problem.vehicles.len() == 1 {
+        search::refine_lm_broyden(
+            &mut ad,
+            &guess,
+            search.refine_iterations,
+            4 * search.refine_iterations,
+        )
+    } else {
+        None
+    };
+    let (pop, generations, method) = if first.is_some() {
+        (Vec::new(), 0, ExtendedMethod::LmFromGuess)
+    } else {
+        let (pop, gens) = search::genetic_seeded(&mut ad, &search.ga, &[guess]);
+        (pop, gens, ExtendedMethod::GeneticThenLm)
+    };
     let mut picked: Vec<Vec<f64>> = Vec::new();
     for c in &pop {
         if picked.len() >= 3 * search.refine_candidates {
@@ -1430,7 +1456,7 @@ pub fn solve_extended(
     }
     // refine the best `refine_candidates` distinct members; while none converges, the
     // next ones (up to three batches)
-    let mut found: Vec<Candidate> = Vec::new();
+    let mut found: Vec<Candidate> = first.into_iter().collect();
     for (k, p) in picked.iter().enumerate() {
         if k >= search.refine_candidates && !found.is_empty() {
             break;
@@ -1471,7 +1497,7 @@ pub fn solve_extended(
         Some(SolveFailure::NoRunReachedTarget)
     };
     let diagnostics = ExtendedDiagnostics {
-        method: ExtendedMethod::GeneticThenLm,
+        method,
         unknowns: ad.lay.bounds.len(),
         shots: ad.shots,
         rejected_runs: ad.rejected.clone(),

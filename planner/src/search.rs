@@ -731,6 +731,112 @@ pub(crate) fn solve_dense(mut a: Vec<f64>, mut b: Vec<f64>, n: usize) -> Option<
     x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
+/// Levenberg-Marquardt from `p0` with Broyden's update of the Jacobian between
+/// forward-difference ones: a step costs one shot instead of one per unknown plus one.
+/// A fresh Jacobian is taken after a rejected step (damping grows only when a fresh
+/// Jacobian's step is rejected too). At most `max_jacobians` fresh Jacobians and
+/// `max_steps` trial steps. Returns the converged candidate, if any.
+pub fn refine_lm_broyden(
+    prob: &mut dyn ShootingProblem,
+    p0: &[f64],
+    max_jacobians: usize,
+    max_steps: usize,
+) -> Option<Candidate> {
+    let bounds = prob.bounds().to_vec();
+    let n = bounds.len();
+    let mut p = p0.to_vec();
+    let mut shot = prob.shoot(&p);
+    if !shot.reached {
+        return None;
+    }
+    let m = shot.residual.len();
+    let norm = |s: &Shot| s.residual.iter().map(|r| r * r).sum::<f64>();
+    let mut mu = 1e-3;
+    let mut jac: Option<Vec<f64>> = None;
+    let mut fresh = false;
+    let mut jacobians = 0;
+    for _ in 0..max_steps {
+        if prob.converged(&shot) {
+            return Some(Candidate { p, shot });
+        }
+        let jm = match jac.as_mut() {
+            Some(j) => j,
+            None => {
+                if jacobians >= max_jacobians {
+                    break;
+                }
+                jacobians += 1;
+                let mut j = vec![0.0; m * n];
+                for c in 0..n {
+                    let (lo, hi) = bounds[c];
+                    let h = 1e-7 * (hi - lo).max(1e-9);
+                    let mut q = p.clone();
+                    q[c] = if q[c] + h <= hi { q[c] + h } else { q[c] - h };
+                    let dq = q[c] - p[c];
+                    let s = prob.shoot(&q);
+                    if !s.reached {
+                        return None;
+                    }
+                    for i in 0..m {
+                        j[i * n + c] = (s.residual[i] - shot.residual[i]) / dq;
+                    }
+                }
+                fresh = true;
+                jac.insert(j)
+            }
+        };
+        let mut a = vec![0.0; n * n];
+        let mut g = vec![0.0; n];
+        for r in 0..n {
+            for c in 0..n {
+                a[r * n + c] = (0..m).map(|i| jm[i * n + r] * jm[i * n + c]).sum();
+            }
+            g[r] = -(0..m)
+                .map(|i| jm[i * n + r] * shot.residual[i])
+                .sum::<f64>();
+        }
+        for r in 0..n {
+            a[r * n + r] *= 1.0 + mu;
+            a[r * n + r] += 1e-300;
+        }
+        let Some(delta) = solve_dense(a, g, n) else {
+            mu *= 10.0;
+            continue;
+        };
+        let q: Vec<f64> = p
+            .iter()
+            .zip(&delta)
+            .zip(&bounds)
+            .map(|((x, d), (lo, hi))| (x + d).clamp(*lo, *hi))
+            .collect();
+        let s = prob.shoot(&q);
+        let dp: Vec<f64> = q.iter().zip(&p).map(|(a, b)| a - b).collect();
+        let d2: f64 = dp.iter().map(|x| x * x).sum();
+        if s.reached && d2 > 0.0 {
+            // Broyden: J += (Δr − J Δp) Δpᵀ / |Δp|², from accepted and rejected steps
+            for i in 0..m {
+                let row = &mut jm[i * n..(i + 1) * n];
+                let jd: f64 = row.iter().zip(&dp).map(|(a, b)| a * b).sum();
+                let c = (s.residual[i] - shot.residual[i] - jd) / d2;
+                for (x, d) in row.iter_mut().zip(&dp) {
+                    *x += c * d;
+                }
+            }
+        }
+        if s.reached && norm(&s) < norm(&shot) {
+            p = q;
+            shot = s;
+            mu = (mu / 3.0).max(1e-12);
+            fresh = false;
+        } else if fresh {
+            mu *= 4.0;
+        } else {
+            jac = None;
+        }
+    }
+    prob.converged(&shot).then_some(Candidate { p, shot })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -2,6 +2,7 @@
 //! Hamiltonian, waypoints, 3-D at constant and varying speed (Table 5.1), a direct
 //! transcription of the 3-D problem, and cooperative planning with separation.
 
+use rop_planner::extended::ExtendedMethod;
 use rop_planner::formulation::Fields;
 use rop_planner::vehicle::{self, Controls, Coupling, Env, Initial, NV};
 use rop_planner::*;
@@ -367,7 +368,28 @@ fn waypoint_path_meets_every_waypoint_with_continuous_heading() {
         Some(0.4f64.atan()),
     )];
     let p = problem(&ter, &wind, &veh, 0.0);
-    let s = solve_extended(&p, &ExtendedSearch::default()).unwrap_or_else(|e| panic!("{e}"));
+    // Levenberg-Marquardt from the straight-leg guess (the default), and the GA path
+    let mut costs = Vec::new();
+    for lm_from_guess in [true, false] {
+        let search = ExtendedSearch {
+            lm_from_guess,
+            ..ExtendedSearch::default()
+        };
+        let s = solve_extended(&p, &search).unwrap_or_else(|e| panic!("{e}"));
+        let expect = if lm_from_guess {
+            ExtendedMethod::LmFromGuess
+        } else {
+            ExtendedMethod::GeneticThenLm
+        };
+        assert_eq!(s.diagnostics.method, expect);
+        check_waypoint_solution(&s, &wps);
+        costs.push(s.cost);
+    }
+    // the same extremal, to the search's tolerances
+    assert!((costs[0] - costs[1]).abs() < 1e-4 * costs[1], "{costs:?}");
+}
+
+fn check_waypoint_solution(s: &ExtendedSolution, wps: &[(f64, f64)]) {
     assert!(s.valid, "{:?}", s.diagnostics);
     let v = &s.vehicles[0];
     assert!(v.miss_m <= 1e-3, "target miss {}", v.miss_m);
