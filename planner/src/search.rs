@@ -280,7 +280,7 @@ enum BrentEnd {
 
 /// Brent's root finder on the residual of a one-unknown problem, from a bracket, with
 /// full shots or (`coarse`) the problem's coarse ones; a coarse search also stops once
-/// the bracket is 10⁻⁶ of its initial width.
+/// the bracket is 10⁻⁴ of its initial width (the coarse root is only a start).
 fn brent(
     prob: &mut dyn ShootingProblem,
     mut a: f64,
@@ -290,7 +290,7 @@ fn brent(
     max_iter: usize,
     coarse: bool,
 ) -> BrentEnd {
-    let width = if coarse { 1e-6 * (b - a).abs() } else { 0.0 };
+    let width = if coarse { 1e-5 * (b - a).abs() } else { 0.0 };
     if fa.abs() < fb.abs() {
         std::mem::swap(&mut a, &mut b);
         std::mem::swap(&mut fa, &mut fb);
