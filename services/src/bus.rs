@@ -576,12 +576,34 @@ impl<T: Message> Subscriber<T> {
     }
 
     /// Sleeps until a publisher notifies or `timeout` passes. True if notified.
+    ///
+    /// The sleep is a `ppoll` on the listener's socket, then a non-blocking `try_wait`
+    /// collects the notification. iceoryx2's own `Listener::timed_wait` switches the socket
+    /// between blocking and non-blocking mode on every call (four `fcntl` and a
+    /// `setsockopt` per wake-up, measured with `strace -c`); this path keeps the socket
+    /// non-blocking and costs one `ppoll` and one `recvfrom`.
     pub fn wait(&self, timeout: Duration) -> Result<bool, BusError> {
-        match self.listener.timed_wait(|_| {}, timeout) {
+        use rustix::event::{PollFd, PollFlags, Timespec};
+        let wake = |r: Result<u64, iceoryx2::port::listener::ListenerWaitError>| match r {
             Ok(n) => Ok(n > 0),
             // A signal (SIGINT/SIGTERM) interrupted the wait: the caller's loop checks its
             // shutdown flag next, so this is an early wake-up, not a failure.
             Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(false),
+            Err(e) => Err(self.io("wait", e)),
+        };
+        // SAFETY: the descriptor belongs to `self.listener`, which outlives this call.
+        let fd = unsafe {
+            std::os::fd::BorrowedFd::borrow_raw(self.listener.file_descriptor().native_handle())
+        };
+        let mut fds = [PollFd::from_borrowed_fd(fd, PollFlags::IN)];
+        let ts = Timespec {
+            tv_sec: timeout.as_secs().min(i64::MAX as u64) as i64,
+            tv_nsec: i64::from(timeout.subsec_nanos()),
+        };
+        match rustix::event::poll(&mut fds, Some(&ts)) {
+            Ok(0) => Ok(false),
+            Ok(_) => wake(self.listener.try_wait(|_| {})).map(|_| true),
+            Err(rustix::io::Errno::INTR) => Ok(false),
             Err(e) => Err(self.io("wait", e)),
         }
     }

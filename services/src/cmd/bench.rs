@@ -42,6 +42,15 @@ enum Cmd {
         /// Print one JSON object instead of a table.
         #[arg(long)]
         json: bool,
+        /// Transports to measure (default: all three).
+        #[arg(long, value_enum, default_values_t = [Transport::Typed, Transport::Raw, Transport::Udp])]
+        transport: Vec<Transport>,
+        /// Wait modes to measure (`event`, `poll`).
+        #[arg(long, value_enum, default_values_t = [WaitMode::Event, WaitMode::Poll])]
+        mode: Vec<WaitMode>,
+        /// Payloads to measure.
+        #[arg(long, value_enum, default_values_t = [PayloadKind::Extman1, PayloadKind::Segment])]
+        payload: Vec<PayloadKind>,
     },
     /// Lockstep ticks per second with idle participants in separate processes.
     Lockstep {
@@ -98,7 +107,13 @@ pub enum PayloadKind {
 /// Runs `rop bench`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.cmd {
-        Cmd::Bus { samples, json } => bench_bus(samples, json),
+        Cmd::Bus {
+            samples,
+            json,
+            transport,
+            mode,
+            payload,
+        } => bench_bus(samples, json, &transport, &mode, &payload),
         Cmd::Lockstep {
             participants,
             ticks,
@@ -359,6 +374,9 @@ struct UdpLink {
     buf: Vec<u8>,
     out: Vec<u8>,
     seq: u64,
+    /// The read timeout last set on the socket (set again only when it changes, so the
+    /// UDP baseline pays no `setsockopt` per message).
+    timeout: Option<Duration>,
 }
 
 impl UdpLink {
@@ -371,6 +389,7 @@ impl UdpLink {
             buf: vec![0; 65536],
             out: Vec::with_capacity(65536),
             seq: 0,
+            timeout: None,
         })
     }
     fn port(&self) -> anyhow::Result<u16> {
@@ -395,8 +414,9 @@ impl<T: Probe> Link<T> for UdpLink {
     }
     fn recv(&mut self, timeout: Duration) -> anyhow::Result<Option<T>> {
         let clock = Monotonic::start();
-        if self.mode == WaitMode::Event {
+        if self.mode == WaitMode::Event && self.timeout != Some(timeout) {
             self.sock.set_read_timeout(Some(timeout))?;
+            self.timeout = Some(timeout);
         }
         loop {
             match self.sock.recv(&mut self.buf) {
@@ -573,10 +593,22 @@ fn case<T: Probe>(
     result
 }
 
-fn bench_bus(samples: usize, json_out: bool) -> anyhow::Result<()> {
+fn bench_bus(
+    samples: usize,
+    json_out: bool,
+    transports: &[Transport],
+    modes_wanted: &[WaitMode],
+    payloads: &[PayloadKind],
+) -> anyhow::Result<()> {
+    if let Some(m) = modes_wanted
+        .iter()
+        .find(|m| !matches!(m, WaitMode::Event | WaitMode::Poll))
+    {
+        bail!("bench bus measures the `event` and `poll` wait modes, not `{m:?}`");
+    }
     let mut out = serde_json::Map::new();
     let mut checks = serde_json::Map::new();
-    for payload in [PayloadKind::Extman1, PayloadKind::Segment] {
+    for &payload in payloads {
         let bytes = match payload {
             PayloadKind::Extman1 => std::mem::size_of::<ExtMan1>(),
             PayloadKind::Segment => std::mem::size_of::<PlannedSegment>(),
@@ -587,9 +619,9 @@ fn bench_bus(samples: usize, json_out: bool) -> anyhow::Result<()> {
         };
         let mut entry = serde_json::Map::new();
         entry.insert("payload_bytes".into(), json!(bytes));
-        for transport in [Transport::Typed, Transport::Raw, Transport::Udp] {
+        for &transport in transports {
             let mut modes = serde_json::Map::new();
-            for mode in [WaitMode::Event, WaitMode::Poll] {
+            for &mode in modes_wanted {
                 if !json_out {
                     eprintln!("measuring {payload:?} over {transport:?} ({mode:?}) ...");
                 }
@@ -604,17 +636,15 @@ fn bench_bus(samples: usize, json_out: bool) -> anyhow::Result<()> {
                 Value::Object(modes),
             );
         }
-        let p50 = |t: &str, m: &str| entry[t][m]["p50_ns"].as_f64().unwrap_or(f64::NAN);
+        let p50 = |t: &str, m: &str| entry.get(t).and_then(|e| e[m]["p50_ns"].as_f64());
         let key = format!("{payload:?}").to_lowercase();
         for m in ["event", "poll"] {
-            checks.insert(
-                format!("{key}_{m}_typed_over_raw_p50"),
-                json!(p50("typed", m) / p50("raw", m)),
-            );
-            checks.insert(
-                format!("{key}_{m}_udp_over_typed_p50"),
-                json!(p50("udp", m) / p50("typed", m)),
-            );
+            if let (Some(typed), Some(raw)) = (p50("typed", m), p50("raw", m)) {
+                checks.insert(format!("{key}_{m}_typed_over_raw_p50"), json!(typed / raw));
+            }
+            if let (Some(typed), Some(udp)) = (p50("typed", m), p50("udp", m)) {
+                checks.insert(format!("{key}_{m}_udp_over_typed_p50"), json!(udp / typed));
+            }
         }
         out.insert(key, Value::Object(entry));
     }
