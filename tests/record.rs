@@ -507,8 +507,6 @@ fn replaying_the_demo_into_a_fresh_planner_and_interp_reproduces_extman1() {
             "2",
             "--await-slots",
             "2",
-            "--mode",
-            "event",
             "--out",
             s(&replayed),
         ],

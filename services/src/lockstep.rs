@@ -11,15 +11,29 @@
 //! whenever the master has waited [`DEAD_CHECK`] without progress: it is dropped from the
 //! live set (announced to everybody in [`ClockTick::live_mask`]), its resources are cleaned,
 //! and the run goes on.
+//!
+//! A participant may also join *lagging* ([`Lagging`], `JoinLagged` with a lag bound L): the
+//! master then runs at most L ticks ahead of its last `Done` instead of waiting for it every
+//! tick, and wakes it on the [`CLOCK_WAKE`] event every L/2 ticks (it listens to nothing
+//! else of the clock). The recorder is such a participant: it drains every service on each
+//! wake-up, so what it has not read yet is at most L+1 ticks of samples, which every
+//! service's buffer holds (see [`crate::names::MAX_LAG_TICKS`]).
 
 use std::time::Duration;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::prelude::*;
 
 use crate::bus::{Bus, BusError, Publisher, Stamp, Subscriber};
 use crate::clock::Monotonic;
 use crate::health::{HealthError, live_node_names, reap_dead_nodes};
 use crate::msg::clock::TICK_FLAG_STOP;
 use crate::msg::{AckKind, ClockAck, ClockTick, source_id};
-use crate::names::{CLOCK_ACK, CLOCK_TICK, MAX_PARTICIPANTS};
+use crate::names::{
+    CLOCK_ACK, CLOCK_TICK, CLOCK_WAKE, CLOCK_WAKE_QOS, MAX_LAG_TICKS, MAX_PARTICIPANTS,
+};
+use crate::record::passive::{self, Passive};
 use crate::runtime::Shutdown;
 
 /// How long a hybrid wait polls before it sleeps on the event.
@@ -92,10 +106,46 @@ pub struct Departure {
     pub died: bool,
 }
 
+type WakeService = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+
+/// Opens (or creates) the [`CLOCK_WAKE`] event service.
+fn wake_service(bus: &Bus) -> Result<WakeService, LockstepError> {
+    let q = CLOCK_WAKE_QOS;
+    let err = |e: Box<dyn std::error::Error + Send + Sync>| BusError::Service {
+        service: CLOCK_WAKE.to_owned(),
+        pattern: "event",
+        source: e,
+    };
+    let name = ServiceName::new(CLOCK_WAKE).map_err(|e| err(Box::new(e)))?;
+    Ok(bus
+        .node()
+        .service_builder(&name)
+        .event()
+        .max_notifiers(q.publishers)
+        .max_listeners(q.subscribers)
+        .max_nodes(q.nodes)
+        .open_or_create()
+        .map_err(|e| err(Box::new(e)))?)
+}
+
+/// The listener a lagging participant sleeps on: the master notifies it every L/2 ticks
+/// and on the stop tick (attach it to a `WaitSet` with whatever else the process waits on).
+pub fn wake_listener(bus: &Bus) -> Result<Listener<ipc::Service>, LockstepError> {
+    Ok(wake_service(bus)?
+        .listener_builder()
+        .create()
+        .map_err(|e| BusError::Port {
+            service: CLOCK_WAKE.to_owned(),
+            port: "listener",
+            source: Box::new(e),
+        })?)
+}
+
 /// The lockstep clock master.
 pub struct Master {
     tick_pub: Publisher<ClockTick>,
     ack_sub: Subscriber<ClockAck>,
+    wake_service: WakeService,
     config: iceoryx2::config::Config,
     mode: WaitMode,
     dt_ns: u64,
@@ -103,6 +153,16 @@ pub struct Master {
     expected: u64,
     live: u64,
     sources: [u64; MAX_PARTICIPANTS],
+    /// Per slot: how many ticks the master may run ahead of its last `Done` (1: none).
+    lag: [u64; MAX_PARTICIPANTS],
+    /// Per slot: the highest tick acknowledged `Done`, plus one (0: none yet).
+    acked: [u64; MAX_PARTICIPANTS],
+    /// Slots that joined lagging.
+    lagging: u64,
+    /// Wake lagging participants on ticks that are multiples of this.
+    wake_every: u64,
+    /// Notifier of [`CLOCK_WAKE`], made when the first lagging participant joins.
+    wake: Option<Notifier<ipc::Service>>,
     departures: Vec<Departure>,
 }
 
@@ -139,6 +199,7 @@ impl Master {
         Ok(Self {
             tick_pub,
             ack_sub: bus.subscriber(&CLOCK_ACK)?,
+            wake_service: wake_service(bus)?,
             config: bus.config().clone(),
             mode,
             dt_ns,
@@ -146,8 +207,54 @@ impl Master {
             expected,
             live: 0,
             sources: [0; MAX_PARTICIPANTS],
+            lag: [1; MAX_PARTICIPANTS],
+            acked: [0; MAX_PARTICIPANTS],
+            lagging: 0,
+            wake_every: 1,
+            wake: None,
             departures: Vec::new(),
         })
+    }
+
+    /// Whether `slot` is done enough with tick `k` for tick `k + 1` to begin: it
+    /// acknowledged tick `k` (lag 1), or one no more than `lag - 1` ticks before it
+    /// (`acked` is the tick acknowledged plus one).
+    fn satisfied(&self, slot: u32, k: u64) -> bool {
+        let s = slot as usize;
+        self.acked[s] + self.lag[s] > k + 1
+    }
+
+    fn join_lagged(&mut self, slot: u32, lag: u64) -> Result<(), LockstepError> {
+        let lag = lag.clamp(1, MAX_LAG_TICKS);
+        self.lag[slot as usize] = lag;
+        self.lagging |= bit(slot);
+        self.wake_every = slots_of(self.lagging)
+            .iter()
+            .map(|s| (self.lag[*s as usize] / 2).max(1))
+            .min()
+            .unwrap_or(1);
+        if self.wake.is_none() {
+            let n = self.wake_service.notifier_builder().create();
+            self.wake = Some(n.map_err(|e| BusError::Port {
+                service: CLOCK_WAKE.to_owned(),
+                port: "notifier",
+                source: Box::new(e),
+            })?);
+        }
+        Ok(())
+    }
+
+    fn wake_lagging(&self) -> Result<(), LockstepError> {
+        if let Some(w) = &self.wake
+            && self.live & self.lagging != 0
+        {
+            w.notify().map_err(|e| BusError::Io {
+                service: CLOCK_WAKE.to_owned(),
+                op: "notify",
+                source: Box::new(e),
+            })?;
+        }
+        Ok(())
     }
 
     /// Waits until every expected participant has joined.
@@ -158,7 +265,7 @@ impl Master {
     ) -> Result<(), LockstepError> {
         let clock = Monotonic::start();
         while self.live != self.expected {
-            self.read_acks(None)?;
+            self.read_acks()?;
             if self.live == self.expected {
                 break;
             }
@@ -176,17 +283,16 @@ impl Master {
         Ok(())
     }
 
-    /// Reads acknowledgements; returns the set of slots that reported `Done(tick)`.
-    fn read_acks(&mut self, tick: Option<u64>) -> Result<u64, LockstepError> {
-        let mut done = 0;
+    /// Reads acknowledgements: joins, `Done`s (up to the current tick) and leaves.
+    fn read_acks(&mut self) -> Result<(), LockstepError> {
         while let Some(a) = self.ack_sub.receive()? {
             let slot = a.slot;
             if slot as usize >= MAX_PARTICIPANTS {
                 continue;
             }
             match AckKind::from_u32(a.kind) {
-                Some(AckKind::Join) => {
-                    let src = a.header().source;
+                Some(kind @ (AckKind::Join | AckKind::JoinLagged)) => {
+                    let (src, lag) = (a.header().source, a.tick);
                     let s = &mut self.sources[slot as usize];
                     if *s != 0 && *s != src {
                         return Err(LockstepError::SlotTaken { slot });
@@ -194,9 +300,15 @@ impl Master {
                     *s = src;
                     if self.next_tick == 0 && self.expected & bit(slot) != 0 {
                         self.live |= bit(slot);
+                        if kind == AckKind::JoinLagged {
+                            self.join_lagged(slot, lag)?;
+                        }
                     }
                 }
-                Some(AckKind::Done) if Some(a.tick) == tick => done |= bit(slot),
+                Some(AckKind::Done) if a.tick <= self.next_tick => {
+                    let s = &mut self.acked[slot as usize];
+                    *s = (*s).max(a.tick + 1);
+                }
                 Some(AckKind::Leave) if self.live & bit(slot) != 0 => {
                     self.live &= !bit(slot);
                     self.departures.push(Departure {
@@ -208,7 +320,7 @@ impl Master {
                 _ => {}
             }
         }
-        Ok(done)
+        Ok(())
     }
 
     /// Publishes the next tick; the master then does its own work for it.
@@ -232,6 +344,9 @@ impl Master {
             },
             &t,
         )?;
+        if k.is_multiple_of(self.wake_every) || flags & TICK_FLAG_STOP != 0 {
+            self.wake_lagging()?;
+        }
         Ok(t)
     }
 
@@ -239,11 +354,14 @@ impl Master {
     /// Participants found dead meanwhile are dropped and cleaned; see [`Self::departures`].
     pub fn end(&mut self, shutdown: &Shutdown) -> Result<(), LockstepError> {
         let k = self.next_tick;
-        let mut done = 0u64;
         let mut idle = Monotonic::start();
         loop {
-            done |= self.read_acks(Some(k))?;
-            if done & self.live == self.live {
+            self.read_acks()?;
+            let waiting = slots_of(self.live)
+                .into_iter()
+                .filter(|s| !self.satisfied(*s, k))
+                .fold(0u64, |m, s| m | bit(s));
+            if waiting == 0 {
                 break;
             }
             if shutdown.requested() {
@@ -259,6 +377,9 @@ impl Master {
             };
             if !progressed || idle.elapsed() >= DEAD_CHECK {
                 self.check_dead(k)?;
+                if waiting & self.lagging != 0 {
+                    self.wake_lagging()?; // a lagging participant holds the run: wake it again
+                }
                 idle = Monotonic::start();
             }
         }
@@ -288,7 +409,7 @@ impl Master {
         self.publish(TICK_FLAG_STOP)?;
         let clock = Monotonic::start();
         while self.live != 0 && clock.elapsed() < timeout {
-            self.read_acks(None)?;
+            self.read_acks()?;
             if self.live == 0 {
                 break;
             }
@@ -440,5 +561,157 @@ impl Participant {
     /// The current tick, once one arrived.
     pub fn current(&self) -> Option<u64> {
         self.current
+    }
+}
+
+/// What a lagging participant found when it looked at the clock.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Seen {
+    /// No tick since the last look.
+    Nothing,
+    /// Ticks up to this one began (the latest; the others in between are skipped).
+    Tick(ClockTick),
+    /// The master stopped the run, or shutdown was requested: the participant has left.
+    Stop,
+}
+
+/// A lagging lockstep participant; see the module docs.
+///
+/// It has no listener on the tick service (the master's tick notifications do not reach it)
+/// and sleeps on [`wake_listener`] instead. [`Lagging::look`] reads the ticks that came;
+/// [`Lagging::done`] acknowledges the latest. The master runs at most `lag` ticks ahead of
+/// the last tick acknowledged, so between two looks at most `lag + 1` ticks of samples are
+/// published.
+pub struct Lagging {
+    ticks: Passive<ClockTick>,
+    ack_pub: Publisher<ClockAck>,
+    config: iceoryx2::config::Config,
+    slot: u32,
+    lag: u64,
+    latest: Option<u64>,
+    master_source: u64,
+    left: bool,
+    since_join: Monotonic,
+    since_check: Monotonic,
+}
+
+impl std::fmt::Debug for Lagging {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Lagging")
+            .field("slot", &self.slot)
+            .field("lag", &self.lag)
+            .field("latest", &self.latest)
+            .finish()
+    }
+}
+
+impl Lagging {
+    /// Joins the run's lockstep in `slot`, lagging at most `lag` ticks (clamped to
+    /// `1..=MAX_LAG_TICKS`). Make the [`wake_listener`] first, so no wake-up is missed.
+    pub fn join(bus: &Bus, slot: u32, lag: u64) -> Result<Self, LockstepError> {
+        if slot as usize >= MAX_PARTICIPANTS {
+            return Err(LockstepError::BadSlot { slot });
+        }
+        let mut p = Self {
+            ticks: passive::subscribe(bus, &CLOCK_TICK)?,
+            ack_pub: bus.publisher(&CLOCK_ACK)?,
+            config: bus.config().clone(),
+            slot,
+            lag: lag.clamp(1, MAX_LAG_TICKS),
+            latest: None,
+            master_source: 0,
+            left: false,
+            since_join: Monotonic::start(),
+            since_check: Monotonic::start(),
+        };
+        p.send(AckKind::JoinLagged, p.lag)?;
+        Ok(p)
+    }
+
+    fn send(&mut self, kind: AckKind, tick: u64) -> Result<(), LockstepError> {
+        let a = ClockAck {
+            tick,
+            slot: self.slot,
+            kind: kind as u32,
+        };
+        self.ack_pub.send(Stamp { tick, time_ns: 0 }, &a)?;
+        Ok(())
+    }
+
+    /// Reads the ticks that came since the last look. Before the first tick it repeats
+    /// its join; when nothing came for a while it checks that the master is alive.
+    pub fn look(&mut self, shutdown: &Shutdown) -> Result<Seen, LockstepError> {
+        let mut newest: Option<ClockTick> = None;
+        let mut stop = false;
+        while let Some(s) = self.ticks.receive()? {
+            let t = *s.payload();
+            self.master_source = s.user_header().source;
+            if t.flags & TICK_FLAG_STOP != 0 {
+                stop = true;
+            } else if self.latest.is_none_or(|c| t.tick > c)
+                && newest.is_none_or(|n| t.tick > n.tick)
+            {
+                newest = Some(t);
+            }
+        }
+        if stop || shutdown.requested() {
+            self.leave()?;
+            return Ok(Seen::Stop);
+        }
+        if let Some(t) = newest {
+            self.latest = Some(t.tick);
+            self.since_check = Monotonic::start();
+            return Ok(Seen::Tick(t));
+        }
+        if self.latest.is_none() && self.since_join.elapsed() >= JOIN_REPEAT {
+            self.send(AckKind::JoinLagged, self.lag)?;
+            self.since_join = Monotonic::start();
+        }
+        if self.master_source != 0 && self.since_check.elapsed() >= MASTER_CHECK {
+            let alive = live_node_names(&self.config)?
+                .iter()
+                .any(|n| source_id(n) == self.master_source);
+            if !alive {
+                let _ = reap_dead_nodes(&self.config);
+                return Err(LockstepError::MasterGone);
+            }
+            self.since_check = Monotonic::start();
+        }
+        Ok(Seen::Nothing)
+    }
+
+    /// How long to sleep before the next look when nothing wakes the participant (join
+    /// repeats before the first tick, master checks after).
+    pub fn idle_timeout(&self) -> Duration {
+        if self.latest.is_none() {
+            JOIN_REPEAT
+        } else {
+            MASTER_CHECK
+        }
+    }
+
+    /// Acknowledges tick `tick` (everything published before it has been taken care of).
+    pub fn done(&mut self, tick: u64) -> Result<(), LockstepError> {
+        self.send(AckKind::Done, tick)
+    }
+
+    /// Leaves the run (also done on the stop tick and on shutdown).
+    pub fn leave(&mut self) -> Result<(), LockstepError> {
+        if !self.left {
+            self.left = true;
+            let k = self.latest.unwrap_or(0);
+            self.send(AckKind::Leave, k)?;
+        }
+        Ok(())
+    }
+
+    /// The lag bound in ticks.
+    pub fn lag(&self) -> u64 {
+        self.lag
+    }
+
+    /// The latest tick seen.
+    pub fn latest(&self) -> Option<u64> {
+        self.latest
     }
 }

@@ -161,17 +161,33 @@ pub const GCS_COMMANDS: Topic<GcsCommand> = Topic::new(
         nodes: 24,
     },
 );
-/// Lockstep ticks (clock master → every participant).
+/// Lockstep ticks (clock master → every participant). The buffer holds the ticks a lagging
+/// participant (the recorder) may fall behind: [`MAX_LAG_TICKS`] and a margin.
 pub const CLOCK_TICK: Topic<ClockTick> = Topic::new(
     "rop/clock/tick",
     Qos {
         history: 0,
-        buffer: 4,
+        buffer: 64,
         publishers: 1,
         subscribers: MAX_PARTICIPANTS,
         nodes: 80,
     },
 );
+/// Most ticks a lagging lockstep participant may fall behind (`rop record --lag-ticks`):
+/// within every service's buffer for one sample per tick and publisher ([`Qos::stream`]
+/// services hold 64), with a margin.
+pub const MAX_LAG_TICKS: u64 = 32;
+/// Event-only service: the clock master wakes lagging participants (the recorder) on it
+/// every few ticks, so they neither listen to every tick nor hold the master up.
+pub const CLOCK_WAKE: &str = "rop/clock/wake";
+/// Settings of [`CLOCK_WAKE`] (`publishers` = notifiers, `subscribers` = listeners).
+pub const CLOCK_WAKE_QOS: Qos = Qos {
+    history: 0,
+    buffer: 1,
+    publishers: 2,
+    subscribers: MAX_PARTICIPANTS,
+    nodes: 80,
+};
 /// Lockstep acknowledgements (every participant → clock master).
 pub const CLOCK_ACK: Topic<ClockAck> =
     Topic::new("rop/clock/ack", Qos::fan_in(MAX_PARTICIPANTS, 256));

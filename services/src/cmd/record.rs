@@ -1,8 +1,9 @@
 //! `rop record`: records every rop service of a run into an MCAP file.
 //!
-//! In lockstep (`--slot N`) the recorder is lockstep participant N: it drains every
-//! service each tick before it acknowledges, so it can never fall behind, and it ends on
-//! the master's stop tick. In real time (no `--slot`) it sleeps on the services' events and
+//! In lockstep (`--slot N`) the recorder is lagging lockstep participant N: the master
+//! wakes it every `--lag-ticks`/2 ticks and never runs more than `--lag-ticks` ahead of its
+//! last acknowledgement, so it is off the run's per-tick path and still cannot fall behind
+//! further than every service's buffer holds; it ends on the master's stop tick. In real time (no `--slot`) it sleeps on the services' events and
 //! reports sequence gaps as lost samples. Either way it ends cleanly on SIGINT/SIGTERM,
 //! closing the file with its summary. See [`crate::record`].
 
@@ -15,6 +16,7 @@ use anyhow::Context;
 
 use crate::bus::RunId;
 use crate::lockstep::WaitMode;
+use crate::names::MAX_LAG_TICKS;
 use crate::record::{Compression, Recorder, RecorderOptions};
 use crate::runtime::Shutdown;
 
@@ -30,9 +32,14 @@ pub struct Args {
     /// Lockstep participant slot (lockstep mode); without it, record in real time.
     #[arg(long)]
     pub slot: Option<u32>,
-    /// How the lockstep participant waits for ticks.
-    #[arg(long, value_enum, default_value_t = WaitMode::Hybrid)]
-    pub mode: WaitMode,
+    /// Lockstep: the master may run at most this many ticks ahead of the recorder (1 to
+    /// 32; 1 = in step every tick). The recorder is woken every half of it.
+    #[arg(long, default_value_t = MAX_LAG_TICKS, value_parser = clap::value_parser!(u64).range(1..=MAX_LAG_TICKS))]
+    pub lag_ticks: u64,
+    /// Accepted for older scripts and ignored: the lockstep recorder sleeps on the
+    /// clock's wake event.
+    #[arg(long, value_enum, hide = true)]
+    pub mode: Option<WaitMode>,
     /// Record only these services (comma separated; a name ending in `/` is a prefix).
     #[arg(long, value_delimiter = ',')]
     pub services: Vec<String>,
@@ -90,7 +97,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let result = match args.slot {
         Some(slot) => rec.run_lockstep(
             slot,
-            args.mode,
+            args.lag_ticks,
             args.discover_every_ticks,
             args.await_slots,
             &shutdown,

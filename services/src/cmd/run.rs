@@ -168,8 +168,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if !args.realtime {
             let n = PARTICIPANTS.len().to_string();
             c.args(["--slot", &n, "--await-slots", &n]);
-            // Same wait mode as the others (measured: event mode wakes too late per tick).
-            c.args(["--mode", &format!("{:?}", args.wait).to_lowercase()]);
         }
         c.arg("--out")
             .arg(out.join("run.mcap"))
@@ -182,9 +180,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             child: c.spawn().context("starting record")?,
         });
     }
-    // Progress from the vehicle state (a passive subscriber: it never slows the run).
+    // Progress from the vehicle state, read passively (no event listener: the autopilot
+    // makes no system call for it and the launcher is not woken every tick); the loop
+    // sleeps on the heartbeats instead (each process's, every 100 ticks) or 20 ms.
     let bus = Bus::new(&run_id, "launcher")?;
-    let mut states = bus.subscriber(&EXTMAN0)?;
+    let mut states = crate::record::passive::subscribe(&bus, &EXTMAN0)?;
     let mut beats = bus.subscriber(&HEARTBEAT)?;
     // Last heartbeat of each process, by wall time: a process silent for longer than
     // STALE is reported (in lockstep a long solve stalls everyone, so it is a warning).
@@ -264,7 +264,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 }
             }
         }
-        states.wait(Duration::from_millis(100))?;
+        beats.wait(Duration::from_millis(20))?;
     }
     if shutdown.requested() {
         failure.get_or_insert_with(|| "interrupted".into());

@@ -44,6 +44,10 @@ wire_enum! {
         Done = 2,
         /// The participant leaves the run.
         Leave = 3,
+        /// Like `Join`, for a participant that may lag: `tick` carries its lag bound L, the
+        /// master runs at most L ticks ahead of its last `Done` and wakes it on the
+        /// `rop/clock/wake` event every L/2 ticks instead of waiting for it every tick.
+        JoinLagged = 4,
     }
 }
 
@@ -64,7 +68,8 @@ wire_enum! {
 #[repr(C)]
 #[type_name("rop.ClockAck.v1")]
 pub struct ClockAck {
-    /// Tick acknowledged (for `Join`, the first tick expected).
+    /// Tick acknowledged (for `Join`, the first tick expected; for `JoinLagged`, the lag
+    /// bound in ticks).
     pub tick: u64,
     /// Participant slot, 0..64.
     pub slot: u32,

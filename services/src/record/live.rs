@@ -127,6 +127,15 @@ pub trait LiveChannel {
     fn ports(&self) -> (usize, usize);
 }
 
+/// A type-erased passive subscriber (no event listener: publishers make no system call for
+/// it); what the recorder reads with. See [`super::passive`].
+pub trait Drain {
+    /// Service name.
+    fn name(&self) -> &'static str;
+    /// Moves every waiting sample into `out`, tagged with `channel`; returns how many.
+    fn drain(&mut self, channel: usize, out: &mut Vec<RawSample>) -> Result<usize, LiveError>;
+}
+
 /// A publisher of recorded bytes with the recorded header.
 pub trait RawPublisher {
     /// Service name.
@@ -136,12 +145,14 @@ pub trait RawPublisher {
 }
 
 type Subscribe = fn(&Bus, &'static str, Qos) -> Result<Box<dyn LiveChannel>, LiveError>;
+type SubscribePassive = fn(&Bus, &'static str, Qos) -> Result<Box<dyn Drain>, LiveError>;
 type Publish = fn(&Bus, &'static str, Qos) -> Result<Box<dyn RawPublisher>, LiveError>;
 
 /// The typed constructors behind a [`super::Codec`].
 #[derive(Clone, Copy)]
 pub(crate) struct LiveOps {
     pub(crate) subscribe: Subscribe,
+    pub(crate) subscribe_passive: SubscribePassive,
     pub(crate) publish: Publish,
 }
 
@@ -149,6 +160,7 @@ impl LiveOps {
     pub(crate) fn of<T: Message>() -> Self {
         Self {
             subscribe: subscribe_typed::<T>,
+            subscribe_passive: subscribe_passive_typed::<T>,
             publish: publish_typed::<T>,
         }
     }
@@ -175,6 +187,16 @@ pub fn subscribe(bus: &Bus, info: &ServiceInfo) -> Result<Box<dyn LiveChannel>, 
         type_name: info.type_name.clone(),
     })?;
     (codec.live.subscribe)(bus, intern(&info.name), info.qos)
+}
+
+/// Subscribes passively (no event listener) to a discovered service with the type its
+/// static config names.
+pub fn subscribe_passive(bus: &Bus, info: &ServiceInfo) -> Result<Box<dyn Drain>, LiveError> {
+    let codec = super::Codec::by_name(&info.type_name).ok_or_else(|| LiveError::UnknownType {
+        service: info.name.clone(),
+        type_name: info.type_name.clone(),
+    })?;
+    (codec.live.subscribe_passive)(bus, intern(&info.name), info.qos)
 }
 
 /// Opens (or creates, with `qos`) a service of type `type_name` for publishing recorded samples.
@@ -275,6 +297,36 @@ impl<T: Message> LiveChannel for Typed<T> {
             let d = f.dynamic_config();
             (d.number_of_publishers(), d.number_of_subscribers())
         })
+    }
+}
+
+fn subscribe_passive_typed<T: Message>(
+    bus: &Bus,
+    name: &'static str,
+    qos: Qos,
+) -> Result<Box<dyn Drain>, LiveError> {
+    Ok(Box::new(super::passive::subscribe(
+        bus,
+        &Topic::<T>::new(name, qos),
+    )?))
+}
+
+impl<T: Message> Drain for super::passive::Passive<T> {
+    fn name(&self) -> &'static str {
+        self.topic()
+    }
+
+    fn drain(&mut self, channel: usize, out: &mut Vec<RawSample>) -> Result<usize, LiveError> {
+        let mut n = 0;
+        while let Some(s) = self.receive()? {
+            out.push(RawSample {
+                channel,
+                header: *s.user_header(),
+                payload: bytemuck::bytes_of(s.payload()).to_vec(),
+            });
+            n += 1;
+        }
+        Ok(n)
     }
 }
 

@@ -7,6 +7,7 @@
 //!   of any damage and keeps everything before it.
 //! - [`recorder`]: the [`Recorder`] core (discover, drain, canonical order, SHA-256, write)
 //!   and its lockstep and real-time loops.
+//! - [`passive`]: subscribers without an event listener (publishers pay nothing for them).
 //! - [`analyze`]: counts, spans, gaps and the hash recomputed from a file (`rop inspect`).
 //!
 //! What this is not: a general MCAP toolkit. It writes one layout (JSON schema, JSON
@@ -26,6 +27,7 @@ pub mod analyze;
 pub mod codec;
 pub mod file;
 pub mod live;
+pub mod passive;
 pub mod recorder;
 
 pub use codec::Codec;

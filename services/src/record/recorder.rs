@@ -28,10 +28,10 @@ use sha2::{Digest, Sha256};
 
 use super::codec::Codec;
 use super::file::{Compression, RecordingWriter, WriteError};
-use super::live::{self, LiveChannel, LiveError, RawSample, ServiceInfo};
+use super::live::{self, Drain, LiveError, RawSample, ServiceInfo};
 use crate::bus::{Bus, BusError, RunId};
 use crate::clock::Monotonic;
-use crate::lockstep::{LockstepError, Participant, WaitMode};
+use crate::lockstep::{self, Lagging, LockstepError, Seen};
 use crate::runtime::Shutdown;
 
 /// Errors of the recorder.
@@ -136,6 +136,13 @@ pub struct Summary {
     pub hash_exclude: Vec<String>,
     /// Lockstep ticks recorded (0 in real time).
     pub ticks: u64,
+    /// Lockstep: the lag bound, ticks (the master never ran further ahead of the recorder).
+    pub lag_ticks: u64,
+    /// Lockstep: the most ticks that began between two consecutive drains.
+    pub max_lag_ticks: u64,
+    /// Lockstep: channels whose buffer is shorter than `lag_ticks + 1`, whose publishers
+    /// wake the recorder (the others are drained on the clock's wake-ups only).
+    pub woken_by: Vec<String>,
     /// Per channel.
     pub channels: BTreeMap<String, ChannelSummary>,
     /// Services seen but not recorded, with the reason.
@@ -162,7 +169,7 @@ pub struct CpuSummary {
 
 struct Chan {
     name: &'static str,
-    live: Box<dyn LiveChannel>,
+    live: Box<dyn Drain>,
     qos: crate::names::Qos,
     last_seq: Vec<(u64, u64)>,
     stats: ChannelSummary,
@@ -364,6 +371,10 @@ pub struct Recorder {
     dir_stamp: Option<(std::time::SystemTime, u64)>,
     ticks: u64,
     mode: &'static str,
+    lag_ticks: u64,
+    max_lag: u64,
+    listened: usize,
+    woken_by: Vec<String>,
 }
 
 impl std::fmt::Debug for Recorder {
@@ -416,6 +427,10 @@ impl Recorder {
             dir_stamp: None,
             ticks: 0,
             mode: "realtime",
+            lag_ticks: 0,
+            max_lag: 0,
+            listened: 0,
+            woken_by: Vec::new(),
         })
     }
 
@@ -473,7 +488,7 @@ impl Recorder {
                 info.type_name
             ));
         };
-        let live = live::subscribe(&self.bus, info).map_err(|e| format!("{e}"))?;
+        let live = live::subscribe_passive(&self.bus, info).map_err(|e| format!("{e}"))?;
         // In lockstep, a service that appears once the ticks run is found at a tick that
         // depends on scheduling, so what it had sent before is too: such a channel is
         // recorded but left out of the hash (and listed in the summary as `late`).
@@ -582,6 +597,9 @@ impl Recorder {
                 .unwrap_or_default(),
             hash_exclude: self.opts.hash_exclude.clone(),
             ticks: self.ticks,
+            lag_ticks: self.lag_ticks,
+            max_lag_ticks: self.max_lag,
+            woken_by: self.woken_by.clone(),
             channels,
             skipped: self.skipped.clone(),
             late: self.late.iter().cloned().collect(),
@@ -638,16 +656,25 @@ impl Recorder {
         Ok(summary)
     }
 
-    /// Records as lockstep participant `slot` until the stop tick or shutdown.
+    /// Records as lagging lockstep participant `slot` until the stop tick or shutdown.
     ///
-    /// Each tick: look for new services (a full listing before the first tick and on ticks
-    /// 0 to 2; afterwards only when the service directory changed, checked every
-    /// `discover_every` ticks with one `stat`), drain every channel, acknowledge, then hand
-    /// the samples of the ticks before to the writer thread. Draining before the
-    /// acknowledgement means no publisher can run ahead of the recorder, so no sample is
-    /// lost however slowly the file is written; encoding, compressing, writing and hashing
-    /// on the writer thread overlap the other processes' next ticks (and if the writer
-    /// falls [`WRITER_QUEUE`] ticks behind, the recorder waits for it: `writer_stalls`).
+    /// The recorder is not on the run's per-tick path: it joins with lag bound `lag` (see
+    /// [`crate::lockstep::Lagging`]), so the master wakes it every `lag / 2` ticks and never
+    /// runs more than `lag` ticks ahead of its last acknowledgement. On each wake-up it
+    /// reads the clock first (the latest tick L that began), then drains every channel
+    /// (every sample of the ticks before L is in shared memory by then), acknowledges L,
+    /// and hands the samples of the ticks before L to the writer thread. So what it has
+    /// not read is at most `lag + 1` ticks of samples: nothing is overwritten on a service
+    /// whose buffer holds that many samples per publisher. Services with smaller buffers
+    /// (sporadic ones: maps, segments, commands) are listed in the summary as `woken_by`:
+    /// their publishers notify the recorder, which drains at once. A sample lost anyway is
+    /// a sequence gap, counted in `lost` (summary and file); the recorder never drops one
+    /// itself. Its subscribers have no event listeners, so publishers make no system call
+    /// for it. New services are looked for on the first wake-up and, afterwards, when the
+    /// service directory changed (checked every `discover_every` ticks with one `stat`).
+    /// Encoding, compressing, writing and hashing run on the writer thread (and if it falls
+    /// [`WRITER_QUEUE`] batches behind, the recorder waits for it: `writer_stalls`, and the
+    /// master then waits for the recorder: nothing is dropped).
     ///
     /// With `await_slots` > 0 the recorder first waits (up to 30 s) until the participants
     /// in slots `0..await_slots` have sent `Join`: they create their services before they
@@ -656,7 +683,7 @@ impl Recorder {
     pub fn run_lockstep(
         &mut self,
         slot: u32,
-        mode: WaitMode,
+        lag: u64,
         discover_every: u64,
         await_slots: u32,
         shutdown: &Shutdown,
@@ -664,16 +691,86 @@ impl Recorder {
         self.mode = "lockstep";
         self.await_joins(slot, await_slots, shutdown)?;
         self.discover()?;
-        let mut part = Participant::join_with(&self.bus, slot, mode)?;
+        let wake = lockstep::wake_listener(&self.bus)?;
+        let mut part = Lagging::join(&self.bus, slot, lag)?;
+        self.lag_ticks = part.lag();
         let every = discover_every.max(1);
-        while let Some(t) = part.next_tick(shutdown)? {
-            if t.tick < 3 || (t.tick % every == 0 && self.services_changed()) {
-                self.discover()?;
+        let mut woken_by: Vec<Listener<ipc::Service>> = Vec::new();
+        let mut last_round = None;
+        'rebuild: loop {
+            // Channels whose buffer does not hold `lag + 1` samples wake the recorder.
+            for c in &self.chans[self.listened..] {
+                if c.qos.buffer < part.lag() as usize + 1 {
+                    woken_by.push(live::listener(&self.bus, c.name, c.qos)?);
+                    self.woken_by.push(c.name.to_owned());
+                }
             }
-            self.poll()?;
-            part.done()?;
-            self.ticks = t.tick + 1;
-            self.commit_before(t.tick)?;
+            self.listened = self.chans.len();
+            let ws = WaitSetBuilder::new()
+                .signal_handling_mode(SignalHandlingMode::Disabled)
+                .create::<ipc::Service>()
+                .map_err(|e| RecordError::Wait(format!("{e:?}")))?;
+            let wake_guard = ws
+                .attach_notification(&wake)
+                .map_err(|e| RecordError::Wait(format!("{e:?}")))?;
+            let mut guards = Vec::with_capacity(woken_by.len());
+            for l in &woken_by {
+                guards.push(
+                    ws.attach_notification(l)
+                        .map_err(|e| RecordError::Wait(format!("{e:?}")))?,
+                );
+            }
+            loop {
+                let mut fired = Vec::new();
+                ws.wait_and_process_once_with_timeout(
+                    |id| {
+                        fired.push(id);
+                        CallbackProgression::Continue
+                    },
+                    part.idle_timeout(),
+                )
+                .map_err(|e| RecordError::Wait(format!("{e:?}")))?;
+                let clear = |l: &Listener<ipc::Service>| {
+                    l.try_wait(|_| {})
+                        .map(|_| ())
+                        .map_err(|e| RecordError::Wait(format!("{e:?}")))
+                };
+                if fired.iter().any(|id| id.has_event_from(&wake_guard)) {
+                    clear(&wake)?;
+                }
+                for (l, g) in woken_by.iter().zip(&guards) {
+                    if fired.iter().any(|id| id.has_event_from(g)) {
+                        clear(l)?;
+                    }
+                }
+                match part.look(shutdown)? {
+                    Seen::Stop => break 'rebuild,
+                    Seen::Nothing => {
+                        self.poll()?;
+                    }
+                    Seen::Tick(t) => {
+                        let k = t.tick;
+                        let prev = self.ticks;
+                        let round = k / every;
+                        if last_round.is_none()
+                            || (last_round != Some(round) && self.services_changed())
+                        {
+                            // Found now: late if the ticks already ran (tick 0 is not late).
+                            self.ticks = k;
+                            self.discover()?;
+                        }
+                        last_round = Some(round);
+                        self.poll()?;
+                        part.done(k)?;
+                        self.max_lag = self.max_lag.max((k + 1).saturating_sub(prev));
+                        self.ticks = k + 1;
+                        self.commit_before(k)?;
+                    }
+                }
+                if self.listened != self.chans.len() {
+                    continue 'rebuild;
+                }
+            }
         }
         self.finish()
     }
