@@ -14,7 +14,7 @@
 //! λ = −(C/V)·(unit 3-D velocity), which H = 0 and the optimality conditions give.
 
 use crate::extended::{ExtendedProblem, ExtendedSearch, JointRun, Layout, RunEnd, Segment};
-use crate::search::solve_dense;
+use crate::search::solve_spd_band;
 use crate::shoot::Problem;
 use crate::solve::{SearchParams, solve};
 use crate::trajectory::Trajectory;
@@ -29,6 +29,9 @@ fn carried(model: &Model) -> &'static [usize] {
         _ => &[0, 1, 2, 3, 4, 5],
     }
 }
+
+/// Step factor of the Jacobian's runs (see `solve_3d_single`).
+const COARSE_JACOBIAN: f64 = 2.5;
 
 /// A converged (or last) multiple-shooting solution.
 pub(crate) struct MsResult {
@@ -46,6 +49,8 @@ pub(crate) struct MsResult {
 
 struct Ms<'p, 'a> {
     p: &'p ExtendedProblem<'a>,
+    /// The problem the Jacobian's columns are integrated on (coarser steps).
+    pj: ExtendedProblem<'a>,
     lay: Layout,
     times: Vec<f64>,
     k0: usize,
@@ -54,6 +59,7 @@ struct Ms<'p, 'a> {
     len: f64,
     h_scale: f64,
     segment_runs: usize,
+    coarse_jac: bool,
 }
 
 impl Ms<'_, '_> {
@@ -99,6 +105,16 @@ impl Ms<'_, '_> {
     }
 
     fn run_segment(&mut self, u: &[f64], m: usize, record: bool) -> Option<JointRun> {
+        self.run_segment_with(u, m, record, false)
+    }
+
+    fn run_segment_with(
+        &mut self,
+        u: &[f64],
+        m: usize,
+        record: bool,
+        coarse: bool,
+    ) -> Option<JointRun> {
         let seg = self.start(u, m)?;
         let stop = self.times.get(m + 1).copied();
         self.segment_runs += 1;
@@ -111,9 +127,8 @@ impl Ms<'_, '_> {
             final_flying: Vec::new(),
             t_end_s: 0.0,
         };
-        let r = self
-            .p
-            .run_from(&seg, &[Vec::new()], stop, record, self.p.empty_runs(), jr);
+        let p = if coarse { &self.pj } else { self.p };
+        let r = p.run_from(&seg, &[Vec::new()], stop, record, self.p.empty_runs(), jr);
         let want = if stop.is_some() {
             RunEnd::SegmentEnd
         } else {
@@ -154,8 +169,21 @@ impl Ms<'_, '_> {
         Some((res, runs))
     }
 
-    fn jacobian(&mut self, u: &[f64], base: &[f64], nres: usize) -> Option<Vec<f64>> {
+    fn jacobian(&mut self, u: &[f64], base_full: &[f64], nres: usize) -> Option<Vec<f64>> {
         let n = self.n_unknowns();
+        let coarse = self.coarse_jac;
+        let base_c;
+        let base = if coarse {
+            let mut b = Vec::with_capacity(nres);
+            for m in 0..self.segments() {
+                let r = self.run_segment_with(u, m, false, true)?;
+                b.extend(self.seg_residual(u, m, &r));
+            }
+            base_c = b;
+            &base_c[..]
+        } else {
+            base_full
+        };
         let mut jac = vec![0.0; nres * n];
         let w = self.idx.len();
         for m in 0..self.segments() {
@@ -178,7 +206,7 @@ impl Ms<'_, '_> {
                 };
                 let mut q = u.to_vec();
                 q[j] += step;
-                let r = self.run_segment(&q, m, false)?;
+                let r = self.run_segment_with(&q, m, false, coarse)?;
                 let res = self.seg_residual(&q, m, &r);
                 for k in 0..rows {
                     jac[(row0 + k) * n + j] = (res[k] - base[row0 + k]) / step;
@@ -247,8 +275,16 @@ pub(crate) fn solve_3d_single(p: &ExtendedProblem, sp: &ExtendedSearch) -> Optio
             _ => lam_s,
         };
     }
+    // the Jacobian's columns on coarser steps (2.5 times the far step and the heading
+    // change per step: two RK4 steps per segment here), differenced against a coarse
+    // base run; the residuals and the Broyden updates stay on full steps
+    let mut pj = *p;
+    pj.integration.dt_far_s *= COARSE_JACOBIAN;
+    pj.integration.max_heading_step_rad *= COARSE_JACOBIAN;
     let mut ms = Ms {
         p,
+        pj,
+        coarse_jac: true,
         h_scale: lay.h_scale[0],
         lay,
         times,
@@ -319,9 +355,7 @@ pub(crate) fn solve_3d_single(p: &ExtendedProblem, sp: &ExtendedSearch) -> Optio
     // Levenberg-Marquardt
     let norm = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>();
     let (mut res, _) = ms.residual(&u)?;
-
     let n = u.len();
-    let mut mu = 1e-3;
     let conv = |res: &[f64], ms: &Ms| {
         let ncont = (ms.segments() - 1) * ms.idx.len();
         let cont_ok = res[..ncont]
@@ -334,22 +368,31 @@ pub(crate) fn solve_3d_single(p: &ExtendedProblem, sp: &ExtendedSearch) -> Optio
         cont_ok && miss_ok && term_ok
     };
     let mut converged = conv(&res, &ms);
-    // Levenberg-Marquardt with Broyden updates of the Jacobian between finite-difference
-    // ones: a fresh Jacobian costs a run per unknown (more than a hundred segment runs),
-    // a residual one run per segment. A fresh one is taken after a rejected or a poor
-    // step (the squared norm not down to a quarter), so the iteration is never worse
-    // than LM with fresh Jacobians, only cheaper where the update is good enough.
+    // Levenberg-Marquardt with Schubert (sparse Broyden) updates of the Jacobian between
+    // finite-difference ones: a fresh Jacobian costs a run per unknown (more than a
+    // hundred segment runs, on coarse steps), a residual one run per segment. The damping
+    // follows the gain ratio ρ = actual / predicted reduction (Nielsen): a step is
+    // accepted when it reduces the residual at all, μ shrinks when ρ is near 1 and grows
+    // when it is small, so a curved valley is walked with short steps on the same
+    // Jacobian instead of a fresh one per step. A fresh Jacobian is taken when an updated
+    // one gives a rejected or a poor step (ρ < ¼). The normal equations are banded
+    // (segments couple only their neighbours): a band Cholesky solves them.
     let full_limit = sp.refine_iterations.max(20);
     let mut fulls = 0;
     let mut jac: Option<Vec<f64>> = None;
     let mut pattern: Vec<bool> = Vec::new();
+    let mut span: Vec<(usize, usize)> = Vec::new();
+    let mut band: Vec<f64> = Vec::new();
+    let mut bw = 1;
+    let mut fresh = false;
+    let mut mu = 1e-3;
+    let mut nu = 2.0;
     for _ in 0..4 * full_limit {
         if converged {
             break;
         }
         let nres = res.len();
-        let fresh = jac.is_none();
-        if fresh {
+        if jac.is_none() {
             if fulls >= full_limit {
                 break;
             }
@@ -357,91 +400,107 @@ pub(crate) fn solve_3d_single(p: &ExtendedProblem, sp: &ExtendedSearch) -> Optio
             jac = ms.jacobian(&u, &res, nres);
             if let Some(j) = &jac {
                 pattern = j.iter().map(|x| *x != 0.0).collect();
+                span = (0..nres)
+                    .map(|i| {
+                        let pat = &pattern[i * n..(i + 1) * n];
+                        let lo = pat.iter().position(|&x| x).unwrap_or(0);
+                        let hi = pat.iter().rposition(|&x| x).map_or(0, |k| k + 1);
+                        (lo, hi)
+                    })
+                    .collect();
+                bw = span
+                    .iter()
+                    .map(|(lo, hi)| hi.saturating_sub(*lo))
+                    .max()
+                    .unwrap_or(1)
+                    .max(1);
             }
+            fresh = true;
         }
         let Some(jm) = jac.as_mut() else {
             break;
         };
-        let mut accepted: Option<(Vec<f64>, Vec<f64>)> = None;
-        let mut jtj = vec![0.0; n * n];
-        let mut g = vec![0.0; n];
+        // JᵀJ (its lower band) and −Jᵀr over each row's non-zero span
+        band.clear();
+        band.resize(n * bw, 0.0);
+        let mut d = vec![0.0; n];
         for i in 0..nres {
+            let (lo, hi) = span[i];
             let row = &jm[i * n..(i + 1) * n];
-            for (rr, &x) in row.iter().enumerate() {
+            for rr in lo..hi {
+                let x = row[rr];
                 if x == 0.0 {
                     continue;
                 }
-                g[rr] -= x * res[i];
-                for (cc, &y) in row.iter().enumerate().skip(rr) {
-                    jtj[rr * n + cc] += x * y;
+                d[rr] -= x * res[i];
+                for cc in lo..=rr {
+                    band[rr * bw + rr - cc] += x * row[cc];
                 }
             }
         }
         for rr in 0..n {
-            for cc in 0..rr {
-                jtj[rr * n + cc] = jtj[cc * n + rr];
-            }
+            band[rr * bw] = band[rr * bw] * (1.0 + mu) + 1e-300;
         }
-        for _ in 0..10 {
-            let mut a = jtj.clone();
-            let g = g.clone();
-            for rr in 0..n {
-                a[rr * n + rr] = a[rr * n + rr] * (1.0 + mu) + 1e-300;
-            }
-            let Some(d) = solve_dense(a, g, n) else {
-                mu *= 10.0;
-                continue;
-            };
-            let q: Vec<f64> = u.iter().zip(&d).map(|(x, y)| x + y).collect();
-            if let Some((rq, _)) = ms.residual(&q)
-                && norm(&rq) < norm(&res)
-            {
-                mu = (mu / 5.0).max(1e-12);
-                accepted = Some((q, rq));
-                break;
-            }
-            mu *= 5.0;
-            if !fresh {
-                // a stale Jacobian: take a fresh one before damping further
-                break;
-            }
+        if !solve_spd_band(&mut band, &mut d, n, bw) {
+            mu *= nu;
+            nu *= 2.0;
+            continue;
         }
-        let Some((q, rq)) = accepted else {
+        let q: Vec<f64> = u.iter().zip(&d).map(|(x, y)| x + y).collect();
+        // predicted reduction of the linear model
+        let mut lin = 0.0;
+        for i in 0..nres {
+            let (lo, hi) = span[i];
+            let row = &jm[i * n..(i + 1) * n];
+            let jd: f64 = (lo..hi).map(|k| row[k] * d[k]).sum();
+            lin += (res[i] + jd).powi(2);
+        }
+        let n0 = norm(&res);
+        let pred = n0 - lin;
+        let rq = ms.residual(&q).map(|(r, _)| r);
+        let rho = rq
+            .as_ref()
+            .map_or(-1.0, |r| (n0 - norm(r)) / pred.max(1e-300));
+        let Some(rq) = rq.filter(|_| rho > 1e-4) else {
             if fresh {
-                break;
+                mu *= nu;
+                nu *= 2.0;
+            } else {
+                jac = None;
             }
-            jac = None;
             continue;
         };
-        let good = norm(&rq) <= 0.25 * norm(&res);
         // Schubert's sparse Broyden update, row by row on the fresh Jacobian's pattern
         // (which keeps the system banded): J_i += (Δr_i − J_i Δu) Δu_iᵀ / |Δu_i|², Δu_i
         // the step restricted to row i's non-zeros
-        let du: Vec<f64> = q.iter().zip(&u).map(|(a, b)| a - b).collect();
-        if good {
-            for i in 0..nres {
-                let row = &mut jm[i * n..(i + 1) * n];
-                let pat = &pattern[i * n..(i + 1) * n];
-                let mut jd = 0.0;
-                let mut d2 = 0.0;
-                for k in 0..n {
-                    if pat[k] {
-                        jd += row[k] * du[k];
-                        d2 += du[k] * du[k];
-                    }
+        for i in 0..nres {
+            let (lo, hi) = span[i];
+            let row = &mut jm[i * n..(i + 1) * n];
+            let pat = &pattern[i * n..(i + 1) * n];
+            let mut jd = 0.0;
+            let mut d2 = 0.0;
+            for k in lo..hi {
+                if pat[k] {
+                    jd += row[k] * d[k];
+                    d2 += d[k] * d[k];
                 }
-                if d2 > 0.0 {
-                    let c = (rq[i] - res[i] - jd) / d2;
-                    for k in 0..n {
-                        if pat[k] {
-                            row[k] += c * du[k];
-                        }
+            }
+            if d2 > 0.0 {
+                let c = (rq[i] - res[i] - jd) / d2;
+                for k in lo..hi {
+                    if pat[k] {
+                        row[k] += c * d[k];
                     }
                 }
             }
-        } else {
+        }
+        mu *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
+        mu = mu.max(1e-12);
+        nu = 2.0;
+        if !fresh && rho < 0.25 {
             jac = None;
         }
+        fresh = false;
         u = q;
         res = rq;
         converged = conv(&res, &ms);

@@ -731,6 +731,47 @@ pub(crate) fn solve_dense(mut a: Vec<f64>, mut b: Vec<f64>, n: usize) -> Option<
     x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
+/// Cholesky factorisation and solve of a symmetric positive definite band system in
+/// place: `a` holds the lower band, entry (i, j), i − bw < j ≤ i, at `a[i·bw + i − j]`;
+/// `b` becomes the solution. O(n·bw²): the normal equations of multiple shooting are
+/// banded. `false` when a pivot is not positive (the caller damps more).
+pub(crate) fn solve_spd_band(a: &mut [f64], b: &mut [f64], n: usize, bw: usize) -> bool {
+    for i in 0..n {
+        let j0 = (i + 1).saturating_sub(bw);
+        for j in j0..=i {
+            let k0 = j0.max((j + 1).saturating_sub(bw));
+            let mut s = a[i * bw + i - j];
+            for k in k0..j {
+                s -= a[i * bw + i - k] * a[j * bw + j - k];
+            }
+            if j < i {
+                a[i * bw + i - j] = s / a[j * bw];
+            } else {
+                if !(s > 0.0 && s.is_finite()) {
+                    return false;
+                }
+                a[i * bw] = s.sqrt();
+            }
+        }
+    }
+    // L y = b, then Lᵀ x = y
+    for i in 0..n {
+        let mut s = b[i];
+        for k in (i + 1).saturating_sub(bw)..i {
+            s -= a[i * bw + i - k] * b[k];
+        }
+        b[i] = s / a[i * bw];
+    }
+    for i in (0..n).rev() {
+        b[i] /= a[i * bw];
+        let xi = b[i];
+        for k in (i + 1).saturating_sub(bw)..i {
+            b[k] -= a[i * bw + i - k] * xi;
+        }
+    }
+    b.iter().all(|v| v.is_finite())
+}
+
 /// Levenberg-Marquardt from `p0` with Broyden's update of the Jacobian between
 /// forward-difference ones: a step costs one shot instead of one per unknown plus one.
 /// A fresh Jacobian is taken after a rejected step (damping grows only when a fresh
