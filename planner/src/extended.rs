@@ -658,6 +658,7 @@ impl<'a> ExtendedProblem<'a> {
         flying: &[bool],
         rates: &mut States,
         evals: &mut [Eval; MAX_VEHICLES],
+        controls: bool,
     ) {
         let env = self.env();
         let cps = self.couplings(ys, flying);
@@ -667,7 +668,15 @@ impl<'a> ExtendedProblem<'a> {
                 continue;
             }
             let fl = self.fields(ys[i][0], ys[i][1]);
-            let ev = vehicle::eval(&v.model, &env, &fl, v.airspeed_mps, &ys[i], &cps[i]);
+            let ev = vehicle::eval_with(
+                &v.model,
+                &env,
+                &fl,
+                v.airspeed_mps,
+                &ys[i],
+                &cps[i],
+                controls,
+            );
             rates[i] = ev.rate;
             evals[i] = ev;
         }
@@ -777,7 +786,7 @@ impl<'a> ExtendedProblem<'a> {
         let rho0 = seg.rho0;
         let mut rates: States = [[0.0; NV]; MAX_VEHICLES];
         let mut evals = [Eval::default(); MAX_VEHICLES];
-        self.eval_all(&ys, &flying, &mut rates, &mut evals);
+        self.eval_all(&ys, &flying, &mut rates, &mut evals, true);
         let mut t = seg.t0;
         if let Some(e) = self.check(&ys, &rates, &evals, &flying, &mut runs) {
             jr.end = e;
@@ -845,19 +854,20 @@ impl<'a> ExtendedProblem<'a> {
                 h = ts - t;
                 stop_now = true;
             }
-            // RK4 over the flying vehicles (the others have zero rates)
+            // RK4 over the flying vehicles (the others have zero rates); the inner stages'
+            // evaluations are only rates, so their controls' angles are not computed
             for i in 0..n {
                 tmp[i] = axpy(&ys[i], 0.5 * h, &rates[i]);
             }
-            self.eval_all(&tmp, &flying, &mut k2, &mut scratch);
+            self.eval_all(&tmp, &flying, &mut k2, &mut scratch, false);
             for i in 0..n {
                 tmp[i] = axpy(&ys[i], 0.5 * h, &k2[i]);
             }
-            self.eval_all(&tmp, &flying, &mut k3, &mut scratch);
+            self.eval_all(&tmp, &flying, &mut k3, &mut scratch, false);
             for i in 0..n {
                 tmp[i] = axpy(&ys[i], h, &k3[i]);
             }
-            self.eval_all(&tmp, &flying, &mut k4, &mut scratch);
+            self.eval_all(&tmp, &flying, &mut k4, &mut scratch, false);
             for i in 0..n {
                 let mut y1 = ys[i];
                 for c in 0..NV {
@@ -865,7 +875,7 @@ impl<'a> ExtendedProblem<'a> {
                 }
                 ys1[i] = y1;
             }
-            self.eval_all(&ys1, &flying, &mut rates1, &mut evals1);
+            self.eval_all(&ys1, &flying, &mut rates1, &mut evals1, true);
             jr.steps += 1;
             // events: closest approach to each vehicle's current goal inside the step
             let mut first = f64::INFINITY;
@@ -893,7 +903,7 @@ impl<'a> ExtendedProblem<'a> {
                         ys[i] = hermite(&ys[i], &rates[i], &ys1[i], &rates1[i], h, first).0;
                     }
                 }
-                self.eval_all(&ys, &flying, &mut rates, &mut evals);
+                self.eval_all(&ys, &flying, &mut rates, &mut evals, true);
                 self.track_separation(&prev, &ys, &flying, &mut jr);
                 t = tc;
                 for i in 0..n {
@@ -945,7 +955,7 @@ impl<'a> ExtendedProblem<'a> {
                         flying[i] = false;
                     }
                 }
-                self.eval_all(&ys, &flying, &mut rates, &mut evals);
+                self.eval_all(&ys, &flying, &mut rates, &mut evals, true);
                 for i in 0..n {
                     if flying[i] {
                         rr[i] = range_rate(i, goal[i], &ys[i], &rates[i]);

@@ -434,12 +434,13 @@ pub(crate) fn solve_3d_single(p: &ExtendedProblem, sp: &ExtendedSearch) -> Optio
                 }
                 d[rr] -= x * res[i];
                 for cc in lo..=rr {
-                    band[rr * bw + rr - cc] += x * row[cc];
+                    band[rr * bw + cc + bw - 1 - rr] += x * row[cc];
                 }
             }
         }
         for rr in 0..n {
-            band[rr * bw] = band[rr * bw] * (1.0 + mu) + 1e-300;
+            let k = rr * bw + bw - 1;
+            band[k] = band[k] * (1.0 + mu) + 1e-300;
         }
         if !solve_spd_band(&mut band, &mut d, n, bw) {
             mu *= nu;

@@ -732,41 +732,52 @@ pub(crate) fn solve_dense(mut a: Vec<f64>, mut b: Vec<f64>, n: usize) -> Option<
 }
 
 /// Cholesky factorisation and solve of a symmetric positive definite band system in
-/// place: `a` holds the lower band, entry (i, j), i − bw < j ≤ i, at `a[i·bw + i − j]`;
-/// `b` becomes the solution. O(n·bw²): the normal equations of multiple shooting are
-/// banded. `false` when a pivot is not positive (the caller damps more).
+/// place: `a` holds the lower band row by row, left-aligned: entry (i, j),
+/// i − bw < j ≤ i, at `a[i·bw + j + bw − 1 − i]` (the diagonal last, the slots left of
+/// column 0 zero); `b` becomes the solution. O(n·bw²): the normal equations of multiple
+/// shooting are banded. `false` when a pivot is not positive (the caller damps more).
 pub(crate) fn solve_spd_band(a: &mut [f64], b: &mut [f64], n: usize, bw: usize) -> bool {
+    let at = |i: usize, j: usize| i * bw + j + bw - 1 - i;
     for i in 0..n {
         let j0 = (i + 1).saturating_sub(bw);
         for j in j0..=i {
-            let k0 = j0.max((j + 1).saturating_sub(bw));
-            let mut s = a[i * bw + i - j];
-            for k in k0..j {
-                s -= a[i * bw + i - k] * a[j * bw + j - k];
-            }
+            // columns k0..j of rows i and j (row j's band starts at or before row i's)
+            let len = j - j0;
+            let (ri, rj) = (at(i, j0), at(j, j0));
+            let dot: f64 = a[ri..ri + len]
+                .iter()
+                .zip(&a[rj..rj + len])
+                .map(|(x, y)| x * y)
+                .sum();
+            let s = a[at(i, j)] - dot;
             if j < i {
-                a[i * bw + i - j] = s / a[j * bw];
+                a[at(i, j)] = s / a[at(j, j)];
             } else {
                 if !(s > 0.0 && s.is_finite()) {
                     return false;
                 }
-                a[i * bw] = s.sqrt();
+                a[at(i, i)] = s.sqrt();
             }
         }
     }
     // L y = b, then Lᵀ x = y
     for i in 0..n {
-        let mut s = b[i];
-        for k in (i + 1).saturating_sub(bw)..i {
-            s -= a[i * bw + i - k] * b[k];
-        }
-        b[i] = s / a[i * bw];
+        let j0 = (i + 1).saturating_sub(bw);
+        let r = at(i, j0);
+        let dot: f64 = a[r..r + i - j0]
+            .iter()
+            .zip(&b[j0..i])
+            .map(|(x, y)| x * y)
+            .sum();
+        b[i] = (b[i] - dot) / a[at(i, i)];
     }
     for i in (0..n).rev() {
-        b[i] /= a[i * bw];
+        b[i] /= a[at(i, i)];
         let xi = b[i];
-        for k in (i + 1).saturating_sub(bw)..i {
-            b[k] -= a[i * bw + i - k] * xi;
+        let j0 = (i + 1).saturating_sub(bw);
+        let r = at(i, j0);
+        for (bk, l) in b[j0..i].iter_mut().zip(&a[r..r + i - j0]) {
+            *bk -= l * xi;
         }
     }
     b.iter().all(|v| v.is_finite())

@@ -290,14 +290,31 @@ pub fn hamiltonian(
     }
 }
 
+/// (sin d, cos d): a Taylor polynomial for the small Newton corrections of
+/// [`varying_gamma`] (|d| < 10⁻², error below 10⁻²⁰), `f64::sin_cos` otherwise.
+fn sin_cos_small(d: f64) -> (f64, f64) {
+    if d.abs() < 1e-2 {
+        let d2 = d * d;
+        (
+            d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0))),
+            1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0)),
+        )
+    } else {
+        d.sin_cos()
+    }
+}
+
 /// The flight-path angle minimising H of the varying-speed model for given
 /// a = Vσ, b = Vλz − gλV, c = 2bλV/(mV²): the root of a sin γ + b cos γ + c sin γ cos γ
-/// = 0 with H_γγ > 0, by Newton from the c = 0 solution. Returns (γ, H_γγ).
-fn varying_gamma(a: f64, b: f64, c: f64) -> (f64, f64) {
+/// = 0 with H_γγ > 0, by Newton from the c = 0 solution. Returns (γ, H_γγ, sin γ, cos γ);
+/// the Newton steps rotate (sin γ, cos γ) by the (small) correction, so no step
+/// evaluates a full-range sine and cosine.
+fn varying_gamma(a: f64, b: f64, c: f64) -> (f64, f64, f64, f64) {
     let mut g = (-b).atan2(a);
-    let mut hgg = a.hypot(b);
+    let r = (a * a + b * b).sqrt();
+    let mut hgg = r;
+    let (mut s, mut co) = (-b / r, a / r);
     for _ in 0..4 {
-        let (s, co) = g.sin_cos();
         let hg = a * s + b * co + c * s * co;
         hgg = a * co - b * s + c * (co * co - s * s);
         if !(hgg > 0.0) {
@@ -305,11 +322,13 @@ fn varying_gamma(a: f64, b: f64, c: f64) -> (f64, f64) {
         }
         let d = hg / hgg;
         g -= d;
+        let (sd, cd) = sin_cos_small(d);
+        (s, co) = (s * cd - co * sd, co * cd + s * sd);
         if d.abs() < 1e-13 {
             break;
         }
     }
-    (g, hgg)
+    (g, hgg, s, co)
 }
 
 /// Evaluates the model: optimal controls, state and costate rates, H and the
@@ -322,6 +341,22 @@ pub fn eval(
     airspeed_mps: f64,
     y: &[f64; NV],
     cp: &Coupling,
+) -> Eval {
+    eval_with(model, env, fl, airspeed_mps, y, cp, true)
+}
+
+/// [`eval`]; with `controls` false the 3-D models leave the angles of
+/// [`Eval::controls`] at zero (their rates do not need them: the integrator's inner RK4
+/// stages), every other field as [`eval`] gives it.
+#[must_use]
+pub(crate) fn eval_with(
+    model: &Model,
+    env: &Env,
+    fl: &Fields,
+    airspeed_mps: f64,
+    y: &[f64; NV],
+    cp: &Coupling,
+    controls: bool,
 ) -> Eval {
     let half = Coupling {
         penalty: 0.5 * cp.penalty,
@@ -412,11 +447,13 @@ pub fn eval(
             out.arrival_h = out.hamiltonian + 0.5 * cp.penalty;
             let ch2 = e[0] * e[0] + e[1] * e[1];
             out.legendre = v * n * ch2;
-            out.controls = Controls {
-                psi: e[1].atan2(e[0]),
-                gamma: e[2].atan2(ch2.sqrt()),
-                u: 0.0,
-            };
+            if controls {
+                out.controls = Controls {
+                    psi: e[1].atan2(e[0]),
+                    gamma: e[2].atan2(ch2.sqrt()),
+                    u: 0.0,
+                };
+            }
             let n2 = lx * lx + ly * ly;
             out.turn_rate = if n2 > 0.0 {
                 ((lx * dl[1] - ly * dl[0]) / n2).abs()
@@ -427,15 +464,14 @@ pub fn eval(
         Model::ThreeDVarying(af) => {
             let v = y[ix::V_V];
             let (lx, ly, lz, lv) = (y[ix::V_LX], y[ix::V_LY], y[ix::V_LZ], y[ix::V_LV]);
-            let sig = lx.hypot(ly);
+            let sig = (lx * lx + ly * ly).sqrt();
             let (cps, sps) = (-lx / sig, -ly / sig);
             let (da, db) = af.drag_coefficients();
             let (m, gr) = (af.mass_kg, af.gravity_mps2);
             let a = v * sig;
             let b = v * lz - gr * lv;
             let c = 2.0 * db * lv / (m * v * v);
-            let (gam, hgg) = varying_gamma(a, b, c);
-            let (sg, cg) = gam.sin_cos();
+            let (gam, hgg, sg, cg) = varying_gamma(a, b, c);
             let drag = da * v * v + db * cg * cg / (v * v);
             let drag_v = 2.0 * da * v - 2.0 * db * cg * cg / (v * v * v);
             let vdot = (af.max_thrust_n - drag) / m - gr * sg;
@@ -457,7 +493,7 @@ pub fn eval(
             out.arrival_h = out.hamiltonian + 0.5 * cp.penalty;
             out.legendre = (v * sig * cg).min(hgg);
             out.controls = Controls {
-                psi: sps.atan2(cps),
+                psi: if controls { sps.atan2(cps) } else { 0.0 },
                 gamma: gam,
                 u: 0.0,
             };
@@ -510,13 +546,16 @@ pub fn weierstrass_excess(model: &Model, y: &[f64; NV], ev: &Eval) -> f64 {
         Model::ThreeDVarying(af) => {
             let v = y[ix::V_V];
             let (lx, ly, lz, lv) = (y[ix::V_LX], y[ix::V_LY], y[ix::V_LZ], y[ix::V_LV]);
-            let sig = lx.hypot(ly);
+            let sig = (lx * lx + ly * ly).sqrt();
             let (_, db) = af.drag_coefficients();
             let a = v * sig;
             let b = v * lz - af.gravity_mps2 * lv;
             let c = 2.0 * db * lv / (af.mass_kg * v * v);
             let hsc = |s: f64, co: f64| -a * co + b * s - 0.5 * c * co * co;
-            let (s0, c0) = ev.controls.gamma.sin_cos();
+            // (sin γ°, cos γ°) from the climb rate V sin γ° (|γ°| < π/2 wherever
+            // Legendre-Clebsch holds, which the integrator checks first)
+            let s0 = (ev.rate[ix::Z] / v).clamp(-1.0, 1.0);
+            let c0 = (1.0 - s0 * s0).sqrt();
             let h0 = hsc(s0, c0);
             let mut m = f64::INFINITY;
             for &(s, co) in &WEIERSTRASS_SIN_COS {
