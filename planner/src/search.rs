@@ -785,9 +785,12 @@ pub(crate) fn solve_spd_band(a: &mut [f64], b: &mut [f64], n: usize, bw: usize) 
 
 /// Levenberg-Marquardt from `p0` with Broyden's update of the Jacobian between
 /// forward-difference ones: a step costs one shot instead of one per unknown plus one.
-/// A fresh Jacobian is taken after a rejected step (damping grows only when a fresh
-/// Jacobian's step is rejected too). At most `max_jacobians` fresh Jacobians and
-/// `max_steps` trial steps. Returns the converged candidate, if any.
+/// The damping follows the gain ratio ρ = actual / predicted reduction (Nielsen's
+/// update): any reduction is accepted, μ shrinks for ρ near 1 and grows for small ρ.
+/// A fresh Jacobian is taken after a rejected or a poor (ρ < ¼) step on an updated one;
+/// the damping grows (μ·ν, ν doubling) only when a fresh Jacobian's step is rejected.
+/// At most `max_jacobians` fresh Jacobians and `max_steps` trial steps. Returns the
+/// converged candidate, if any.
 pub fn refine_lm_broyden(
     prob: &mut dyn ShootingProblem,
     p0: &[f64],
@@ -804,6 +807,7 @@ pub fn refine_lm_broyden(
     let m = shot.residual.len();
     let norm = |s: &Shot| s.residual.iter().map(|r| r * r).sum::<f64>();
     let mut mu = 1e-3;
+    let mut nu = 2.0;
     let mut jac: Option<Vec<f64>> = None;
     let mut fresh = false;
     let mut jacobians = 0;
@@ -861,9 +865,23 @@ pub fn refine_lm_broyden(
             .zip(&bounds)
             .map(|((x, d), (lo, hi))| (x + d).clamp(*lo, *hi))
             .collect();
-        let s = prob.shoot(&q);
         let dp: Vec<f64> = q.iter().zip(&p).map(|(a, b)| a - b).collect();
         let d2: f64 = dp.iter().map(|x| x * x).sum();
+        // the linear model's prediction for the (bounded) step
+        let n0 = norm(&shot);
+        let lin: f64 = (0..m)
+            .map(|i| {
+                let row = &jm[i * n..(i + 1) * n];
+                let jd: f64 = row.iter().zip(&dp).map(|(a, b)| a * b).sum();
+                (shot.residual[i] + jd).powi(2)
+            })
+            .sum();
+        let s = prob.shoot(&q);
+        let rho = if s.reached {
+            (n0 - norm(&s)) / (n0 - lin).max(1e-300)
+        } else {
+            -1.0
+        };
         if s.reached && d2 > 0.0 {
             // Broyden: J += (Δr − J Δp) Δpᵀ / |Δp|², from accepted and rejected steps
             for i in 0..m {
@@ -875,13 +893,18 @@ pub fn refine_lm_broyden(
                 }
             }
         }
-        if s.reached && norm(&s) < norm(&shot) {
+        if rho > 1e-4 {
             p = q;
             shot = s;
-            mu = (mu / 3.0).max(1e-12);
+            mu = (mu * (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0)).max(1e-12);
+            nu = 2.0;
+            if !fresh && rho < 0.25 {
+                jac = None;
+            }
             fresh = false;
         } else if fresh {
-            mu *= 4.0;
+            mu *= nu;
+            nu *= 2.0;
         } else {
             jac = None;
         }
