@@ -552,6 +552,120 @@ impl<'a> ExtendedProblem<'a> {
         p
     }
 
+    /// One smooth-heading vehicle: the unknowns of the cubic spline through the start,
+    /// the waypoints and the target (the elastica's small-deflection limit: the turn
+    /// rate u = Vκ continuous, its rate u̇ = V²κ' jumping at the waypoints, κ = 0 at the
+    /// free final heading, and at the start the given heading or, when it is free,
+    /// κ = 0 as λψ(0) = 0). In the frame of the start → target line the path is y(x),
+    /// so it needs the waypoints in order along that line and a given heading within
+    /// 80° of it; `None` otherwise (and for every other model or several vehicles).
+    ///
+    /// The costates follow from the spline at the start and its jumps: with H = 0,
+    /// ρ0 V cos δ = C − W u0² and ρ0 V sin δ = −2W u̇0 (δ the angle from the heading to
+    /// −λ), and at waypoint k the costate jump ν_k = 2W Δu̇_k / V, η_k = ν_k / ρ0.
+    pub(crate) fn spline_guess(&self, lay: &Layout) -> Option<Vec<f64>> {
+        let [v] = self.vehicles else { return None };
+        let Model::SmoothTurn { turn_weight_w: w } = v.model else {
+            return None;
+        };
+        let (sn, se) = (v.start_north_m, v.start_east_m);
+        let (dn, de) = (v.target_north_m - sn, v.target_east_m - se);
+        let len = dn.hypot(de);
+        if !(len > 0.0) {
+            return None;
+        }
+        let beta = de.atan2(dn);
+        let (sb, cb) = beta.sin_cos();
+        // knots: start, waypoints, target in the line's frame
+        let mut xs = vec![0.0];
+        let mut ys = vec![0.0];
+        for k in 0..=v.waypoints.len() {
+            let g = v.goal(k);
+            let (pn, pe) = (g.0 - sn, g.1 - se);
+            xs.push(pn * cb + pe * sb);
+            ys.push(-pn * sb + pe * cb);
+        }
+        let n = xs.len() - 1;
+        let h: Vec<f64> = xs.windows(2).map(|q| q[1] - q[0]).collect();
+        if h.iter().any(|d| !(*d > 1e-6 * len)) {
+            return None;
+        }
+        let slope0 = match v.initial_heading_rad {
+            Some(psi) => {
+                let t = unwrap_near(psi, beta) - beta;
+                if t.abs() > 80f64.to_radians() {
+                    return None;
+                }
+                Some(t.tan())
+            }
+            None => None,
+        };
+        // second derivatives M_i: clamped (given heading) or natural start, natural end
+        let m1 = n + 1;
+        let mut a = vec![0.0; m1 * m1];
+        let mut b = vec![0.0; m1];
+        match slope0 {
+            Some(s0) => {
+                a[0] = 2.0 * h[0];
+                a[1] = h[0];
+                b[0] = 6.0 * ((ys[1] - ys[0]) / h[0] - s0);
+            }
+            None => a[0] = 1.0,
+        }
+        for i in 1..n {
+            a[i * m1 + i - 1] = h[i - 1];
+            a[i * m1 + i] = 2.0 * (h[i - 1] + h[i]);
+            a[i * m1 + i + 1] = h[i];
+            b[i] = 6.0 * ((ys[i + 1] - ys[i]) / h[i] - (ys[i] - ys[i - 1]) / h[i - 1]);
+        }
+        a[n * m1 + n] = 1.0;
+        let mm = search::solve_dense(a, b, m1)?;
+        // (θ, κ, dκ/ds) at x = x_i + t on interval i
+        let at = |i: usize, t: f64| {
+            let y1 = (ys[i + 1] - ys[i]) / h[i] - h[i] * (2.0 * mm[i] + mm[i + 1]) / 6.0
+                + mm[i] * t
+                + (mm[i + 1] - mm[i]) * t * t / (2.0 * h[i]);
+            let y2 = mm[i] + (mm[i + 1] - mm[i]) * t / h[i];
+            let y3 = (mm[i + 1] - mm[i]) / h[i];
+            let g = 1.0 + y1 * y1;
+            let k = y2 / g.powf(1.5);
+            let dk = (y3 / g.powf(1.5) - 3.0 * y1 * y2 * y2 / g.powf(2.5)) / g.sqrt();
+            (y1.atan(), k, dk)
+        };
+        let vv = v.airspeed_mps;
+        let c = lay.h_scale[0];
+        let (th0, k0, dk0) = at(0, 0.0);
+        let u0 = vv * k0;
+        let ud0 = vv * vv * dk0;
+        let along = c - w * u0 * u0;
+        if !(along > 0.0) {
+            return None;
+        }
+        let delta = (-2.0 * w * ud0).atan2(along);
+        let rho0 = along / (vv * delta.cos());
+        let o = lay.offset[0];
+        let bear = lay.bearing[0];
+        let heading = beta + th0;
+        let mut p = vec![0.0; lay.bounds.len()];
+        if v.initial_heading_rad.is_some() {
+            p[o] = unwrap_near(heading + delta, bear) - bear;
+            p[o + 1] = u0;
+        } else {
+            p[o] = unwrap_near(heading, bear) - bear;
+            p[o + 1] = unwrap_near(heading + delta, bear) - bear;
+        }
+        for k in 0..v.waypoints.len() {
+            let (_, _, dkl) = at(k, h[k]);
+            let (_, _, dkr) = at(k + 1, 0.0);
+            p[o + 2 + k] = 2.0 * w * vv * (dkr - dkl) / rho0;
+        }
+        let ok = p.iter().all(|x| x.is_finite());
+        for (x, (lo, hi)) in p.iter_mut().zip(&lay.bounds) {
+            *x = x.clamp(*lo, *hi);
+        }
+        ok.then_some(p)
+    }
+
     fn start_altitude(&self, v: &Vehicle) -> f64 {
         v.start_altitude_m.unwrap_or_else(|| {
             self.terrain.sample(v.start_north_m, v.start_east_m).f + self.clearance_m
@@ -1432,14 +1546,26 @@ pub fn solve_extended(
     };
     let guess = problem.straight_guess(&ad.lay);
     let spans: Vec<f64> = ad.lay.bounds.iter().map(|(lo, hi)| hi - lo).collect();
-    // one vehicle: Levenberg-Marquardt from the guess, the GA only when it fails
+    // one vehicle: Levenberg-Marquardt from the spline guess (smooth heading) or the
+    // straight-leg one, the GA only when it fails
     let first = if search.lm_from_guess && problem.vehicles.len() == 1 {
-        search::refine_lm_broyden(
-            &mut ad,
-            &guess,
-            search.refine_iterations,
-            4 * search.refine_iterations,
-        )
+        let spline = problem.spline_guess(&ad.lay);
+        let lm = |ad: &mut Adapter, p: &[f64], max_step: f64| {
+            search::refine_lm_broyden(
+                ad,
+                p,
+                search.refine_iterations,
+                4 * search.refine_iterations,
+                max_step,
+            )
+        };
+        // the spline guess is close, but the heading and its costate form a saddle
+        // (deviations grow like exp(t·√(ρV/2W))): its steps are kept within a tenth of
+        // each unknown's range
+        spline
+            .as_deref()
+            .and_then(|p| lm(&mut ad, p, 0.1))
+            .or_else(|| lm(&mut ad, &guess, f64::INFINITY))
     } else {
         None
     };
@@ -1609,4 +1735,65 @@ pub fn shoot_unknowns(
     }
     let (inis, jumps) = problem.decode(&lay, p);
     Some(problem.shoot_decoded(&inis, &jumps, true))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::terrain::Flat;
+
+    /// The spline through the waypoints is close to the smooth-heading extremal of the
+    /// bench case (unknowns [1.4254, 0.2512, 1.8691, −1.5469]: −λ 82° off the heading,
+    /// the turn starting at 0.25 rad/s), where the straight-leg guess is all zeros in
+    /// the first two.
+    #[test]
+    fn spline_guess_is_near_the_waypoint_extremal() {
+        let ter = Flat { height_m: 0.0 };
+        let wind = Wind::calm();
+        let veh = [Vehicle {
+            model: Model::SmoothTurn { turn_weight_w: 8.0 },
+            airspeed_mps: 30.0,
+            start_north_m: 0.0,
+            start_east_m: 0.0,
+            start_altitude_m: None,
+            initial_heading_rad: Some(0.4f64.atan()),
+            waypoints: vec![(100.0, 40.0), (220.0, -30.0)],
+            target_north_m: 320.0,
+            target_east_m: 0.0,
+        }];
+        let p = ExtendedProblem {
+            formulation: Formulation::Simplified,
+            terrain: &ter,
+            threats: &[],
+            wind: &wind,
+            k: 0.0,
+            penalty_per_m: 1.0,
+            clearance_m: 30.0,
+            altitude_weight_w: 1e-3,
+            vehicles: &veh,
+            separation: Separation::default(),
+            integration: IntegrationParams::default(),
+        };
+        let lay = p.layout(&ExtendedSearch::default());
+        let g = p.spline_guess(&lay).expect("a spline guess");
+        let extremal = [1.4254, 0.2512, 1.8691, -1.5469];
+        let tol = [0.05, 0.01, 0.15, 0.25];
+        for k in 0..4 {
+            assert!(
+                (g[k] - extremal[k]).abs() < tol[k],
+                "unknown {k}: guess {} vs {}",
+                g[k],
+                extremal[k]
+            );
+        }
+        // waypoints out of order along the start → target line: no spline
+        let mut back = veh[0].clone();
+        back.waypoints = vec![(220.0, -30.0), (100.0, 40.0)];
+        let vb = [back];
+        let pb = ExtendedProblem { vehicles: &vb, ..p };
+        assert!(
+            pb.spline_guess(&pb.layout(&ExtendedSearch::default()))
+                .is_none()
+        );
+    }
 }

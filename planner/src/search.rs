@@ -789,13 +789,16 @@ pub(crate) fn solve_spd_band(a: &mut [f64], b: &mut [f64], n: usize, bw: usize) 
 /// update): any reduction is accepted, μ shrinks for ρ near 1 and grows for small ρ.
 /// A fresh Jacobian is taken after a rejected or a poor (ρ < ¼) step on an updated one;
 /// the damping grows (μ·ν, ν doubling) only when a fresh Jacobian's step is rejected.
-/// At most `max_jacobians` fresh Jacobians and `max_steps` trial steps. Returns the
-/// converged candidate, if any.
+/// At most `max_jacobians` fresh Jacobians and `max_steps` trial steps; each step's
+/// component j at most `max_step` times the span of unknown j's bounds (a box trust
+/// region for a guess known to be close; `f64::INFINITY`: none). Returns the converged
+/// candidate, if any.
 pub fn refine_lm_broyden(
     prob: &mut dyn ShootingProblem,
     p0: &[f64],
     max_jacobians: usize,
     max_steps: usize,
+    max_step: f64,
 ) -> Option<Candidate> {
     let bounds = prob.bounds().to_vec();
     let n = bounds.len();
@@ -863,7 +866,10 @@ pub fn refine_lm_broyden(
             .iter()
             .zip(&delta)
             .zip(&bounds)
-            .map(|((x, d), (lo, hi))| (x + d).clamp(*lo, *hi))
+            .map(|((x, d), (lo, hi))| {
+                let m = max_step * (hi - lo);
+                (x + d.clamp(-m, m)).clamp(*lo, *hi)
+            })
             .collect();
         let dp: Vec<f64> = q.iter().zip(&p).map(|(a, b)| a - b).collect();
         let d2: f64 = dp.iter().map(|x| x * x).sum();
