@@ -366,6 +366,7 @@ impl Bus {
             lost: 0,
             received: 0,
             pending: Vec::new(),
+            armed: std::cell::Cell::new(false),
         })
     }
 }
@@ -501,6 +502,8 @@ pub struct Subscriber<T: Message> {
     lost: u64,
     received: u64,
     pending: Vec<(Header, T)>,
+    /// `wait` woke on a notification it has not collected yet (see [`Subscriber::wait`]).
+    armed: std::cell::Cell<bool>,
 }
 
 impl<T: Message> Subscriber<T> {
@@ -575,22 +578,35 @@ impl<T: Message> Subscriber<T> {
         Ok(())
     }
 
-    /// Sleeps until a publisher notifies or `timeout` passes. True if notified.
+    /// Sleeps until a publisher notifies or `timeout` passes. True if notified or if
+    /// samples are already waiting.
     ///
-    /// The sleep is a `ppoll` on the listener's socket, then a non-blocking `try_wait`
-    /// collects the notification. iceoryx2's own `Listener::timed_wait` switches the socket
-    /// between blocking and non-blocking mode on every call (four `fcntl` and a
-    /// `setsockopt` per wake-up, measured with `strace -c`); this path keeps the socket
-    /// non-blocking and costs one `ppoll` and one `recvfrom`.
+    /// The sleep is a `ppoll` on the listener's socket. iceoryx2's own
+    /// `Listener::timed_wait` switches the socket between blocking and non-blocking mode on
+    /// every call (four `fcntl` and a `setsockopt` per wake-up, and two `recvfrom` after
+    /// it, measured with `strace -c`). Here the socket stays non-blocking, and the
+    /// notification that woke the last call is collected (`try_wait`) at the start of the
+    /// next one, after the caller has taken its samples: between the wake-up and the data
+    /// there is no system call at all. Collecting first and then checking for samples
+    /// closes the race with a sample whose notification was merged into the collected one.
     pub fn wait(&self, timeout: Duration) -> Result<bool, BusError> {
+        use iceoryx2::port::listener::ListenerWaitError;
         use rustix::event::{PollFd, PollFlags, Timespec};
-        let wake = |r: Result<u64, iceoryx2::port::listener::ListenerWaitError>| match r {
-            Ok(n) => Ok(n > 0),
-            // A signal (SIGINT/SIGTERM) interrupted the wait: the caller's loop checks its
-            // shutdown flag next, so this is an early wake-up, not a failure.
-            Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(false),
-            Err(e) => Err(self.io("wait", e)),
-        };
+        if self.armed.replace(false) {
+            match self.listener.try_wait(|_| {}) {
+                Ok(_) => {}
+                // A signal (SIGINT/SIGTERM) interrupted it: the caller's loop checks its
+                // shutdown flag next, so this is an early wake-up, not a failure.
+                Err(ListenerWaitError::InterruptSignal) => {
+                    self.armed.set(true);
+                    return Ok(false);
+                }
+                Err(e) => return Err(self.io("wait", e)),
+            }
+        }
+        if self.port.has_samples().map_err(|e| self.io("poll", e))? {
+            return Ok(true);
+        }
         // SAFETY: the descriptor belongs to `self.listener`, which outlives this call.
         let fd = unsafe {
             std::os::fd::BorrowedFd::borrow_raw(self.listener.file_descriptor().native_handle())
@@ -602,7 +618,10 @@ impl<T: Message> Subscriber<T> {
         };
         match rustix::event::poll(&mut fds, Some(&ts)) {
             Ok(0) => Ok(false),
-            Ok(_) => wake(self.listener.try_wait(|_| {})).map(|_| true),
+            Ok(_) => {
+                self.armed.set(true);
+                Ok(true)
+            }
             Err(rustix::io::Errno::INTR) => Ok(false),
             Err(e) => Err(self.io("wait", e)),
         }
@@ -623,6 +642,7 @@ impl<T: Message> Subscriber<T> {
 
     /// Drops pending notifications without waiting.
     pub fn clear_notifications(&self) -> Result<(), BusError> {
+        self.armed.set(false);
         self.listener
             .try_wait(|_| {})
             .map_err(|e| self.io("wait", e))?;

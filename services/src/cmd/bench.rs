@@ -42,6 +42,10 @@ enum Cmd {
         /// Print one JSON object instead of a table.
         #[arg(long)]
         json: bool,
+        /// Rounds: every case is measured once per round, in turn, so compared cases run
+        /// side by side; the figures are medians over the rounds.
+        #[arg(long, default_value_t = 1)]
+        rounds: usize,
         /// Transports to measure (default: all three).
         #[arg(long, value_enum, default_values_t = [Transport::Typed, Transport::Raw, Transport::Udp])]
         transport: Vec<Transport>,
@@ -109,11 +113,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match args.cmd {
         Cmd::Bus {
             samples,
+            rounds,
             json,
             transport,
             mode,
             payload,
-        } => bench_bus(samples, json, &transport, &mode, &payload),
+        } => bench_bus(samples, rounds, json, &transport, &mode, &payload),
         Cmd::Lockstep {
             participants,
             ticks,
@@ -593,8 +598,18 @@ fn case<T: Probe>(
     result
 }
 
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
 fn bench_bus(
     samples: usize,
+    rounds: usize,
     json_out: bool,
     transports: &[Transport],
     modes_wanted: &[WaitMode],
@@ -606,6 +621,49 @@ fn bench_bus(
     {
         bail!("bench bus measures the `event` and `poll` wait modes, not `{m:?}`");
     }
+    if rounds == 0 {
+        bail!("--rounds must be at least 1");
+    }
+    let key = |v: &dyn std::fmt::Debug| format!("{v:?}").to_lowercase();
+    // Every round measures every case once, in the same order, so cases that are compared
+    // ran side by side under the same machine load; figures are medians over the rounds.
+    let mut per_round: Vec<serde_json::Map<String, Value>> = Vec::new();
+    for round in 0..rounds {
+        let mut r = serde_json::Map::new();
+        for &payload in payloads {
+            let n = match payload {
+                PayloadKind::Extman1 => samples,
+                PayloadKind::Segment => (samples / 4).max(100),
+            };
+            for &transport in transports {
+                for &mode in modes_wanted {
+                    if !json_out {
+                        eprintln!(
+                            "round {}/{rounds}: {payload:?} over {transport:?} ({mode:?}) ...",
+                            round + 1
+                        );
+                    }
+                    let v = match payload {
+                        PayloadKind::Extman1 => case::<ExtMan1>(payload, transport, mode, n)?,
+                        PayloadKind::Segment => {
+                            case::<PlannedSegment>(payload, transport, mode, n)?
+                        }
+                    };
+                    r.insert(
+                        format!("{}/{}/{}", key(&payload), key(&transport), key(&mode)),
+                        v,
+                    );
+                }
+            }
+        }
+        per_round.push(r);
+    }
+    let field = |case: &str, f: &str| -> Vec<f64> {
+        per_round
+            .iter()
+            .filter_map(|r| r.get(case).and_then(|v| v[f].as_f64()))
+            .collect()
+    };
     let mut out = serde_json::Map::new();
     let mut checks = serde_json::Map::new();
     for &payload in payloads {
@@ -613,41 +671,47 @@ fn bench_bus(
             PayloadKind::Extman1 => std::mem::size_of::<ExtMan1>(),
             PayloadKind::Segment => std::mem::size_of::<PlannedSegment>(),
         };
-        let n = match payload {
-            PayloadKind::Extman1 => samples,
-            PayloadKind::Segment => (samples / 4).max(100),
-        };
+        let pk = key(&payload);
         let mut entry = serde_json::Map::new();
         entry.insert("payload_bytes".into(), json!(bytes));
         for &transport in transports {
             let mut modes = serde_json::Map::new();
             for &mode in modes_wanted {
-                if !json_out {
-                    eprintln!("measuring {payload:?} over {transport:?} ({mode:?}) ...");
-                }
-                let r = match payload {
-                    PayloadKind::Extman1 => case::<ExtMan1>(payload, transport, mode, n)?,
-                    PayloadKind::Segment => case::<PlannedSegment>(payload, transport, mode, n)?,
-                };
-                modes.insert(format!("{mode:?}").to_lowercase(), r);
+                let case = format!("{pk}/{}/{}", key(&transport), key(&mode));
+                let p50s = field(&case, "p50_ns");
+                modes.insert(
+                    key(&mode),
+                    json!({
+                        "p50_ns": median(&mut p50s.clone()) as u64,
+                        "p99_ns": median(&mut field(&case, "p99_ns")) as u64,
+                        "samples": field(&case, "samples").iter().sum::<f64>() as u64,
+                        "p50_ns_per_round": p50s.iter().map(|&x| x as u64).collect::<Vec<_>>(),
+                    }),
+                );
             }
-            entry.insert(
-                format!("{transport:?}").to_lowercase(),
-                Value::Object(modes),
-            );
+            entry.insert(key(&transport), Value::Object(modes));
         }
-        let p50 = |t: &str, m: &str| entry.get(t).and_then(|e| e[m]["p50_ns"].as_f64());
-        let key = format!("{payload:?}").to_lowercase();
+        // Ratios are taken within each round (side by side), then the median over rounds.
+        let ratio = |num: &str, den: &str, m: &str| -> Option<f64> {
+            let a = field(&format!("{pk}/{num}/{m}"), "p50_ns");
+            let b = field(&format!("{pk}/{den}/{m}"), "p50_ns");
+            if a.is_empty() || a.len() != b.len() {
+                return None;
+            }
+            let mut q: Vec<f64> = a.iter().zip(&b).map(|(x, y)| x / y).collect();
+            Some(median(&mut q))
+        };
         for m in ["event", "poll"] {
-            if let (Some(typed), Some(raw)) = (p50("typed", m), p50("raw", m)) {
-                checks.insert(format!("{key}_{m}_typed_over_raw_p50"), json!(typed / raw));
+            if let Some(q) = ratio("typed", "raw", m) {
+                checks.insert(format!("{pk}_{m}_typed_over_raw_p50"), json!(q));
             }
-            if let (Some(typed), Some(udp)) = (p50("typed", m), p50("udp", m)) {
-                checks.insert(format!("{key}_{m}_udp_over_typed_p50"), json!(udp / typed));
+            if let Some(q) = ratio("udp", "typed", m) {
+                checks.insert(format!("{pk}_{m}_udp_over_typed_p50"), json!(q));
             }
         }
-        out.insert(key, Value::Object(entry));
+        out.insert(pk, Value::Object(entry));
     }
+    out.insert("rounds".into(), json!(rounds));
     out.insert("ratios".into(), Value::Object(checks));
     let v = Value::Object(out);
     if json_out {
