@@ -738,18 +738,30 @@ pub(crate) fn solve_dense(mut a: Vec<f64>, mut b: Vec<f64>, n: usize) -> Option<
 /// shooting are banded. `false` when a pivot is not positive (the caller damps more).
 pub(crate) fn solve_spd_band(a: &mut [f64], b: &mut [f64], n: usize, bw: usize) -> bool {
     let at = |i: usize, j: usize| i * bw + j + bw - 1 - i;
+    // Σ x_k y_k with four partial sums (the loop is the factorisation's whole cost)
+    let dot = |x: &[f64], y: &[f64]| {
+        let mut acc = [0.0; 4];
+        let (xc, yc) = (x.chunks_exact(4), y.chunks_exact(4));
+        let tail: f64 = xc
+            .remainder()
+            .iter()
+            .zip(yc.remainder())
+            .map(|(p, q)| p * q)
+            .sum();
+        for (p, q) in xc.zip(yc) {
+            for k in 0..4 {
+                acc[k] += p[k] * q[k];
+            }
+        }
+        (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+    };
     for i in 0..n {
         let j0 = (i + 1).saturating_sub(bw);
         for j in j0..=i {
             // columns k0..j of rows i and j (row j's band starts at or before row i's)
             let len = j - j0;
             let (ri, rj) = (at(i, j0), at(j, j0));
-            let dot: f64 = a[ri..ri + len]
-                .iter()
-                .zip(&a[rj..rj + len])
-                .map(|(x, y)| x * y)
-                .sum();
-            let s = a[at(i, j)] - dot;
+            let s = a[at(i, j)] - dot(&a[ri..ri + len], &a[rj..rj + len]);
             if j < i {
                 a[at(i, j)] = s / a[at(j, j)];
             } else {
@@ -764,12 +776,8 @@ pub(crate) fn solve_spd_band(a: &mut [f64], b: &mut [f64], n: usize, bw: usize) 
     for i in 0..n {
         let j0 = (i + 1).saturating_sub(bw);
         let r = at(i, j0);
-        let dot: f64 = a[r..r + i - j0]
-            .iter()
-            .zip(&b[j0..i])
-            .map(|(x, y)| x * y)
-            .sum();
-        b[i] = (b[i] - dot) / a[at(i, i)];
+        let s = dot(&a[r..r + i - j0], &b[j0..i]);
+        b[i] = (b[i] - s) / a[at(i, i)];
     }
     for i in (0..n).rev() {
         b[i] /= a[at(i, i)];
@@ -976,6 +984,44 @@ mod tests {
             if coarse {
                 assert!(t.full_shots < 20, "{} full shots", t.full_shots);
             }
+        }
+    }
+
+    /// The band Cholesky solves what Gaussian elimination solves, on a banded SPD
+    /// system shaped like the multiple-shooting normal equations.
+    #[test]
+    fn band_cholesky_matches_dense_elimination() {
+        let (n, bw) = (23, 5);
+        let mut dense = vec![0.0; n * n];
+        // A = BᵀB + I with B banded (half bandwidth bw − 1 after the product)
+        let bb = |i: usize, j: usize| {
+            if j <= i && i - j < 3 {
+                ((i * 7 + j * 3) % 11) as f64 / 5.0 - 1.0
+            } else {
+                0.0
+            }
+        };
+        for i in 0..n {
+            for j in 0..n {
+                let mut s = if i == j { 1.0 } else { 0.0 };
+                for k in 0..n {
+                    s += bb(k, i) * bb(k, j);
+                }
+                dense[i * n + j] = s;
+            }
+        }
+        let rhs: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
+        let mut band = vec![0.0; n * bw];
+        for i in 0..n {
+            for j in (i + 1).saturating_sub(bw)..=i {
+                band[i * bw + j + bw - 1 - i] = dense[i * n + j];
+            }
+        }
+        let mut x = rhs.clone();
+        assert!(solve_spd_band(&mut band, &mut x, n, bw));
+        let y = solve_dense(dense, rhs, n).expect("regular");
+        for (a, b) in x.iter().zip(&y) {
+            assert!((a - b).abs() < 1e-12 * (1.0 + b.abs()), "{a} vs {b}");
         }
     }
 }

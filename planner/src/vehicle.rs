@@ -308,9 +308,10 @@ fn sin_cos_small(d: f64) -> (f64, f64) {
 /// a = Vσ, b = Vλz − gλV, c = 2bλV/(mV²): the root of a sin γ + b cos γ + c sin γ cos γ
 /// = 0 with H_γγ > 0, by Newton from the c = 0 solution. Returns (γ, H_γγ, sin γ, cos γ);
 /// the Newton steps rotate (sin γ, cos γ) by the (small) correction, so no step
-/// evaluates a full-range sine and cosine.
-fn varying_gamma(a: f64, b: f64, c: f64) -> (f64, f64, f64, f64) {
-    let mut g = (-b).atan2(a);
+/// evaluates a full-range sine and cosine. Without `angle` γ itself is not computed
+/// (returned as 0): the rates need only its sine and cosine.
+fn varying_gamma(a: f64, b: f64, c: f64, angle: bool) -> (f64, f64, f64, f64) {
+    let mut g = if angle { (-b).atan2(a) } else { 0.0 };
     let r = (a * a + b * b).sqrt();
     let mut hgg = r;
     let (mut s, mut co) = (-b / r, a / r);
@@ -321,7 +322,9 @@ fn varying_gamma(a: f64, b: f64, c: f64) -> (f64, f64, f64, f64) {
             break;
         }
         let d = hg / hgg;
-        g -= d;
+        if angle {
+            g -= d;
+        }
         let (sd, cd) = sin_cos_small(d);
         (s, co) = (s * cd - co * sd, co * cd + s * sd);
         if d.abs() < 1e-13 {
@@ -471,7 +474,7 @@ pub(crate) fn eval_with(
             let a = v * sig;
             let b = v * lz - gr * lv;
             let c = 2.0 * db * lv / (m * v * v);
-            let (gam, hgg, sg, cg) = varying_gamma(a, b, c);
+            let (gam, hgg, sg, cg) = varying_gamma(a, b, c, controls);
             let drag = da * v * v + db * cg * cg / (v * v);
             let drag_v = 2.0 * da * v - 2.0 * db * cg * cg / (v * v * v);
             let vdot = (af.max_thrust_n - drag) / m - gr * sg;
