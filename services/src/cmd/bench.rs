@@ -500,6 +500,46 @@ fn percentile(sorted: &[u64], p: f64) -> u64 {
     sorted[rank.clamp(1, sorted.len()) - 1]
 }
 
+/// The software cost of one hop with no second core involved: both ends in this process
+/// and thread, polling, so there is no cache-line transfer and no wake-up. A cross-process
+/// one-way latency cannot be below this figure for the same transport.
+fn in_process_hop_ns<T: Probe>(transport: Transport, samples: usize) -> anyhow::Result<f64> {
+    let run = RunId::new(&format!("bench-hop-{}", std::process::id()))?;
+    let (mut a, mut b): (Box<dyn Link<T>>, Box<dyn Link<T>>) = match transport {
+        Transport::Typed => (
+            Box::new(typed_link::<T>(&run, "bench-main", false, WaitMode::Poll)?),
+            Box::new(typed_link::<T>(&run, "bench-echo", true, WaitMode::Poll)?),
+        ),
+        Transport::Raw => (
+            Box::new(raw_link::<T>(&run, "bench-main", false, WaitMode::Poll)?),
+            Box::new(raw_link::<T>(&run, "bench-echo", true, WaitMode::Poll)?),
+        ),
+        Transport::Udp => bail!("the in-process hop is measured for iceoryx2 transports only"),
+    };
+    let hop = |a: &mut Box<dyn Link<T>>, b: &mut Box<dyn Link<T>>, i: u64| -> anyhow::Result<()> {
+        a.send(&T::with_seq(i))?;
+        let Some(v) = b.recv(Duration::from_secs(1))? else {
+            bail!("in-process probe {i} was not delivered");
+        };
+        b.send(&v)?;
+        match a.recv(Duration::from_secs(1))? {
+            Some(w) if w.seq() == i => Ok(()),
+            _ => bail!("in-process probe {i} did not come back"),
+        }
+    };
+    for i in 0..(samples / 10 + 100) as u64 {
+        hop(&mut a, &mut b, i)?;
+    }
+    let clock = Monotonic::start();
+    for i in 0..samples as u64 {
+        hop(&mut a, &mut b, i)?;
+    }
+    let ns = clock.now_ns() as f64 / (2.0 * samples as f64);
+    drop((a, b));
+    let _ = crate::health::remove_run_domain(&run.config()?);
+    Ok(ns)
+}
+
 fn measure<T: Probe>(link: &mut dyn Link<T>, samples: usize) -> anyhow::Result<Value> {
     let clock = Monotonic::start();
     // Handshake: ping until the echo answers (it may still be starting).
@@ -708,6 +748,29 @@ fn bench_bus(
             if let Some(q) = ratio("udp", "typed", m) {
                 checks.insert(format!("{pk}_{m}_udp_over_typed_p50"), json!(q));
             }
+        }
+        // The floor: what one hop costs in software alone (median over the rounds' worth of
+        // repetitions, measured after the cross-process cases).
+        let mut hop = serde_json::Map::new();
+        for &transport in transports {
+            if transport == Transport::Udp {
+                continue;
+            }
+            let n = match payload {
+                PayloadKind::Extman1 => samples,
+                PayloadKind::Segment => (samples / 4).max(100),
+            };
+            let mut v = Vec::new();
+            for _ in 0..rounds {
+                v.push(match payload {
+                    PayloadKind::Extman1 => in_process_hop_ns::<ExtMan1>(transport, n)?,
+                    PayloadKind::Segment => in_process_hop_ns::<PlannedSegment>(transport, n)?,
+                });
+            }
+            hop.insert(key(&transport), json!(median(&mut v).round() as u64));
+        }
+        if !hop.is_empty() {
+            entry.insert("in_process_hop_ns".into(), Value::Object(hop));
         }
         out.insert(pk, Value::Object(entry));
     }
