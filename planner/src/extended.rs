@@ -171,8 +171,9 @@ pub struct ExtendedSearch {
     pub refine_candidates: usize,
     /// Levenberg-Marquardt iterations per candidate.
     pub refine_iterations: usize,
-    /// One vehicle: first try Levenberg-Marquardt (with Broyden updates) from the
-    /// straight-leg guess, and run the GA only when that does not converge.
+    /// One vehicle: first try Levenberg-Marquardt (with Broyden updates) from a guess
+    /// (for the smooth-heading model the cubic spline through the waypoints, then the
+    /// straight-leg guess), and run the GA only when that does not converge.
     pub lm_from_guess: bool,
 }
 
@@ -1347,8 +1348,9 @@ pub struct VehiclePlan {
 pub enum ExtendedMethod {
     /// The report's GA over every unknown, then Levenberg-Marquardt (single shooting).
     GeneticThenLm,
-    /// One vehicle: Levenberg-Marquardt from the straight-leg guess converged, so no GA
-    /// ran (single shooting; see [`ExtendedSearch::lm_from_guess`]).
+    /// One vehicle: Levenberg-Marquardt from a guess (the spline or the straight-leg
+    /// one) converged, so no GA ran (single shooting; see
+    /// [`ExtendedSearch::lm_from_guess`]).
     LmFromGuess,
     /// One 3-D vehicle: multiple shooting seeded by the pseudo-3-D LTP extremal, solved
     /// by Levenberg-Marquardt (see [`crate::multishoot`]).
@@ -1507,8 +1509,8 @@ impl ShootingProblem for Adapter<'_, '_> {
 /// then Levenberg-Marquardt from the best distinct members; returns the cheapest
 /// joint extremal meeting every condition. One 3-D vehicle is solved by multiple
 /// shooting instead; one other vehicle first by Levenberg-Marquardt (Broyden updates)
-/// from the straight-leg guess, the GA running only when that does not converge
-/// ([`ExtendedSearch::lm_from_guess`]).
+/// from the spline guess (smooth heading) and the straight-leg guess, the GA running
+/// only when that does not converge ([`ExtendedSearch::lm_from_guess`]).
 ///
 /// # Errors
 /// [`ExtendedError`] when the problem is ill-posed. A well-posed problem that finds no
