@@ -14,7 +14,7 @@ use rop_services::names::Qos;
 use rop_services::record::analyze::analyze;
 use rop_services::record::codec::decode_message;
 use rop_services::record::live::ServiceInfo;
-use rop_services::record::{Codec, Compression, RecordingWriter, read_file};
+use rop_services::record::{Codec, Compression, Encoding, RecordingWriter, read_file};
 
 const LIMIT: Duration = Duration::from_secs(60);
 
@@ -46,22 +46,34 @@ impl TypeVisitor for Bytes {
 
 #[test]
 fn a_real_time_recording_reads_back_with_its_channels_schemas_and_counts() {
-    let run = Run::new("rec-rt");
+    real_time_recording("rec-rt", None);
+}
+
+#[test]
+fn a_json_recording_reads_back_the_same_way() {
+    real_time_recording("rec-rt-json", Some("json"));
+}
+
+/// Records three fixture services in real time (`--encoding`, default cdr) and reads them
+/// back: names, schemas, encodings, counts, exact payloads.
+fn real_time_recording(name: &str, encoding: Option<&str>) {
+    let run = Run::new(name);
     let dir = tmp(&run);
     let file = dir.join("rt.mcap");
     let summary = dir.join("rt.json");
-    let rec = spawn(
+    let mut rargs = vec![
         "record",
-        &[
-            "record",
-            "--run",
-            &run.id,
-            "--out",
-            s(&file),
-            "--summary",
-            s(&summary),
-        ],
-    );
+        "--run",
+        &run.id,
+        "--out",
+        s(&file),
+        "--summary",
+        s(&summary),
+    ];
+    if let Some(e) = encoding {
+        rargs.extend(["--encoding", e]);
+    }
+    let rec = spawn("record", &rargs);
     let topics = [
         ("rop/t/state", ExtMan0::TYPE_NAME),
         ("rop/t/world", WorldEvent::TYPE_NAME),
@@ -87,7 +99,8 @@ fn a_real_time_recording_reads_back_with_its_channels_schemas_and_counts() {
     // The project's own reader: names, schemas, encodings, counts, exact payloads.
     let mut seen: Vec<(String, Header, Vec<u8>)> = Vec::new();
     let report = read_file(&file, |r, m| {
-        let (h, raw) = decode_message(m.data).expect("decodable");
+        let (h, raw) =
+            decode_message(&r.channels[m.channel].message_encoding, m.data).expect("decodable");
         assert_eq!(m.log_time, h.time_ns);
         assert_eq!(u64::from(m.sequence), h.seq);
         seen.push((r.channels[m.channel].topic.clone(), h, raw));
@@ -97,11 +110,21 @@ fn a_real_time_recording_reads_back_with_its_channels_schemas_and_counts() {
     assert_eq!(report.profile, "rop");
     for (name, ty) in topics {
         let c = &report.channels[report.channel_index(name).expect(name)];
-        assert_eq!(c.schema, ty);
-        assert_eq!(c.schema_encoding, "jsonschema");
-        assert_eq!(c.message_encoding, "json");
-        let schema: serde_json::Value = serde_json::from_slice(&c.schema_data).expect("schema");
-        assert_eq!(schema["title"], ty);
+        assert_eq!(c.type_name(), ty);
+        if encoding == Some("json") {
+            assert_eq!(c.schema, ty);
+            assert_eq!(c.schema_encoding, "jsonschema");
+            assert_eq!(c.message_encoding, "json");
+            let schema: serde_json::Value = serde_json::from_slice(&c.schema_data).expect("schema");
+            assert_eq!(schema["title"], ty);
+        } else {
+            assert_eq!(c.schema, rop_services::record::ros2::schema_name(ty));
+            assert_eq!(c.schema_encoding, "ros2msg");
+            assert_eq!(c.message_encoding, "cdr");
+            let text = std::str::from_utf8(&c.schema_data).expect("text");
+            assert!(text.starts_with(&format!("# {ty}")), "{text}");
+            assert!(text.contains("\nrop/Header header\n"), "{text}");
+        }
         let mine: Vec<_> = seen.iter().filter(|(n, _, _)| n == name).collect();
         assert_eq!(mine.len(), 40, "{name}");
         for (k, (_, h, raw)) in mine.iter().enumerate() {
@@ -308,8 +331,17 @@ fn chunk_offsets(b: &[u8]) -> Vec<usize> {
 fn a_damaged_recording_names_the_offset_and_inspect_reports_the_prefix() {
     let run = Run::new("rec-damage");
     let dir = tmp(&run);
+    for enc in [Encoding::Cdr, Encoding::Json] {
+        damaged(&run, &dir.join(format!("{enc:?}")), enc);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    run.assert_clean();
+}
+
+fn damaged(run: &Run, dir: &Path, encoding: Encoding) {
+    std::fs::create_dir_all(dir).expect("dir");
     let file = dir.join("whole.mcap");
-    let mut w = RecordingWriter::create(&file, Compression::Zstd).expect("create");
+    let mut w = RecordingWriter::create(&file, Compression::Zstd, encoding).expect("create");
     let info = ServiceInfo {
         name: "rop/t/state".into(),
         type_name: ExtMan0::TYPE_NAME.into(),
@@ -378,8 +410,6 @@ fn a_damaged_recording_names_the_offset_and_inspect_reports_the_prefix() {
         assert!(!replay.status.success());
         assert!(String::from_utf8_lossy(&replay.stderr).contains("byte offset"));
     }
-    let _ = std::fs::remove_dir_all(&dir);
-    run.assert_clean();
 }
 
 #[test]
@@ -548,5 +578,143 @@ fn replaying_the_demo_into_a_fresh_planner_and_interp_reproduces_extman1() {
     assert!(out.contains("rop/vehicle/extman1"), "{out}");
     let a = analyze(&original).expect("original").0;
     assert!(a.channels["rop/vehicle/extman1"].messages > 20_000, "{out}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Writes `n` pattern samples of type `T` on a new channel of `w`; returns, per sample, the
+/// message as serde sees it with its header under `header`.
+struct WriteSamples<'a> {
+    w: &'a mut RecordingWriter,
+    n: u64,
+}
+impl TypeVisitor for WriteSamples<'_> {
+    type Out = (String, Vec<serde_json::Value>);
+    fn visit<T: Message>(self) -> Self::Out {
+        let short = rop_services::record::ros2::short_name(T::TYPE_NAME);
+        let info = ServiceInfo {
+            name: format!("rop/t/{short}"),
+            type_name: T::TYPE_NAME.into(),
+            size: std::mem::size_of::<T>(),
+            header_type: Header::TYPE_NAME.into(),
+            qos: Qos::stream(4),
+            nodes: 1,
+        };
+        let ch = self
+            .w
+            .add_channel(&info, Codec::by_name(T::TYPE_NAME).expect("codec"))
+            .expect("channel");
+        let mut want = Vec::new();
+        for k in 0..self.n {
+            let v = pattern::<T>(k);
+            let h = Header {
+                seq: (k + 1) | (k << 40),
+                tick: k * 7,
+                time_ns: 1_000_000 * k + 3,
+                source: u64::MAX - k,
+            };
+            self.w.write(ch, &h, bytemuck::bytes_of(&v)).expect("write");
+            let mut j = serde_json::to_value(v).expect("json");
+            j.as_object_mut()
+                .expect("struct")
+                .insert("header".into(), serde_json::to_value(h).expect("json"));
+            want.push(j);
+        }
+        (info.name, want)
+    }
+}
+
+/// `got` (numbers as strings, from tests/tools/mcap_check.py --dump) is `want` exactly.
+fn same_value(want: &serde_json::Value, got: &serde_json::Value, path: &str) {
+    use serde_json::Value;
+    match (want, got) {
+        (Value::Object(a), Value::Object(b)) => {
+            let mut ka: Vec<_> = a.keys().collect();
+            let mut kb: Vec<_> = b.keys().collect();
+            ka.sort();
+            kb.sort();
+            assert_eq!(ka, kb, "{path}: fields");
+            for (k, x) in a {
+                same_value(x, &b[k], &format!("{path}.{k}"));
+            }
+        }
+        (Value::Array(a), Value::Array(b)) => {
+            assert_eq!(a.len(), b.len(), "{path}: length");
+            for (i, (x, y)) in a.iter().zip(b).enumerate() {
+                same_value(x, y, &format!("{path}[{i}]"));
+            }
+        }
+        (Value::Number(n), Value::String(s)) if n.is_f64() => {
+            let g: f64 = s.parse().unwrap_or_else(|_| panic!("{path}: {s:?}"));
+            assert_eq!(
+                g.to_bits(),
+                n.as_f64().expect("f64").to_bits(),
+                "{path}: {s}"
+            );
+        }
+        // serde writes NaN as null; the decoder gives nan (any NaN: Python keeps no payload).
+        (Value::Null, Value::String(s)) => assert_eq!(s, "nan", "{path}"),
+        (Value::Number(n), Value::String(s)) => assert_eq!(&n.to_string(), s, "{path}"),
+        (a, b) => panic!("{path}: expected {a}, decoded {b}"),
+    }
+}
+
+/// The CDR claim checked by an independent decoder: a file with samples of every rop type
+/// (random bytes) decoded field by field by mcap-ros2-support (tests/tools/mcap_check.py
+/// --dump, from the ros2msg schema text) gives every field and the header of every sample.
+/// Skipped when Python lacks mcap-ros2-support, unless ROP_REQUIRE_MCAP_PY is set (.ci/run
+/// installs it and sets it).
+#[test]
+fn every_type_decodes_field_by_field_with_the_ros2_reference_decoder() {
+    let have = std::process::Command::new("python3")
+        .args(["-c", "import mcap, mcap_ros2"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !have {
+        assert!(
+            std::env::var_os("ROP_REQUIRE_MCAP_PY").is_none(),
+            "python3 with mcap and mcap-ros2-support is required (ROP_REQUIRE_MCAP_PY)"
+        );
+        eprintln!("skipped: python3 has no mcap-ros2-support (pip install mcap-ros2-support)");
+        return;
+    }
+    let run = Run::new("rec-ros2");
+    let dir = tmp(&run);
+    let file = dir.join("types.mcap");
+    let mut w = RecordingWriter::create(&file, Compression::Zstd, Encoding::Cdr).expect("create");
+    let mut want = std::collections::BTreeMap::new();
+    for (name, _) in msg::ALL_TYPES {
+        if *name == Header::TYPE_NAME {
+            continue;
+        }
+        let (topic, samples) =
+            msg::visit_type(name, WriteSamples { w: &mut w, n: 6 }).expect("type");
+        want.insert(topic, samples);
+    }
+    w.finish().expect("finish");
+    let dump = dir.join("dump.jsonl");
+    let tool = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/tools/mcap_check.py");
+    let out = std::process::Command::new("python3")
+        .arg(&tool)
+        .arg(&file)
+        .arg("--dump")
+        .arg(&dump)
+        .output()
+        .expect("python3");
+    assert!(
+        out.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut seen = std::collections::BTreeMap::<String, usize>::new();
+    for line in std::fs::read_to_string(&dump).expect("dump").lines() {
+        let d: serde_json::Value = serde_json::from_str(line).expect("a JSON line");
+        let topic = d["topic"].as_str().expect("topic").to_owned();
+        let k = seen.entry(topic.clone()).or_default();
+        same_value(&want[&topic][*k], &d["message"], &format!("{topic}#{k}"));
+        *k += 1;
+    }
+    assert_eq!(seen.len(), want.len());
+    assert!(seen.values().all(|n| *n == 6), "{seen:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }

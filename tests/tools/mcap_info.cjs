@@ -3,19 +3,41 @@
 // reader Foxglove Studio itself uses), as a second reference reader beside the Python one.
 //
 // Usage: node tests/tools/mcap_info.cjs FILE.mcap
-//   (with `@mcap/core` and `@foxglove/wasm-zstd` installed where Node finds them, e.g.
-//   NODE_PATH=DIR/node_modules after `npm install --prefix DIR @mcap/core @foxglove/wasm-zstd`)
+//   (with `@mcap/core`, `@foxglove/wasm-zstd`, `@foxglove/rosmsg` and
+//   `@foxglove/rosmsg2-serialization` installed where Node finds them, e.g.
+//   NODE_PATH=DIR/node_modules after `npm install --prefix DIR @mcap/core @foxglove/wasm-zstd
+//   @foxglove/rosmsg @foxglove/rosmsg2-serialization`)
 //
 // Prints an `mcap info`-style summary: profile, library, message count, time span, chunk
 // compression, then one line per channel (topic, schema, count) in channel-id order, the same
 // lines as tests/tools/mcap_check.py prints. Reads the indexed summary, then every message
-// through the chunk indexes; checks that every message parses as JSON and that the per-channel
-// counts match the Statistics record. Exit 1 on a mismatch, 2 on a usage error.
+// through the chunk indexes; decodes every message by its channel's message encoding (cdr: the
+// ros2msg schema parsed by @foxglove/rosmsg and read by @foxglove/rosmsg2-serialization, what
+// Foxglove Studio does; json: JSON.parse), checks the decoded header against the message's log
+// time and sequence, and that the per-channel counts match the Statistics record. Exit 1 on a
+// mismatch, 2 on a usage error.
 "use strict";
 
 const fs = require("fs");
 const { McapIndexedReader } = require("@mcap/core");
 const zstd = require("@foxglove/wasm-zstd");
+const { parse: parseRosmsg } = require("@foxglove/rosmsg");
+const { MessageReader } = require("@foxglove/rosmsg2-serialization");
+
+// One decoder per channel: (bytes) => decoded message with a `header` {seq, time_ns, ...}.
+function decoderFor(channel, schema) {
+  if (channel.messageEncoding === "json") {
+    if (!schema || schema.encoding !== "jsonschema") throw new Error(`${channel.topic}: json channel without a jsonschema`);
+    return (data) => JSON.parse(Buffer.from(data).toString("utf8"));
+  }
+  if (channel.messageEncoding === "cdr") {
+    if (!schema || schema.encoding !== "ros2msg") throw new Error(`${channel.topic}: cdr channel without a ros2msg schema`);
+    const defs = parseRosmsg(new TextDecoder().decode(schema.data), { ros2: true });
+    const reader = new MessageReader(defs);
+    return (data) => reader.readMessage(data);
+  }
+  throw new Error(`${channel.topic}: unsupported message encoding ${channel.messageEncoding}`);
+}
 
 async function main() {
   const path = process.argv[2];
@@ -54,9 +76,23 @@ async function main() {
   console.log(`channels: ${reader.channelsById.size}, schemas: ${reader.schemasById.size}`);
 
   const counts = new Map();
+  const decoders = new Map();
   let last = -1n;
   for await (const m of reader.readMessages()) {
-    JSON.parse(Buffer.from(m.data).toString("utf8"));
+    let decode = decoders.get(m.channelId);
+    if (!decode) {
+      const ch = reader.channelsById.get(m.channelId);
+      decode = decoderFor(ch, reader.schemasById.get(ch.schemaId));
+      decoders.set(m.channelId, decode);
+    }
+    const h = decode(m.data).header;
+    if (BigInt(h.time_ns) !== m.logTime || Number(BigInt(h.seq) & 0xffffffffn) !== m.sequence) {
+      process.stderr.write(
+        `message of channel ${m.channelId}: header time ${h.time_ns} seq ${h.seq}, ` +
+          `log time ${m.logTime} sequence ${m.sequence}\n`,
+      );
+      return 1;
+    }
     if (m.logTime < last) {
       process.stderr.write(`message of channel ${m.channelId} out of log-time order\n`);
       return 1;

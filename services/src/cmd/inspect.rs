@@ -147,7 +147,7 @@ fn export_csv(file: &Path, channel: &str, out: &Path) -> anyhow::Result<()> {
                 }
             },
         };
-        let res = decode_message(m.data)
+        let res = decode_message(&r.channels[m.channel].message_encoding, m.data)
             .map_err(anyhow::Error::from)
             .and_then(|(h, raw)| Ok((h, c.payload_value(&raw)?)));
         match res {

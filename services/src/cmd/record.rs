@@ -17,7 +17,7 @@ use anyhow::Context;
 use crate::bus::RunId;
 use crate::lockstep::WaitMode;
 use crate::names::MAX_LAG_TICKS;
-use crate::record::{Compression, Recorder, RecorderOptions};
+use crate::record::{Compression, Encoding, Recorder, RecorderOptions};
 use crate::runtime::Shutdown;
 
 /// Arguments of `rop record`.
@@ -55,6 +55,11 @@ pub struct Args {
     /// Chunk compression.
     #[arg(long, value_enum, default_value_t = Compression::Zstd)]
     pub compression: Compression,
+    /// Message encoding: cdr (ROS 2 messages with ros2msg schemas, the exact bytes behind a
+    /// 4-byte header; Foxglove plots every field) or json (JSON schema, fields and base64 of
+    /// the bytes; about ten times the CPU).
+    #[arg(long, value_enum, default_value_t = Encoding::Cdr)]
+    pub encoding: Encoding,
     /// Lockstep: look for new services every this many ticks (and on ticks 0 to 2).
     #[arg(long, default_value_t = 100)]
     pub discover_every_ticks: u64,
@@ -79,6 +84,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let run = RunId::new(&args.run)?;
     let mut opts = RecorderOptions::new(args.out.clone());
     opts.compression = args.compression;
+    opts.encoding = args.encoding;
     opts.services = args.services.clone();
     opts.exclude = args
         .exclude

@@ -86,7 +86,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut bad: Option<anyhow::Error> = None;
     let report = read_file(&args.file, |r, m| {
         let topic = &r.channels[m.channel].topic;
-        let decoded = decode_message(m.data);
+        let decoded = decode_message(&r.channels[m.channel].message_encoding, m.data);
         if topic == "rop/clock/tick" {
             if let Ok((_, raw)) = &decoded
                 && let Ok(t) = bytemuck::try_pod_read_unaligned::<ClockTick>(raw)

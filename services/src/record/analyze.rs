@@ -87,7 +87,7 @@ pub fn analyze_bytes(bytes: &[u8]) -> (Analysis, ReadReport) {
         while stats.len() < r.channels.len() {
             let c = &r.channels[stats.len()];
             stats.push(ChannelStats {
-                type_name: c.schema.clone(),
+                type_name: c.type_name().to_owned(),
                 schema_encoding: c.schema_encoding.clone(),
                 message_encoding: c.message_encoding.clone(),
                 ..Default::default()
@@ -111,7 +111,7 @@ pub fn analyze_bytes(bytes: &[u8]) -> (Analysis, ReadReport) {
         s.last_ns = Some(s.last_ns.map_or(m.log_time, |t| t.max(m.log_time)));
         start_ns = Some(start_ns.map_or(m.log_time, |t| t.min(m.log_time)));
         end_ns = Some(end_ns.map_or(m.log_time, |t| t.max(m.log_time)));
-        match decode_message(m.data) {
+        match decode_message(&r.channels[m.channel].message_encoding, m.data) {
             Ok((h, raw)) => {
                 s.first_tick = Some(s.first_tick.map_or(h.tick, |t| t.min(h.tick)));
                 s.last_tick = Some(s.last_tick.map_or(h.tick, |t| t.max(h.tick)));
@@ -154,7 +154,7 @@ pub fn analyze_bytes(bytes: &[u8]) -> (Analysis, ReadReport) {
     let mut channels = BTreeMap::new();
     for (i, c) in report.channels.iter().enumerate() {
         let mut s = stats.get(i).cloned().unwrap_or_else(|| ChannelStats {
-            type_name: c.schema.clone(),
+            type_name: c.type_name().to_owned(),
             schema_encoding: c.schema_encoding.clone(),
             message_encoding: c.message_encoding.clone(),
             ..Default::default()

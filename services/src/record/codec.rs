@@ -1,6 +1,15 @@
-//! Per-type encoding of recorded samples: JSON messages, JSON schemas, and the exact bytes.
+//! Per-type encoding of recorded samples: CDR (default) or JSON messages, their schemas, and
+//! the exact bytes.
 //!
-//! A recorded message is one JSON object per sample:
+//! [`Encoding::Cdr`] (MCAP `message_encoding = "cdr"`, schema encoding `ros2msg`): a
+//! recorded message is a ROS 2 message `rop/msg/<Type>` whose fields are the sample header
+//! and then the message's fields ([`super::ros2`] derives the definition and checks that the
+//! XCDR1 little-endian form of every rop type is its bytes), so the encoding is the 4-byte
+//! encapsulation header `00 01 00 00`, the 32 header bytes and the payload bytes: exact
+//! (NaN included) and a copy per sample. Foxglove and the ROS 2 MCAP readers decode it
+//! field by field.
+//!
+//! [`Encoding::Json`] (`--encoding json`): one JSON object per sample:
 //! `{"header":{"seq":..,"tick":..,"time_ns":..,"source":..},"payload":{..},"raw":"<base64>"}`.
 //! `payload` is the message as serde writes it (so Foxglove can plot every field); `raw` is
 //! the payload's exact bytes in base64, because JSON cannot carry NaN or infinity (serde_json
@@ -31,7 +40,60 @@ pub enum CodecError {
     /// serde_json failed.
     #[error(transparent)]
     Json(#[from] serde_json::Error),
+    /// The type has no ROS 2 definition whose CDR form is its bytes.
+    #[error("type {type_name} cannot be recorded as CDR: {reason}")]
+    Shape {
+        /// Type name.
+        type_name: &'static str,
+        /// Why.
+        reason: super::ros2::ShapeError,
+    },
+    /// A channel's message encoding is neither `cdr` nor `json`.
+    #[error("unsupported message encoding {0:?} (rop reads cdr and json)")]
+    Encoding(String),
 }
+
+/// The message encoding of a recording.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Encoding {
+    /// CDR (ROS 2 messages, `ros2msg` schemas): the sample's bytes behind a 4-byte
+    /// encapsulation header; a copy per sample (default).
+    #[default]
+    Cdr,
+    /// JSON with a JSON schema: header, payload fields and the exact bytes in base64
+    /// (readable as text, about ten times the CPU and the size).
+    Json,
+}
+
+impl Encoding {
+    /// MCAP channel `message_encoding`.
+    pub fn message_encoding(self) -> &'static str {
+        match self {
+            Self::Cdr => "cdr",
+            Self::Json => "json",
+        }
+    }
+
+    /// MCAP schema encoding.
+    pub fn schema_encoding(self) -> &'static str {
+        match self {
+            Self::Cdr => "ros2msg",
+            Self::Json => "jsonschema",
+        }
+    }
+
+    /// The encoding of an MCAP channel `message_encoding`.
+    pub fn from_message_encoding(s: &str) -> Result<Self, CodecError> {
+        match s {
+            "cdr" => Ok(Self::Cdr),
+            "json" => Ok(Self::Json),
+            other => Err(CodecError::Encoding(other.to_owned())),
+        }
+    }
+}
+
+/// CDR encapsulation header: XCDR1 (plain CDR), little endian, no options.
+pub const CDR_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 
 /// Type-erased operations on one message type, chosen by name at run time.
 #[derive(Clone, Copy)]
@@ -42,6 +104,7 @@ pub struct Codec {
     pub size: usize,
     payload_json: fn(&[u8], &mut Vec<u8>) -> Result<(), CodecError>,
     schema: fn() -> Value,
+    ros2: fn() -> Result<String, super::ros2::ShapeError>,
     pub(crate) live: crate::record::live::LiveOps,
 }
 
@@ -63,6 +126,7 @@ impl TypeVisitor for MakeCodec {
             size: std::mem::size_of::<T>(),
             payload_json: payload_json::<T>,
             schema: schema_of::<T>,
+            ros2: ros2_of::<T>,
             live: crate::record::live::LiveOps::of::<T>(),
         }
     }
@@ -91,6 +155,61 @@ impl Codec {
             },
             "required": ["header", "payload", "raw"],
         })
+    }
+
+    /// The schema name of a recorded message: `rop/msg/<Type>` for CDR (ROS 2 form), the
+    /// versioned type name for JSON.
+    pub fn schema_name(&self, encoding: Encoding) -> String {
+        match encoding {
+            Encoding::Cdr => super::ros2::schema_name(self.type_name),
+            Encoding::Json => self.type_name.to_owned(),
+        }
+    }
+
+    /// The schema data of a recorded message: the ROS 2 message definition (CDR), checked
+    /// to be the type's bytes, or the JSON schema.
+    pub fn schema_data(&self, encoding: Encoding) -> Result<Vec<u8>, CodecError> {
+        match encoding {
+            Encoding::Cdr => self.ros2msg().map(String::into_bytes),
+            Encoding::Json => Ok(serde_json::to_vec(&self.json_schema())?),
+        }
+    }
+
+    /// The ROS 2 message definition of a recorded CDR message of this type.
+    pub fn ros2msg(&self) -> Result<String, CodecError> {
+        (self.ros2)().map_err(|reason| CodecError::Shape {
+            type_name: self.type_name,
+            reason,
+        })
+    }
+
+    /// Appends the recorded message of one sample in `encoding` to `out`. CDR is only valid
+    /// for a type whose [`Self::schema_data`] succeeded (the writer checks this once per
+    /// channel).
+    pub fn encode_as(
+        &self,
+        encoding: Encoding,
+        header: &Header,
+        payload: &[u8],
+        out: &mut Vec<u8>,
+    ) -> Result<(), CodecError> {
+        match encoding {
+            Encoding::Json => self.encode(header, payload, out),
+            Encoding::Cdr => {
+                if payload.len() != self.size {
+                    return Err(CodecError::Size {
+                        type_name: self.type_name,
+                        expected: self.size,
+                        found: payload.len(),
+                    });
+                }
+                out.reserve(CDR_LE.len() + 32 + payload.len());
+                out.extend_from_slice(&CDR_LE);
+                out.extend_from_slice(bytemuck::bytes_of(header));
+                out.extend_from_slice(payload);
+                Ok(())
+            }
+        }
     }
 
     /// Appends the recorded JSON message of one sample to `out`.
@@ -122,9 +241,14 @@ impl Codec {
         Ok(())
     }
 
-    /// Decodes a recorded JSON message back to its header and exact payload bytes.
-    pub fn decode(&self, data: &[u8]) -> Result<(Header, Vec<u8>), CodecError> {
-        let d = decode_message(data)?;
+    /// Decodes a recorded message (`message_encoding` of its channel) back to its header
+    /// and exact payload bytes.
+    pub fn decode(
+        &self,
+        message_encoding: &str,
+        data: &[u8],
+    ) -> Result<(Header, Vec<u8>), CodecError> {
+        let d = decode_message(message_encoding, data)?;
         if d.1.len() != self.size {
             return Err(CodecError::Size {
                 type_name: self.type_name,
@@ -143,8 +267,40 @@ impl Codec {
     }
 }
 
+/// Header and raw payload bytes of a recorded message, whatever its type, by its channel's
+/// `message_encoding` (`cdr` or `json`).
+pub fn decode_message(
+    message_encoding: &str,
+    data: &[u8],
+) -> Result<(Header, Vec<u8>), CodecError> {
+    match Encoding::from_message_encoding(message_encoding)? {
+        Encoding::Json => decode_json(data),
+        Encoding::Cdr => decode_cdr(data),
+    }
+}
+
+/// Header and raw payload bytes of a recorded CDR message.
+pub fn decode_cdr(data: &[u8]) -> Result<(Header, Vec<u8>), CodecError> {
+    const H: usize = std::mem::size_of::<Header>();
+    if data.len() < CDR_LE.len() + H {
+        return Err(CodecError::Malformed(format!(
+            "CDR message of {} bytes is shorter than its header ({} bytes)",
+            data.len(),
+            CDR_LE.len() + H
+        )));
+    }
+    if data[..2] != CDR_LE[..2] {
+        return Err(CodecError::Malformed(format!(
+            "CDR encapsulation {:02x} {:02x} is not plain little-endian CDR (00 01)",
+            data[0], data[1]
+        )));
+    }
+    let header: Header = bytemuck::pod_read_unaligned(&data[CDR_LE.len()..CDR_LE.len() + H]);
+    Ok((header, data[CDR_LE.len() + H..].to_vec()))
+}
+
 /// Header and raw payload bytes of a recorded JSON message, whatever its type.
-pub fn decode_message(data: &[u8]) -> Result<(Header, Vec<u8>), CodecError> {
+pub fn decode_json(data: &[u8]) -> Result<(Header, Vec<u8>), CodecError> {
     #[derive(serde::Deserialize)]
     struct Rec<'a> {
         header: Header,
@@ -169,6 +325,15 @@ fn payload_json<T: Message>(payload: &[u8], out: &mut Vec<u8>) -> Result<(), Cod
     })?;
     serde_json::to_writer(out, &v)?;
     Ok(())
+}
+
+fn ros2_of<T: Message>() -> Result<String, super::ros2::ShapeError> {
+    use super::ros2;
+    let header = ros2::shape_of(&Header::default())?;
+    let zero: T = bytemuck::Zeroable::zeroed();
+    let payload = ros2::shape_of(&zero)?;
+    let root = ros2::layout(T::TYPE_NAME, std::mem::size_of::<T>(), &header, &payload)?;
+    Ok(ros2::definition(T::TYPE_NAME, &root))
 }
 
 fn schema_of<T: Message>() -> Value {
@@ -315,7 +480,7 @@ mod tests {
         let j: Value = serde_json::from_slice(&out).expect("json");
         assert_eq!(j["payload"]["maneuver"], 7);
         assert!(j["payload"]["agl_m"].is_null());
-        let (h2, raw) = c.decode(&out).expect("decode");
+        let (h2, raw) = c.decode("json", &out).expect("decode");
         assert_eq!(h2, h);
         assert_eq!(raw, bytemuck::bytes_of(&v));
     }

@@ -1,8 +1,9 @@
 //! The MCAP file of a recording: a writer on top of the `mcap` crate and a checking reader.
 //!
-//! Layout written: one schema per message type (`jsonschema`, named by the versioned type
-//! name), one channel per service (`json` messages, metadata `rop.type`, `rop.type_size`,
-//! `rop.header`, `rop.qos.*`), one message per sample with `log_time` = `publish_time` =
+//! Layout written: one schema per message type (`ros2msg` named `rop/msg/<Type>`, or with
+//! `--encoding json` a `jsonschema` named by the versioned type name), one channel per
+//! service (`cdr` or `json` messages, metadata `rop.type` = the versioned type name,
+//! `rop.type_size`, `rop.header`, `rop.qos.*`), one message per sample with `log_time` = `publish_time` =
 //! `header.time_ns` (simulated time in lockstep) and `sequence` = `header.seq` (low 32 bits;
 //! the full header is in the message). Metadata records: `rop.recording` (run, mode, start)
 //! and, written on a clean finish, `rop.summary` (counts, lost samples, SHA-256).
@@ -18,14 +19,9 @@ use std::path::{Path, PathBuf};
 
 use mcap::records::{self, Record};
 
-use super::codec::Codec;
+use super::codec::{Codec, Encoding};
 use super::live::ServiceInfo;
 use crate::msg::Header;
-
-/// Schema encoding of every schema rop writes.
-pub const SCHEMA_ENCODING: &str = "jsonschema";
-/// Message encoding of every channel rop writes.
-pub const MESSAGE_ENCODING: &str = "json";
 /// MCAP header profile of rop recordings.
 pub const PROFILE: &str = "rop";
 
@@ -64,6 +60,7 @@ pub struct RecordingWriter {
     w: mcap::Writer<BufWriter<File>>,
     schemas: HashMap<&'static str, u16>,
     channels: Vec<(u16, Codec)>,
+    encoding: Encoding,
     buf: Vec<u8>,
 }
 
@@ -76,8 +73,12 @@ impl std::fmt::Debug for RecordingWriter {
 }
 
 impl RecordingWriter {
-    /// Creates `path` (truncating it) with the given chunk compression.
-    pub fn create(path: &Path, compression: Compression) -> Result<Self, WriteError> {
+    /// Creates `path` (truncating it) with the given chunk compression and message encoding.
+    pub fn create(
+        path: &Path,
+        compression: Compression,
+        encoding: Encoding,
+    ) -> Result<Self, WriteError> {
         let file = File::create(path).map_err(|source| WriteError::Create {
             path: path.to_owned(),
             source,
@@ -98,6 +99,7 @@ impl RecordingWriter {
             w,
             schemas: HashMap::new(),
             channels: Vec::new(),
+            encoding,
             buf: Vec::with_capacity(4096),
         })
     }
@@ -107,9 +109,12 @@ impl RecordingWriter {
         let schema = match self.schemas.get(codec.type_name) {
             Some(id) => *id,
             None => {
-                let data = serde_json::to_vec(&codec.json_schema())
-                    .map_err(super::codec::CodecError::from)?;
-                let id = self.w.add_schema(codec.type_name, SCHEMA_ENCODING, &data)?;
+                let data = codec.schema_data(self.encoding)?;
+                let id = self.w.add_schema(
+                    &codec.schema_name(self.encoding),
+                    self.encoding.schema_encoding(),
+                    &data,
+                )?;
                 self.schemas.insert(codec.type_name, id);
                 id
             }
@@ -133,7 +138,7 @@ impl RecordingWriter {
         .collect();
         let id = self
             .w
-            .add_channel(schema, &info.name, MESSAGE_ENCODING, &meta)?;
+            .add_channel(schema, &info.name, self.encoding.message_encoding(), &meta)?;
         self.channels.push((id, codec));
         Ok(self.channels.len() - 1)
     }
@@ -152,7 +157,7 @@ impl RecordingWriter {
             )));
         };
         self.buf.clear();
-        codec.encode(header, payload, &mut self.buf)?;
+        codec.encode_as(self.encoding, header, payload, &mut self.buf)?;
         self.w.write_to_known_channel(
             &records::MessageHeader {
                 channel_id: *id,
@@ -241,11 +246,11 @@ pub struct ChannelMeta {
     pub id: u16,
     /// Service name.
     pub topic: String,
-    /// Schema name (the versioned type name).
+    /// Schema name (`rop/msg/<Type>` for CDR, the versioned type name for JSON).
     pub schema: String,
     /// Schema encoding.
     pub schema_encoding: String,
-    /// Schema data (the JSON schema).
+    /// Schema data (the ROS 2 message definition or the JSON schema).
     pub schema_data: Vec<u8>,
     /// Message encoding.
     pub message_encoding: String,
@@ -289,7 +294,7 @@ pub struct MessageRef<'a> {
     pub log_time: u64,
     /// Publish time, ns.
     pub publish_time: u64,
-    /// Message data (JSON).
+    /// Message data (CDR or JSON, as the channel's `message_encoding` says).
     pub data: &'a [u8],
     /// File offset of the record holding it (the chunk, for chunked messages).
     pub offset: u64,
@@ -604,9 +609,9 @@ mod tests {
     use crate::msg::{ExtMan0, Message};
     use crate::names::Qos;
 
-    fn sample_file(dir: &Path, compression: Compression, n: u64) -> PathBuf {
-        let path = dir.join(format!("t-{compression:?}-{n}.mcap"));
-        let mut w = RecordingWriter::create(&path, compression).expect("create");
+    fn sample_file(dir: &Path, compression: Compression, encoding: Encoding, n: u64) -> PathBuf {
+        let path = dir.join(format!("t-{compression:?}-{encoding:?}-{n}.mcap"));
+        let mut w = RecordingWriter::create(&path, compression, encoding).expect("create");
         let info = ServiceInfo {
             name: "rop/test/a".into(),
             type_name: ExtMan0::TYPE_NAME.into(),
@@ -661,16 +666,38 @@ mod tests {
     #[test]
     fn written_files_read_back_whole() {
         let dir = tmp();
-        for c in [Compression::None, Compression::Zstd] {
-            let p = sample_file(&dir, c, 250);
+        for (c, e) in [
+            (Compression::None, Encoding::Cdr),
+            (Compression::Zstd, Encoding::Cdr),
+            (Compression::Zstd, Encoding::Json),
+        ] {
+            let p = sample_file(&dir, c, e, 250);
             let mut seqs = Vec::new();
-            let r = read_file(&p, |_, m| seqs.push(m.sequence)).expect("read");
+            let mut times = Vec::new();
+            let r = read_file(&p, |r, m| {
+                seqs.push(m.sequence);
+                let enc = &r.channels[m.channel].message_encoding;
+                let codec = Codec::by_name("ExtMan0").expect("codec");
+                let (h, raw) = codec.decode(enc, m.data).expect("decodes");
+                assert_eq!(h.seq, u64::from(m.sequence));
+                let v: ExtMan0 = bytemuck::pod_read_unaligned(&raw);
+                times.push(v.time_s);
+            })
+            .expect("read");
             assert!(r.complete, "{:?}", r.damage);
             assert_eq!(r.damage, None);
             assert_eq!(r.messages, 250);
             assert_eq!(seqs, (1..=250).collect::<Vec<u32>>());
+            assert_eq!(times, (0..250).map(|k| k as f64).collect::<Vec<_>>());
             assert_eq!(r.channels.len(), 1);
-            assert_eq!(r.channels[0].schema, "rop.ExtMan0.v1");
+            assert_eq!(r.channels[0].type_name(), "rop.ExtMan0.v1");
+            assert_eq!(r.channels[0].message_encoding, e.message_encoding());
+            assert_eq!(r.channels[0].schema_encoding, e.schema_encoding());
+            let want = match e {
+                Encoding::Cdr => "rop/msg/ExtMan0",
+                Encoding::Json => "rop.ExtMan0.v1",
+            };
+            assert_eq!(r.channels[0].schema, want);
             assert_eq!(r.profile, PROFILE);
         }
     }
@@ -678,8 +705,12 @@ mod tests {
     #[test]
     fn truncation_and_corruption_name_the_offset_and_keep_the_prefix() {
         let dir = tmp();
-        for c in [Compression::None, Compression::Zstd] {
-            let p = sample_file(&dir, c, 500);
+        for (c, e) in [
+            (Compression::None, Encoding::Cdr),
+            (Compression::Zstd, Encoding::Cdr),
+            (Compression::Zstd, Encoding::Json),
+        ] {
+            let p = sample_file(&dir, c, e, 500);
             let bytes = std::fs::read(&p).expect("read");
             // Every cut point gives a report, never a panic; most lose only the last chunk.
             let mut last = 0;

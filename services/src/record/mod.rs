@@ -2,7 +2,9 @@
 //!
 //! - [`live`]: discovering a run's services from iceoryx2's static configs and opening them
 //!   by type name (type-erased subscribers, and publishers that keep the recorded header).
-//! - [`codec`]: a recorded message as JSON (header, payload, exact bytes) and its JSON schema.
+//! - [`codec`]: a recorded message as CDR (default: header + exact bytes, a ROS 2 message
+//!   Foxglove decodes field by field) or JSON (header, payload, exact bytes), and its schema.
+//! - [`ros2`]: the ROS 2 message definition of each type, checked to be its bytes in CDR.
 //! - [`file`]: the MCAP writer (on the `mcap` crate) and a reader that names the byte offset
 //!   of any damage and keeps everything before it.
 //! - [`recorder`]: the [`Recorder`] core (discover, drain, canonical order, SHA-256, write)
@@ -10,9 +12,9 @@
 //! - [`passive`]: subscribers without an event listener (publishers pay nothing for them).
 //! - [`analyze`]: counts, spans, gaps and the hash recomputed from a file (`rop inspect`).
 //!
-//! What this is not: a general MCAP toolkit. It writes one layout (JSON schema, JSON
-//! messages) and reads back what it, or any MCAP writer using uncompressed or zstd chunks,
-//! wrote.
+//! What this is not: a general MCAP toolkit. It writes one layout (`ros2msg` schemas and
+//! CDR messages, or `--encoding json`: JSON schemas and JSON messages) and reads back what
+//! it, or any MCAP writer of that layout using uncompressed or zstd chunks, wrote.
 //!
 //! ## Embedding in `rop run`
 //! `rop run` records by default (`--no-record` turns it off): it starts
@@ -30,7 +32,8 @@ pub mod file;
 pub mod live;
 pub mod passive;
 pub mod recorder;
+pub mod ros2;
 
-pub use codec::Codec;
+pub use codec::{Codec, Encoding};
 pub use file::{Compression, ReadError, ReadReport, RecordingWriter, read_bytes, read_file};
 pub use recorder::{RecordError, Recorder, RecorderOptions, Summary};

@@ -26,7 +26,7 @@ use iceoryx2::prelude::*;
 use serde::Serialize;
 use sha2::{Digest, Sha256};
 
-use super::codec::Codec;
+use super::codec::{Codec, Encoding};
 use super::file::{Compression, RecordingWriter, WriteError};
 use super::live::{self, Drain, LiveError, RawSample, ServiceInfo};
 use crate::bus::{Bus, BusError, RunId};
@@ -61,6 +61,8 @@ pub struct RecorderOptions {
     pub out: PathBuf,
     /// Chunk compression.
     pub compression: Compression,
+    /// Message encoding (CDR by default).
+    pub encoding: Encoding,
     /// Record only these services (exact names, or prefixes ending in `/`); empty: all.
     pub services: Vec<String>,
     /// Never record these (exact names or `/`-ended prefixes). Default: `rop/clock/ack`,
@@ -78,6 +80,7 @@ impl RecorderOptions {
         Self {
             out,
             compression: Compression::Zstd,
+            encoding: Encoding::Cdr,
             services: Vec::new(),
             exclude: vec!["rop/clock/ack".into()],
             hash_exclude: vec!["rop/health/".into()],
@@ -390,7 +393,7 @@ impl Recorder {
     /// Joins `run` as node `name`, creates the output file and starts the writer thread.
     pub fn new(run: &RunId, name: &str, opts: RecorderOptions) -> Result<Self, RecordError> {
         let bus = Bus::new(run, name)?;
-        let mut writer = RecordingWriter::create(&opts.out, opts.compression)?;
+        let mut writer = RecordingWriter::create(&opts.out, opts.compression, opts.encoding)?;
         writer.metadata(
             "rop.recording",
             [
