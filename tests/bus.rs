@@ -308,3 +308,44 @@ fn an_unknown_subcommand_or_option_prints_usage() {
         assert!(err.contains("Usage:"), "{args:?} prints usage: {err}");
     }
 }
+
+/// Event-driven ping-pong between two processes, long enough to catch a lost wake-up: the
+/// typed layer sleeps in `ppoll` and collects iceoryx2's notification itself, and a
+/// collection that races with a notifier must never leave a sleeper without its next
+/// wake-up (the bench fails a probe that is not echoed within 2 s). Also checks that the
+/// bench reports what was asked and leaves nothing behind.
+#[test]
+fn event_mode_ping_pong_never_loses_a_wake_up() {
+    let run = Run::new("pingpong");
+    let samples = 100_000;
+    let out = spawn(
+        "bench",
+        &[
+            "bench",
+            "bus",
+            "--run",
+            &run.id,
+            "--json",
+            "--payload",
+            "extman1",
+            "--transport",
+            "typed",
+            "--mode",
+            "event",
+            "--samples",
+            &samples.to_string(),
+        ],
+    )
+    .wait(Duration::from_secs(120))
+    .ok("bench bus");
+    let v: serde_json::Value =
+        serde_json::from_str(out.stdout.trim()).expect("bench bus --json prints one JSON object");
+    let e = &v["extman1"]["typed"]["event"];
+    assert_eq!(e["samples"], samples, "{v}");
+    assert!(e["p50_ns"].as_u64().unwrap() > 0, "{v}");
+    assert!(
+        v["extman1"].get("udp").is_none(),
+        "only the typed transport was asked: {v}"
+    );
+    run.assert_clean();
+}

@@ -366,7 +366,6 @@ impl Bus {
             lost: 0,
             received: 0,
             pending: Vec::new(),
-            armed: std::cell::Cell::new(false),
         })
     }
 }
@@ -502,8 +501,6 @@ pub struct Subscriber<T: Message> {
     lost: u64,
     received: u64,
     pending: Vec<(Header, T)>,
-    /// `wait` woke on a notification it has not collected yet (see [`Subscriber::wait`]).
-    armed: std::cell::Cell<bool>,
 }
 
 impl<T: Message> Subscriber<T> {
@@ -589,20 +586,20 @@ impl<T: Message> Subscriber<T> {
     /// next one, after the caller has taken its samples: between the wake-up and the data
     /// there is no system call at all. Collecting first and then checking for samples
     /// closes the race with a sample whose notification was merged into the collected one.
+    /// (`tests/bus.rs` runs event-mode ping-pong long enough to catch a lost wake-up.)
     pub fn wait(&self, timeout: Duration) -> Result<bool, BusError> {
         use iceoryx2::port::listener::ListenerWaitError;
         use rustix::event::{PollFd, PollFlags, Timespec};
-        if self.armed.replace(false) {
-            match self.listener.try_wait(|_| {}) {
-                Ok(_) => {}
-                // A signal (SIGINT/SIGTERM) interrupted it: the caller's loop checks its
-                // shutdown flag next, so this is an early wake-up, not a failure.
-                Err(ListenerWaitError::InterruptSignal) => {
-                    self.armed.set(true);
-                    return Ok(false);
-                }
-                Err(e) => return Err(self.io("wait", e)),
-            }
+        // Always collect first: iceoryx2's notifier sends a datagram only
+        // when the listener's state is idle, and a collection that races with a notifier
+        // can leave the state "notified" with no datagram left. Only a collection resets
+        // it; sleeping without one could miss every later notification.
+        match self.listener.try_wait(|_| {}) {
+            Ok(_) => {}
+            // A signal (SIGINT/SIGTERM) interrupted it: the caller's loop checks its
+            // shutdown flag next, so this is an early wake-up, not a failure.
+            Err(ListenerWaitError::InterruptSignal) => return Ok(false),
+            Err(e) => return Err(self.io("wait", e)),
         }
         if self.port.has_samples().map_err(|e| self.io("poll", e))? {
             return Ok(true);
@@ -618,10 +615,7 @@ impl<T: Message> Subscriber<T> {
         };
         match rustix::event::poll(&mut fds, Some(&ts)) {
             Ok(0) => Ok(false),
-            Ok(_) => {
-                self.armed.set(true);
-                Ok(true)
-            }
+            Ok(_) => Ok(true),
             Err(rustix::io::Errno::INTR) => Ok(false),
             Err(e) => Err(self.io("wait", e)),
         }
@@ -642,7 +636,6 @@ impl<T: Message> Subscriber<T> {
 
     /// Drops pending notifications without waiting.
     pub fn clear_notifications(&self) -> Result<(), BusError> {
-        self.armed.set(false);
         self.listener
             .try_wait(|_| {})
             .map_err(|e| self.io("wait", e))?;

@@ -42,6 +42,9 @@ enum Cmd {
         /// Print one JSON object instead of a table.
         #[arg(long)]
         json: bool,
+        /// Run id (iceoryx2 namespace) of the bench's services; default `bench-PID`.
+        #[arg(long)]
+        run: Option<String>,
         /// Rounds: every case is measured once per round, in turn, so compared cases run
         /// side by side; the figures are medians over the rounds.
         #[arg(long, default_value_t = 1)]
@@ -113,12 +116,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match args.cmd {
         Cmd::Bus {
             samples,
+            run,
             rounds,
             json,
             transport,
             mode,
             payload,
-        } => bench_bus(samples, rounds, json, &transport, &mode, &payload),
+        } => {
+            let run = RunId::new(&run.unwrap_or_else(|| format!("bench-{}", std::process::id())))?;
+            bench_bus(&run, samples, rounds, json, &transport, &mode, &payload)
+        }
         Cmd::Lockstep {
             participants,
             ticks,
@@ -232,11 +239,13 @@ impl<T: Probe> Link<T> for TypedLink<T> {
                 return Ok(Some(*s.payload()));
             }
             polls += 1;
-            if polls.is_multiple_of(256) && clock.elapsed() > timeout {
+            // Polling checks the clock every 256 polls; an event wait every time.
+            let event = self.mode == WaitMode::Event;
+            if (event || polls.is_multiple_of(256)) && clock.elapsed() > timeout {
                 return Ok(None);
             }
-            if self.mode == WaitMode::Event {
-                self.rx.wait(timeout)?;
+            if event {
+                self.rx.wait(timeout.saturating_sub(clock.elapsed()))?;
             }
         }
     }
@@ -302,12 +311,13 @@ impl<T: Probe> Link<T> for RawLink<T> {
                 return Ok(Some(*s.payload()));
             }
             polls += 1;
-            if polls.is_multiple_of(256) && clock.elapsed() > timeout {
+            let event = self.mode == WaitMode::Event;
+            if (event || polls.is_multiple_of(256)) && clock.elapsed() > timeout {
                 return Ok(None);
             }
-            if self.mode == WaitMode::Event {
+            if event {
                 self.listener
-                    .timed_wait(|_| {}, timeout)
+                    .timed_wait(|_| {}, timeout.saturating_sub(clock.elapsed()))
                     .map_err(|e| anyhow::anyhow!("wait: {e:?}"))?;
             }
         }
@@ -503,16 +513,19 @@ fn percentile(sorted: &[u64], p: f64) -> u64 {
 /// The software cost of one hop with no second core involved: both ends in this process
 /// and thread, polling, so there is no cache-line transfer and no wake-up. A cross-process
 /// one-way latency cannot be below this figure for the same transport.
-fn in_process_hop_ns<T: Probe>(transport: Transport, samples: usize) -> anyhow::Result<f64> {
-    let run = RunId::new(&format!("bench-hop-{}", std::process::id()))?;
+fn in_process_hop_ns<T: Probe>(
+    run: &RunId,
+    transport: Transport,
+    samples: usize,
+) -> anyhow::Result<f64> {
     let (mut a, mut b): (Box<dyn Link<T>>, Box<dyn Link<T>>) = match transport {
         Transport::Typed => (
-            Box::new(typed_link::<T>(&run, "bench-main", false, WaitMode::Poll)?),
-            Box::new(typed_link::<T>(&run, "bench-echo", true, WaitMode::Poll)?),
+            Box::new(typed_link::<T>(run, "bench-main", false, WaitMode::Poll)?),
+            Box::new(typed_link::<T>(run, "bench-echo", true, WaitMode::Poll)?),
         ),
         Transport::Raw => (
-            Box::new(raw_link::<T>(&run, "bench-main", false, WaitMode::Poll)?),
-            Box::new(raw_link::<T>(&run, "bench-echo", true, WaitMode::Poll)?),
+            Box::new(raw_link::<T>(run, "bench-main", false, WaitMode::Poll)?),
+            Box::new(raw_link::<T>(run, "bench-echo", true, WaitMode::Poll)?),
         ),
         Transport::Udp => bail!("the in-process hop is measured for iceoryx2 transports only"),
     };
@@ -585,12 +598,12 @@ fn measure<T: Probe>(link: &mut dyn Link<T>, samples: usize) -> anyhow::Result<V
 }
 
 fn case<T: Probe>(
+    run: &RunId,
     payload: PayloadKind,
     transport: Transport,
     mode: WaitMode,
     samples: usize,
 ) -> anyhow::Result<Value> {
-    let run = RunId::new(&format!("bench-{}", std::process::id()))?;
     let name = |v: &dyn std::fmt::Debug| format!("{v:?}").to_lowercase();
     let mut args: Vec<String> = ["bench", "echo", "--run", run.as_str(), "--transport"]
         .iter()
@@ -606,8 +619,8 @@ fn case<T: Probe>(
     let result = match transport {
         Transport::Typed | Transport::Raw => {
             let mut link: Box<dyn Link<T>> = match transport {
-                Transport::Typed => Box::new(typed_link::<T>(&run, "bench-main", false, mode)?),
-                _ => Box::new(raw_link::<T>(&run, "bench-main", false, mode)?),
+                Transport::Typed => Box::new(typed_link::<T>(run, "bench-main", false, mode)?),
+                _ => Box::new(raw_link::<T>(run, "bench-main", false, mode)?),
             };
             let mut child = spawn_self(&args)?;
             let r = measure(link.as_mut(), samples);
@@ -648,6 +661,7 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 fn bench_bus(
+    run: &RunId,
     samples: usize,
     rounds: usize,
     json_out: bool,
@@ -684,9 +698,9 @@ fn bench_bus(
                         );
                     }
                     let v = match payload {
-                        PayloadKind::Extman1 => case::<ExtMan1>(payload, transport, mode, n)?,
+                        PayloadKind::Extman1 => case::<ExtMan1>(&run, payload, transport, mode, n)?,
                         PayloadKind::Segment => {
-                            case::<PlannedSegment>(payload, transport, mode, n)?
+                            case::<PlannedSegment>(&run, payload, transport, mode, n)?
                         }
                     };
                     r.insert(
@@ -763,8 +777,10 @@ fn bench_bus(
             let mut v = Vec::new();
             for _ in 0..rounds {
                 v.push(match payload {
-                    PayloadKind::Extman1 => in_process_hop_ns::<ExtMan1>(transport, n)?,
-                    PayloadKind::Segment => in_process_hop_ns::<PlannedSegment>(transport, n)?,
+                    PayloadKind::Extman1 => in_process_hop_ns::<ExtMan1>(&run, transport, n)?,
+                    PayloadKind::Segment => {
+                        in_process_hop_ns::<PlannedSegment>(&run, transport, n)?
+                    }
                 });
             }
             hop.insert(key(&transport), json!(median(&mut v).round() as u64));
