@@ -698,9 +698,9 @@ fn bench_bus(
                         );
                     }
                     let v = match payload {
-                        PayloadKind::Extman1 => case::<ExtMan1>(&run, payload, transport, mode, n)?,
+                        PayloadKind::Extman1 => case::<ExtMan1>(run, payload, transport, mode, n)?,
                         PayloadKind::Segment => {
-                            case::<PlannedSegment>(&run, payload, transport, mode, n)?
+                            case::<PlannedSegment>(run, payload, transport, mode, n)?
                         }
                     };
                     r.insert(
@@ -777,10 +777,8 @@ fn bench_bus(
             let mut v = Vec::new();
             for _ in 0..rounds {
                 v.push(match payload {
-                    PayloadKind::Extman1 => in_process_hop_ns::<ExtMan1>(&run, transport, n)?,
-                    PayloadKind::Segment => {
-                        in_process_hop_ns::<PlannedSegment>(&run, transport, n)?
-                    }
+                    PayloadKind::Extman1 => in_process_hop_ns::<ExtMan1>(run, transport, n)?,
+                    PayloadKind::Segment => in_process_hop_ns::<PlannedSegment>(run, transport, n)?,
                 });
             }
             hop.insert(key(&transport), json!(median(&mut v).round() as u64));
