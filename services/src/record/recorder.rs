@@ -152,6 +152,8 @@ pub struct Summary {
     pub skipped: BTreeMap<String, String>,
     /// Lockstep: services that appeared once the ticks ran (recorded, not hashed).
     pub late: Vec<String>,
+    /// Full discoveries of the run's services (the first, and one per change seen).
+    pub discoveries: u64,
     /// Batches handed to the writer thread.
     pub writer_jobs: u64,
     /// Times the writer thread was [`WRITER_QUEUE`] batches behind and the recorder waited.
@@ -371,7 +373,9 @@ pub struct Recorder {
     pending: Vec<RawSample>,
     outgoing: Vec<RawSample>,
     service_dir: PathBuf,
-    dir_stamp: Option<(std::time::SystemTime, u64)>,
+    dir_stamp: Option<(u64, u64)>,
+    prefix: String,
+    discoveries: u64,
     ticks: u64,
     mode: &'static str,
     lag_ticks: u64,
@@ -428,6 +432,8 @@ impl Recorder {
             outgoing: Vec::with_capacity(BATCH),
             service_dir,
             dir_stamp: None,
+            prefix: run.prefix(),
+            discoveries: 0,
             ticks: 0,
             mode: "realtime",
             lag_ticks: 0,
@@ -447,18 +453,22 @@ impl Recorder {
         self.chans.iter().map(|c| c.name).collect()
     }
 
-    /// Whether the service directory changed since the last [`Self::discover`] (one
-    /// `stat`: iceoryx2 adds a static config file there for every new service). Errs on
-    /// the side of "changed".
+    /// Whether the run's services changed since the last [`Self::discover`]: one listing
+    /// of the service directory, where iceoryx2 adds a static config file for every new
+    /// service, looking only at this run's files (the directory is shared by every run on
+    /// the machine, so its modification time changes whenever any other run or test
+    /// creates a service; a full discovery reads every config and checks its nodes). Errs
+    /// on the side of "changed".
     pub fn services_changed(&self) -> bool {
-        self.dir_stamp.is_none() || self.dir_stamp != dir_stamp(&self.service_dir)
+        self.dir_stamp.is_none() || self.dir_stamp != dir_stamp(&self.service_dir, &self.prefix)
     }
 
     /// Subscribes to every matching service that appeared since the last call; returns how
     /// many channels were added.
     pub fn discover(&mut self) -> Result<usize, RecordError> {
         // Stamp first: a service created while listing changes the stamp again.
-        self.dir_stamp = dir_stamp(&self.service_dir);
+        self.dir_stamp = dir_stamp(&self.service_dir, &self.prefix);
+        self.discoveries += 1;
         let found = live::discover(self.bus.config())?;
         let mut added = 0;
         for info in found {
@@ -606,6 +616,7 @@ impl Recorder {
             channels,
             skipped: self.skipped.clone(),
             late: self.late.iter().cloned().collect(),
+            discoveries: self.discoveries,
             writer_jobs: self.writer.queued,
             writer_stalls: self.writer.stalls,
             cpu_s: Some(CpuSummary {
@@ -888,10 +899,23 @@ fn account(c: &mut Chan, h: &crate::msg::Header) {
     *last = h.seq;
 }
 
-/// Modification time and size of the service directory, if it can be read.
-fn dir_stamp(dir: &Path) -> Option<(std::time::SystemTime, u64)> {
-    let m = std::fs::metadata(dir).ok()?;
-    Some((m.modified().ok()?, m.len()))
+/// The number of the run's files (names starting with `prefix`) in the service directory
+/// and an order-independent hash of their names, if the directory can be read.
+fn dir_stamp(dir: &Path, prefix: &str) -> Option<(u64, u64)> {
+    let (mut n, mut sum) = (0u64, 0u64);
+    for e in std::fs::read_dir(dir).ok()? {
+        let name = e.ok()?.file_name();
+        let b = name.as_encoded_bytes();
+        if b.starts_with(prefix.as_bytes()) {
+            n += 1;
+            let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+            for &c in b {
+                h = (h ^ u64::from(c)).wrapping_mul(0x0000_0100_0000_01b3);
+            }
+            sum = sum.wrapping_add(h);
+        }
+    }
+    Some((n, sum))
 }
 
 /// Lower-case hex of bytes.
