@@ -236,7 +236,8 @@ impl Bus {
         &self.node
     }
 
-    fn service_name(name: &str) -> Result<ServiceName, BusError> {
+    /// `name` as an iceoryx2 service name.
+    pub(crate) fn service_name(name: &str) -> Result<ServiceName, BusError> {
         ServiceName::new(name).map_err(|e| BusError::Service {
             service: name.to_owned(),
             pattern: "name",
@@ -244,7 +245,10 @@ impl Bus {
         })
     }
 
-    fn pubsub<T: Message>(
+    /// The publish-subscribe service of `topic`, opened or created with the topic's QoS:
+    /// every port of rop (typed, passive, replayed) is made from this one builder, so
+    /// creators and openers always agree.
+    pub fn pubsub<T: Message>(
         &self,
         topic: &Topic<T>,
     ) -> Result<
@@ -303,7 +307,8 @@ impl Bus {
         }
     }
 
-    fn event(
+    /// The companion event service of the service `name`, opened or created with `q`.
+    pub fn event(
         &self,
         name: &str,
         q: crate::names::Qos,

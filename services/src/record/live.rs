@@ -216,24 +216,15 @@ pub fn publisher(
 /// A separate event listener on a service's companion event service, for a `WaitSet` that
 /// must stay attached while the subscribers are drained.
 pub fn listener(bus: &Bus, name: &str, q: Qos) -> Result<Listener<ipc::Service>, LiveError> {
-    let ev = bus
-        .node()
-        .service_builder(&service_name(name)?)
-        .event()
-        .max_notifiers(q.publishers)
-        .max_listeners(q.subscribers)
-        .max_nodes(q.nodes)
-        .open_or_create()
-        .map_err(|e| BusError::Service {
+    Ok(bus
+        .event(name, q)?
+        .listener_builder()
+        .create()
+        .map_err(|e| BusError::Port {
             service: name.to_owned(),
-            pattern: "event",
+            port: "listener",
             source: Box::new(e),
-        })?;
-    Ok(ev.listener_builder().create().map_err(|e| BusError::Port {
-        service: name.to_owned(),
-        port: "listener",
-        source: Box::new(e),
-    })?)
+        })?)
 }
 
 struct Typed<T: Message> {
@@ -241,28 +232,15 @@ struct Typed<T: Message> {
     factory: Option<PsFactory<ipc::Service, T, Header>>,
 }
 
-fn service_name(name: &str) -> Result<ServiceName, BusError> {
-    ServiceName::new(name).map_err(|e| BusError::Service {
-        service: name.to_owned(),
-        pattern: "name",
-        source: Box::new(e),
-    })
-}
-
 fn subscribe_typed<T: Message>(
     bus: &Bus,
     name: &'static str,
     qos: Qos,
 ) -> Result<Box<dyn LiveChannel>, LiveError> {
-    let sub = bus.subscriber(&Topic::<T>::new(name, qos))?;
+    let topic = Topic::<T>::new(name, qos);
+    let sub = bus.subscriber(&topic)?;
     // A second handle on the service, only to read its port counts.
-    let factory = bus
-        .node()
-        .service_builder(&service_name(name)?)
-        .publish_subscribe::<T>()
-        .user_header::<Header>()
-        .open()
-        .ok();
+    let factory = bus.pubsub(&topic).ok();
     Ok(Box::new(Typed { sub, factory }))
 }
 
@@ -341,44 +319,19 @@ fn publish_typed<T: Message>(
     name: &'static str,
     q: Qos,
 ) -> Result<Box<dyn RawPublisher>, LiveError> {
-    let sn = service_name(name)?;
-    let svc_err = |pattern, e: Cause| BusError::Service {
-        service: name.to_owned(),
-        pattern,
-        source: e,
-    };
     let port_err = |port, e: Cause| BusError::Port {
         service: name.to_owned(),
         port,
         source: e,
     };
-    // The same builder settings as crate::bus, so live processes open what replay created.
-    let ps = bus
-        .node()
-        .service_builder(&sn)
-        .publish_subscribe::<T>()
-        .user_header::<Header>()
-        .history_size(q.history)
-        .subscriber_max_buffer_size(q.buffer.max(q.history))
-        .max_publishers(q.publishers)
-        .max_subscribers(q.subscribers)
-        .max_nodes(q.nodes)
-        .open_or_create()
-        .map_err(|e| svc_err("publish-subscribe", Box::new(e)))?;
-    let port = ps
+    // The same builders as crate::bus, so live processes open what replay created.
+    let port = bus
+        .pubsub(&Topic::<T>::new(name, q))?
         .publisher_builder()
         .create()
         .map_err(|e| port_err("publisher", Box::new(e)))?;
-    let ev = bus
-        .node()
-        .service_builder(&sn)
-        .event()
-        .max_notifiers(q.publishers)
-        .max_listeners(q.subscribers)
-        .max_nodes(q.nodes)
-        .open_or_create()
-        .map_err(|e| svc_err("event", Box::new(e)))?;
-    let notifier = ev
+    let notifier = bus
+        .event(name, q)?
         .notifier_builder()
         .create()
         .map_err(|e| port_err("notifier", Box::new(e)))?;

@@ -32,28 +32,7 @@ impl<T: Message> std::fmt::Debug for Passive<T> {
 /// Subscribes to `topic` without a listener (the service is opened or created with the
 /// topic's QoS, like every other port on it).
 pub fn subscribe<T: Message>(bus: &Bus, topic: &Topic<T>) -> Result<Passive<T>, BusError> {
-    let q = topic.qos;
-    let name = ServiceName::new(topic.name).map_err(|e| BusError::Service {
-        service: topic.name.to_owned(),
-        pattern: "name",
-        source: Box::new(e),
-    })?;
-    let ps = bus
-        .node()
-        .service_builder(&name)
-        .publish_subscribe::<T>()
-        .user_header::<Header>()
-        .history_size(q.history)
-        .subscriber_max_buffer_size(q.buffer.max(q.history))
-        .max_publishers(q.publishers)
-        .max_subscribers(q.subscribers)
-        .max_nodes(q.nodes)
-        .open_or_create()
-        .map_err(|e| BusError::Service {
-            service: topic.name.to_owned(),
-            pattern: "publish-subscribe",
-            source: Box::new(e),
-        })?;
+    let ps = bus.pubsub(topic)?;
     let port = ps
         .subscriber_builder()
         .create()
