@@ -104,17 +104,7 @@ fn single(c: &mut Criterion) {
         c.bench_function(name, |b| b.iter(|| solve_extended(black_box(&p), &search)));
     }
     let flat = Flat { height_m: 0.0 };
-    let v = vec![Vehicle {
-        model: Model::SmoothTurn { turn_weight_w: 8.0 },
-        airspeed_mps: 30.0,
-        start_north_m: 0.0,
-        start_east_m: 0.0,
-        start_altitude_m: None,
-        initial_heading_rad: Some(0.4f64.atan()),
-        waypoints: vec![(100.0, 40.0), (220.0, -30.0)],
-        target_north_m: 320.0,
-        target_east_m: 0.0,
-    }];
+    let v = vec![Vehicle::two_waypoint_example()];
     let p = problem(&flat, &wind, &v, 1.0, 30.0, 1e-3, Separation::default());
     c.bench_function("waypoints_2", |b| {
         b.iter(|| solve_extended(black_box(&p), &search))

@@ -201,17 +201,7 @@ fn extended(name: &str, n: usize) -> Option<String> {
         ),
         "waypoints_2" => (
             Box::new(Flat { height_m: 0.0 }),
-            vec![Vehicle {
-                model: Model::SmoothTurn { turn_weight_w: 8.0 },
-                airspeed_mps: 30.0,
-                start_north_m: 0.0,
-                start_east_m: 0.0,
-                start_altitude_m: None,
-                initial_heading_rad: Some(0.4f64.atan()),
-                waypoints: vec![(100.0, 40.0), (220.0, -30.0)],
-                target_north_m: 320.0,
-                target_east_m: 0.0,
-            }],
+            vec![Vehicle::two_waypoint_example()],
             1.0,
             30.0,
             1e-3,

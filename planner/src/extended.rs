@@ -71,6 +71,23 @@ pub struct Vehicle {
 }
 
 impl Vehicle {
+    /// The two-waypoint smooth-heading case of the benches, the profile example and the
+    /// tests: 30 m/s from (0, 0) heading atan 0.4, through (100, 40) and (220, −30) m to
+    /// (320, 0) m, turn weight W = 8.
+    pub fn two_waypoint_example() -> Self {
+        Self {
+            model: Model::SmoothTurn { turn_weight_w: 8.0 },
+            airspeed_mps: 30.0,
+            start_north_m: 0.0,
+            start_east_m: 0.0,
+            start_altitude_m: None,
+            initial_heading_rad: Some(0.4f64.atan()),
+            waypoints: vec![(100.0, 40.0), (220.0, -30.0)],
+            target_north_m: 320.0,
+            target_east_m: 0.0,
+        }
+    }
+
     /// The goals in order: waypoints then the target.
     fn goal(&self, k: usize) -> (f64, f64) {
         self.waypoints
@@ -1752,17 +1769,7 @@ mod tests {
     fn spline_guess_is_near_the_waypoint_extremal() {
         let ter = Flat { height_m: 0.0 };
         let wind = Wind::calm();
-        let veh = [Vehicle {
-            model: Model::SmoothTurn { turn_weight_w: 8.0 },
-            airspeed_mps: 30.0,
-            start_north_m: 0.0,
-            start_east_m: 0.0,
-            start_altitude_m: None,
-            initial_heading_rad: Some(0.4f64.atan()),
-            waypoints: vec![(100.0, 40.0), (220.0, -30.0)],
-            target_north_m: 320.0,
-            target_east_m: 0.0,
-        }];
+        let veh = [Vehicle::two_waypoint_example()];
         let p = ExtendedProblem {
             formulation: Formulation::Simplified,
             terrain: &ter,
