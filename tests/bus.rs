@@ -349,3 +349,26 @@ fn event_mode_ping_pong_never_loses_a_wake_up() {
     );
     run.assert_clean();
 }
+
+/// A lagging participant's bound is refused outside `1..=MAX_LAG_TICKS` with an error that
+/// names it (the services' buffers hold no more ticks than that), never clamped silently.
+#[test]
+fn a_lag_bound_outside_the_buffers_is_refused() {
+    use rop_services::bus::{Bus, RunId};
+    use rop_services::lockstep::{Lagging, LockstepError};
+    use rop_services::names::MAX_LAG_TICKS;
+    let run = Run::new("badlag");
+    {
+        let bus = Bus::new(&RunId::new(&run.id).unwrap(), "lagger").unwrap();
+        for lag in [0, MAX_LAG_TICKS + 1] {
+            match Lagging::join(&bus, 3, lag) {
+                Err(e @ LockstepError::BadLag { .. }) => {
+                    let m = e.to_string();
+                    assert!(m.contains(&lag.to_string()) && m.contains("slot 3"), "{m}");
+                }
+                other => panic!("lag {lag}: expected BadLag, got {other:?}"),
+            }
+        }
+    }
+    run.assert_clean();
+}

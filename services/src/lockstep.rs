@@ -81,6 +81,15 @@ pub enum LockstepError {
         /// The slot given.
         slot: u32,
     },
+    /// A lagging participant asked for a lag bound outside `1..=MAX_LAG_TICKS` (the service
+    /// buffers hold no more than that many ticks of samples).
+    #[error("lockstep slot {slot}: a lag bound of {lag} ticks is outside 1..={MAX_LAG_TICKS}")]
+    BadLag {
+        /// The slot.
+        slot: u32,
+        /// The bound asked for.
+        lag: u64,
+    },
     /// Two processes claimed one slot.
     #[error("lockstep slot {slot} claimed by two processes")]
     SlotTaken {
@@ -225,7 +234,9 @@ impl Master {
     }
 
     fn join_lagged(&mut self, slot: u32, lag: u64) -> Result<(), LockstepError> {
-        let lag = lag.clamp(1, MAX_LAG_TICKS);
+        if !(1..=MAX_LAG_TICKS).contains(&lag) {
+            return Err(LockstepError::BadLag { slot, lag });
+        }
         self.lag[slot as usize] = lag;
         self.lagging |= bit(slot);
         self.wake_every = slots_of(self.lagging)
@@ -606,18 +617,22 @@ impl std::fmt::Debug for Lagging {
 }
 
 impl Lagging {
-    /// Joins the run's lockstep in `slot`, lagging at most `lag` ticks (clamped to
-    /// `1..=MAX_LAG_TICKS`). Make the [`wake_listener`] first, so no wake-up is missed.
+    /// Joins the run's lockstep in `slot`, lagging at most `lag` ticks (`1..=MAX_LAG_TICKS`,
+    /// else [`LockstepError::BadLag`]). Make the [`wake_listener`] first, so no wake-up is
+    /// missed.
     pub fn join(bus: &Bus, slot: u32, lag: u64) -> Result<Self, LockstepError> {
         if slot as usize >= MAX_PARTICIPANTS {
             return Err(LockstepError::BadSlot { slot });
+        }
+        if !(1..=MAX_LAG_TICKS).contains(&lag) {
+            return Err(LockstepError::BadLag { slot, lag });
         }
         let mut p = Self {
             ticks: passive::subscribe(bus, &CLOCK_TICK)?,
             ack_pub: bus.publisher(&CLOCK_ACK)?,
             config: bus.config().clone(),
             slot,
-            lag: lag.clamp(1, MAX_LAG_TICKS),
+            lag,
             latest: None,
             master_source: 0,
             left: false,
