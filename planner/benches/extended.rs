@@ -10,7 +10,7 @@ use rop_planner::{
     Model, Separation, Terrain, Vehicle, Wind, solve_extended,
 };
 
-const FT: f64 = 0.3048;
+use rop_planner::cases::{FT, crossing_pairs, report_hill};
 
 fn one(model: Model) -> Vec<Vehicle> {
     vec![Vehicle {
@@ -24,28 +24,6 @@ fn one(model: Model) -> Vec<Vehicle> {
         target_north_m: 700.0 * FT,
         target_east_m: 0.0,
     }]
-}
-
-fn crossing(model: Model, n: usize) -> Vec<Vehicle> {
-    (0..n)
-        .map(|i| {
-            let (pair, q) = (i / 2, i % 2);
-            let a = std::f64::consts::FRAC_PI_2 * q as f64 + 0.15;
-            let r = 300.0 + 25.0 * q as f64;
-            let ce = 800.0 * pair as f64;
-            Vehicle {
-                model,
-                airspeed_mps: 30.0,
-                start_north_m: r * a.cos(),
-                start_east_m: ce + r * a.sin(),
-                start_altitude_m: None,
-                initial_heading_rad: None,
-                waypoints: vec![],
-                target_north_m: -r * a.cos(),
-                target_east_m: ce - r * a.sin(),
-            }
-        })
-        .collect()
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -74,15 +52,7 @@ fn problem<'a>(
 }
 
 fn single(c: &mut Criterion) {
-    let hill = Hills {
-        base_height_m: 0.0,
-        hills: vec![Hill {
-            north_m: 350.0 * FT,
-            east_m: 0.0,
-            height_m: 40.0 * FT,
-            width_b_m2: 10_000.0 * FT * FT,
-        }],
-    };
+    let hill = report_hill(40.0, 0.0);
     let wind = Wind::calm();
     let search = ExtendedSearch::default();
     let mut af = Airframe::PIONEER_GT;
@@ -135,7 +105,7 @@ fn cooperative(c: &mut Criterion) {
         ("coop_4_pseudo", Model::Pseudo, 4),
         ("coop_2_3d", Model::ThreeD, 2),
     ] {
-        let v = crossing(model, n);
+        let v = crossing_pairs(model, n);
         let ter: &dyn Terrain = if model.is_3d() { &flat } else { &hill };
         let p = problem(ter, &wind, &v, 1.0, 30.0, 1e-4, sep);
         c.bench_function(name, |b| b.iter(|| solve_extended(black_box(&p), &search)));

@@ -4,14 +4,12 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use rop_planner::grid::{AsciiGrid, GeoReference, GridOptions, GridTerrain};
-use rop_planner::terrain::Extent;
+use rop_planner::grid::{AsciiGrid, GridTerrain};
 use rop_planner::{
-    CostParams, Formulation, Hill, Hills, IntegrationParams, Problem, SearchParams, Target,
-    Terrain, Wind, solve,
+    CostParams, Formulation, IntegrationParams, Problem, SearchParams, Target, Terrain, Wind, solve,
 };
 
-const FT: f64 = 0.3048;
+use rop_planner::cases::{FT, jacksboro_placement, report_hill};
 
 #[allow(clippy::too_many_arguments)]
 fn problem<'a>(
@@ -43,15 +41,7 @@ fn problem<'a>(
 }
 
 fn single_hill(c: &mut Criterion) {
-    let hill = Hills {
-        base_height_m: 0.0,
-        hills: vec![Hill {
-            north_m: 350.0 * FT,
-            east_m: 0.0,
-            height_m: 40.0 * FT,
-            width_b_m2: 10_000.0 * FT * FT,
-        }],
-    };
+    let hill = report_hill(40.0, 0.0);
     let wind = Wind::calm();
     let search = SearchParams::default();
     for (name, form, k) in [
@@ -83,20 +73,7 @@ fn dem(c: &mut Criterion) {
     let Ok(grid) = AsciiGrid::parse(&text) else {
         return;
     };
-    let geo = GeoReference::Geographic {
-        origin_lat_deg: 36.59,
-        origin_lon_deg: -84.25,
-    };
-    let opt = GridOptions {
-        crop: Some(Extent {
-            north_min_m: -4000.0,
-            north_max_m: 4000.0,
-            east_min_m: -4000.0,
-            east_max_m: 4000.0,
-        }),
-        smoothing_sigma_m: 150.0,
-        value_unit_m: 1.0,
-    };
+    let (geo, opt) = jacksboro_placement();
     let Ok(ter) = GridTerrain::new(&grid, geo, &opt) else {
         return;
     };

@@ -5,26 +5,17 @@
 //! hill_a40_3d, hill_a40_3d_varying_speed, waypoints_2, coop_2_pseudo, coop_3_pseudo,
 //! coop_4_pseudo, coop_2_3d, or `all` (prints each result).
 
-use rop_planner::grid::{AsciiGrid, GeoReference, GridOptions, GridTerrain};
-use rop_planner::terrain::Extent;
+use rop_planner::grid::{AsciiGrid, GridTerrain};
 use rop_planner::{
     Airframe, CostParams, ExtendedProblem, ExtendedSearch, Flat, Formulation, Hill, Hills,
     IntegrationParams, Model, Problem, SearchParams, Separation, Target, Terrain, Vehicle, Wind,
     solve, solve_extended,
 };
 
-const FT: f64 = 0.3048;
+use rop_planner::cases::{FT, crossing_pairs, jacksboro_placement, report_hill};
 
 fn hill() -> Hills {
-    Hills {
-        base_height_m: 0.0,
-        hills: vec![Hill {
-            north_m: 350.0 * FT,
-            east_m: 0.0,
-            height_m: 40.0 * FT,
-            width_b_m2: 10_000.0 * FT * FT,
-        }],
-    }
+    report_hill(40.0, 0.0)
 }
 
 fn core(name: &str, n: usize) -> Option<String> {
@@ -64,20 +55,7 @@ fn core(name: &str, n: usize) -> Option<String> {
             ))
             .ok()?;
             let grid = AsciiGrid::parse(&text).ok()?;
-            let geo = GeoReference::Geographic {
-                origin_lat_deg: 36.59,
-                origin_lon_deg: -84.25,
-            };
-            let opt = GridOptions {
-                crop: Some(Extent {
-                    north_min_m: -4000.0,
-                    north_max_m: 4000.0,
-                    east_min_m: -4000.0,
-                    east_max_m: 4000.0,
-                }),
-                smoothing_sigma_m: 150.0,
-                value_unit_m: 1.0,
-            };
+            let (geo, opt) = jacksboro_placement();
             (
                 Formulation::LocalTangentPlane,
                 1.0,
@@ -126,28 +104,6 @@ fn core(name: &str, n: usize) -> Option<String> {
         );
     }
     Some(out)
-}
-
-fn crossing(model: Model, n: usize) -> Vec<Vehicle> {
-    (0..n)
-        .map(|i| {
-            let (pair, q) = (i / 2, i % 2);
-            let a = std::f64::consts::FRAC_PI_2 * q as f64 + 0.15;
-            let r = 300.0 + 25.0 * q as f64;
-            let ce = 800.0 * pair as f64;
-            Vehicle {
-                model,
-                airspeed_mps: 30.0,
-                start_north_m: r * a.cos(),
-                start_east_m: ce + r * a.sin(),
-                start_altitude_m: None,
-                initial_heading_rad: None,
-                waypoints: vec![],
-                target_north_m: -r * a.cos(),
-                target_east_m: ce - r * a.sin(),
-            }
-        })
-        .collect()
 }
 
 fn one(model: Model) -> Vec<Vehicle> {
@@ -209,7 +165,7 @@ fn extended(name: &str, n: usize) -> Option<String> {
         ),
         "coop_2_pseudo" => (
             Box::new(coop_hill),
-            crossing(Model::Pseudo, 2),
+            crossing_pairs(Model::Pseudo, 2),
             1.0,
             30.0,
             1e-4,
@@ -217,7 +173,7 @@ fn extended(name: &str, n: usize) -> Option<String> {
         ),
         "coop_3_pseudo" => (
             Box::new(coop_hill),
-            crossing(Model::Pseudo, 3),
+            crossing_pairs(Model::Pseudo, 3),
             1.0,
             30.0,
             1e-4,
@@ -225,7 +181,7 @@ fn extended(name: &str, n: usize) -> Option<String> {
         ),
         "coop_4_pseudo" => (
             Box::new(coop_hill),
-            crossing(Model::Pseudo, 4),
+            crossing_pairs(Model::Pseudo, 4),
             1.0,
             30.0,
             1e-4,
@@ -233,7 +189,7 @@ fn extended(name: &str, n: usize) -> Option<String> {
         ),
         "coop_2_3d" => (
             Box::new(Hills::default()),
-            crossing(Model::ThreeD, 2),
+            crossing_pairs(Model::ThreeD, 2),
             1.0,
             30.0,
             1e-4,

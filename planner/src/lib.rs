@@ -63,6 +63,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod airframe;
+pub mod cases;
 pub mod extended;
 pub mod formulation;
 pub mod grid;

@@ -7,18 +7,10 @@ use rop_planner::formulation::Fields;
 use rop_planner::vehicle::{self, Controls, Coupling, Env, Initial, NV};
 use rop_planner::*;
 
-const FT: f64 = 0.3048;
+use rop_planner::cases::{FT, crossing_pairs, report_hill};
 
 fn hill(a_ft: f64) -> Hills {
-    Hills {
-        base_height_m: 0.0,
-        hills: vec![Hill {
-            north_m: 350.0 * FT,
-            east_m: 0.0,
-            height_m: a_ft * FT,
-            width_b_m2: 10_000.0 * FT * FT,
-        }],
-    }
+    report_hill(a_ft, 0.0)
 }
 
 fn fields_at(t: &dyn Terrain, w: &Wind, n: f64, e: f64) -> Fields {
@@ -700,31 +692,6 @@ fn three_d_extremal_matches_a_direct_transcription() {
     assert!(worst < 0.2, "altitude profiles differ by {worst} ft");
 }
 
-fn crossing(model: Model, n: usize) -> Vec<Vehicle> {
-    // pairs of vehicles on circles of radius 300 m and 325 m, each flying through the
-    // pair's centre to the opposite point, 90° apart: the straight paths of a pair cross
-    // within a second of each other (a conflict); pairs sit 800 m apart
-    (0..n)
-        .map(|i| {
-            let (pair, q) = (i / 2, i % 2);
-            let a = std::f64::consts::FRAC_PI_2 * q as f64 + 0.15;
-            let r = 300.0 + 25.0 * q as f64;
-            let ce = 800.0 * pair as f64;
-            Vehicle {
-                model,
-                airspeed_mps: 30.0,
-                start_north_m: r * a.cos(),
-                start_east_m: ce + r * a.sin(),
-                start_altitude_m: None,
-                initial_heading_rad: None,
-                waypoints: vec![],
-                target_north_m: -r * a.cos(),
-                target_east_m: ce - r * a.sin(),
-            }
-        })
-        .collect()
-}
-
 fn cooperative(model: Model, n: usize) -> (ExtendedSolution, Vec<Vehicle>, f64) {
     // a hill for the pseudo-3-D vehicles; flat ground in 3-D (single shooting of the
     // altitude saddle over 20 s of flight is only well conditioned there)
@@ -743,7 +710,7 @@ fn cooperative(model: Model, n: usize) -> (ExtendedSolution, Vec<Vehicle>, f64) 
         hills,
     };
     let wind = Wind::calm();
-    let veh = crossing(model, n);
+    let veh = crossing_pairs(model, n);
     let sep = Separation {
         min_distance_m: 50.0,
         weight: 1.0,

@@ -1,26 +1,17 @@
 //! Whole solves: the report's single-hill cases, flat terrain, symmetry, intermediate K,
 //! moving targets and threats, wind, a DEM, and determinism.
 
-use rop_planner::grid::{AsciiGrid, GeoReference, GridOptions, GridTerrain};
+use rop_planner::grid::{AsciiGrid, GridTerrain};
 use rop_planner::solve::polyline_cost;
-use rop_planner::terrain::Extent;
 use rop_planner::{
-    CostParams, EndReason, Flat, Formulation, Hill, Hills, IntegrationParams, Problem,
-    SearchParams, Solution, Target, Terrain, Threat, Wind, formulation, solve,
+    CostParams, EndReason, Flat, Formulation, Hills, IntegrationParams, Problem, SearchParams,
+    Solution, Target, Terrain, Threat, Wind, formulation, solve,
 };
 
-const FT: f64 = 0.3048;
+use rop_planner::cases::{FT, jacksboro_placement};
 
 fn report_hill(a_ft: f64, east_ft: f64) -> Hills {
-    Hills {
-        base_height_m: 0.0,
-        hills: vec![Hill {
-            north_m: 350.0 * FT,
-            east_m: east_ft * FT,
-            height_m: a_ft * FT,
-            width_b_m2: 10_000.0 * FT * FT,
-        }],
-    }
+    rop_planner::cases::report_hill(a_ft, east_ft)
 }
 
 fn problem<'a>(
@@ -570,20 +561,7 @@ fn dem_solve_is_valid_and_cheaper_than_the_straight_line() {
     .unwrap_or_else(|e| panic!("{e}"));
     let grid = AsciiGrid::parse(&text).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!((grid.ncols, grid.nrows), (403, 344));
-    let geo = GeoReference::Geographic {
-        origin_lat_deg: 36.59,
-        origin_lon_deg: -84.25,
-    };
-    let opt = GridOptions {
-        crop: Some(Extent {
-            north_min_m: -4000.0,
-            north_max_m: 4000.0,
-            east_min_m: -4000.0,
-            east_max_m: 4000.0,
-        }),
-        smoothing_sigma_m: 150.0,
-        value_unit_m: 1.0,
-    };
+    let (geo, opt) = jacksboro_placement();
     let dem = GridTerrain::new(&grid, geo, &opt).unwrap_or_else(|e| panic!("{e}"));
     let wind = Wind::calm();
     for form in [Formulation::Simplified, Formulation::LocalTangentPlane] {
