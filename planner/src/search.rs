@@ -630,40 +630,10 @@ pub fn refine_lm_stalling(
             return None;
         }
         let m = shot.residual.len();
-        // Jacobian m x n
-        let mut jac = vec![0.0; m * n];
-        for j in 0..n {
-            let (lo, hi) = bounds[j];
-            let h = 1e-7 * (hi - lo).max(1e-9);
-            let mut q = p.clone();
-            q[j] = if q[j] + h <= hi { q[j] + h } else { q[j] - h };
-            let dq = q[j] - p[j];
-            let s = prob.shoot(&q);
-            if !s.reached {
-                return None;
-            }
-            for i in 0..m {
-                jac[i * n + j] = (s.residual[i] - shot.residual[i]) / dq;
-            }
-        }
+        let jac = fd_jacobian(prob, &p, &shot, &bounds)?;
         let mut improved = false;
         for _ in 0..8 {
-            // (JᵀJ + μ diag(JᵀJ)) Δ = −Jᵀ r
-            let mut a = vec![0.0; n * n];
-            let mut g = vec![0.0; n];
-            for r in 0..n {
-                for c in 0..n {
-                    a[r * n + c] = (0..m).map(|i| jac[i * n + r] * jac[i * n + c]).sum();
-                }
-                g[r] = -(0..m)
-                    .map(|i| jac[i * n + r] * shot.residual[i])
-                    .sum::<f64>();
-            }
-            for r in 0..n {
-                a[r * n + r] *= 1.0 + mu;
-                a[r * n + r] += 1e-300;
-            }
-            let Some(delta) = solve_dense(a, g, n) else {
+            let Some(delta) = damped_step(&jac, &shot.residual, n, m, mu) else {
                 mu *= 10.0;
                 continue;
             };
@@ -688,6 +658,52 @@ pub fn refine_lm_stalling(
         }
     }
     prob.converged(&shot).then_some(Candidate { p, shot })
+}
+
+/// Forward-difference Jacobian (m × n, row-major) of the residual at `p`, whose shot is
+/// `shot`; each step is 1e-7 of the unknown's range, taken backwards at the upper bound.
+/// `None` if a perturbed shot does not reach its goal.
+fn fd_jacobian(
+    prob: &mut dyn ShootingProblem,
+    p: &[f64],
+    shot: &Shot,
+    bounds: &[(f64, f64)],
+) -> Option<Vec<f64>> {
+    let (n, m) = (p.len(), shot.residual.len());
+    let mut jac = vec![0.0; m * n];
+    for j in 0..n {
+        let (lo, hi) = bounds[j];
+        let h = 1e-7 * (hi - lo).max(1e-9);
+        let mut q = p.to_vec();
+        q[j] = if q[j] + h <= hi { q[j] + h } else { q[j] - h };
+        let dq = q[j] - p[j];
+        let s = prob.shoot(&q);
+        if !s.reached {
+            return None;
+        }
+        for i in 0..m {
+            jac[i * n + j] = (s.residual[i] - shot.residual[i]) / dq;
+        }
+    }
+    Some(jac)
+}
+
+/// The Levenberg-Marquardt step: solves (JᵀJ + μ diag(JᵀJ)) Δ = −Jᵀ r for the m × n
+/// row-major Jacobian `jac` and residual `r`; `None` if the system is singular.
+fn damped_step(jac: &[f64], r: &[f64], n: usize, m: usize, mu: f64) -> Option<Vec<f64>> {
+    let mut a = vec![0.0; n * n];
+    let mut g = vec![0.0; n];
+    for row in 0..n {
+        for c in 0..n {
+            a[row * n + c] = (0..m).map(|i| jac[i * n + row] * jac[i * n + c]).sum();
+        }
+        g[row] = -(0..m).map(|i| jac[i * n + row] * r[i]).sum::<f64>();
+    }
+    for row in 0..n {
+        a[row * n + row] *= 1.0 + mu;
+        a[row * n + row] += 1e-300;
+    }
+    solve_dense(a, g, n)
 }
 
 /// Gaussian elimination with partial pivoting on a small dense system.
@@ -833,40 +849,12 @@ pub fn refine_lm_broyden(
                     break;
                 }
                 jacobians += 1;
-                let mut j = vec![0.0; m * n];
-                for c in 0..n {
-                    let (lo, hi) = bounds[c];
-                    let h = 1e-7 * (hi - lo).max(1e-9);
-                    let mut q = p.clone();
-                    q[c] = if q[c] + h <= hi { q[c] + h } else { q[c] - h };
-                    let dq = q[c] - p[c];
-                    let s = prob.shoot(&q);
-                    if !s.reached {
-                        return None;
-                    }
-                    for i in 0..m {
-                        j[i * n + c] = (s.residual[i] - shot.residual[i]) / dq;
-                    }
-                }
+                let j = fd_jacobian(prob, &p, &shot, &bounds)?;
                 fresh = true;
                 jac.insert(j)
             }
         };
-        let mut a = vec![0.0; n * n];
-        let mut g = vec![0.0; n];
-        for r in 0..n {
-            for c in 0..n {
-                a[r * n + c] = (0..m).map(|i| jm[i * n + r] * jm[i * n + c]).sum();
-            }
-            g[r] = -(0..m)
-                .map(|i| jm[i * n + r] * shot.residual[i])
-                .sum::<f64>();
-        }
-        for r in 0..n {
-            a[r * n + r] *= 1.0 + mu;
-            a[r * n + r] += 1e-300;
-        }
-        let Some(delta) = solve_dense(a, g, n) else {
+        let Some(delta) = damped_step(jm, &shot.residual, n, m, mu) else {
             mu *= 10.0;
             continue;
         };
