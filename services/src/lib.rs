@@ -7,6 +7,7 @@
 //! - [`lockstep`]: the clock master and participants of deterministic runs.
 //! - [`runtime`]: shutdown handling, the tick source of every process loop, jitter injection.
 //! - [`health`]: dead-process detection and clean-up.
+//! - [`cpu`]: CPU time of this process and of its children (reports, benchmarks).
 //! - [`mission`]: closed-loop scenarios and the world model.
 //! - [`procs`]: the processes of a run (sitl, autopilot, interp, planner, wdb, gcs).
 //! - [`report`]: the plots of a run.
@@ -17,6 +18,7 @@ pub mod bus;
 pub mod cli;
 pub mod clock;
 pub mod cmd;
+pub mod cpu;
 pub mod health;
 pub mod lockstep;
 pub mod mission;

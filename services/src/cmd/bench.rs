@@ -7,6 +7,9 @@
 //!
 //! `rop bench lockstep` runs a clock master (this process) and idle participants (child
 //! processes) and reports lockstep ticks per second.
+//!
+//! `rop bench record` runs whole lockstep scenarios with and without recording, side by
+//! side ([`super::bench_record`]).
 
 use std::net::UdpSocket;
 use std::process::{Child, Command, Stdio};
@@ -74,6 +77,25 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// What recording costs a lockstep run: `rop run` without recording, with it and with
+    /// each `--variant`, side by side over rounds (see `bench_record`).
+    Record {
+        /// Scenario file; without one, the built-in flight demonstration.
+        scenario: Option<std::path::PathBuf>,
+        /// Rounds: every variant runs once per round, the order rotating.
+        #[arg(long, default_value_t = 5)]
+        rounds: usize,
+        /// One more variant, `NAME=ARGS` with ARGS the `rop run` arguments that make it
+        /// (e.g. `nocomp=--record-arg=--compression=none`); repeatable.
+        #[arg(long, value_parser = super::bench_record::parse_variant)]
+        variant: Vec<super::bench_record::Variant>,
+        /// Keep every run's output under this directory (default: a temporary one, removed).
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+        /// Print one JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
     /// The echo side of `bench bus` (started by it).
     #[command(hide = true)]
     Echo {
@@ -132,6 +154,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             mode,
             json,
         } => bench_lockstep(participants, ticks, &mode, json),
+        Cmd::Record {
+            scenario,
+            rounds,
+            variant,
+            out,
+            json,
+        } => super::bench_record::run(scenario, rounds, variant, out, json),
         Cmd::Echo {
             run,
             transport,

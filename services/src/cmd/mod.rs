@@ -1,6 +1,7 @@
 //! One module per `rop` subcommand; each exposes an `Args` (clap) and `run(args)`.
 
 pub mod bench;
+pub mod bench_record;
 pub mod echo;
 pub mod inspect;
 pub mod plan;

@@ -124,7 +124,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     };
     if let Some(path) = &args.summary {
-        std::fs::write(path, serde_json::to_vec_pretty(&summary)?)
+        let mut v = serde_json::to_value(&summary)?;
+        v["cpu"] = serde_json::to_value(crate::cpu::this_process())?;
+        std::fs::write(path, serde_json::to_vec_pretty(&v)?)
             .with_context(|| format!("writing {}", path.display()))?;
     }
     eprintln!(

@@ -43,6 +43,15 @@ pub struct Args {
     /// as one more lockstep participant; in real time, a real-time recorder).
     #[arg(long)]
     pub no_record: bool,
+    /// One more argument for the recorder (`rop record`), e.g. `--record-arg=--compression=none`;
+    /// repeatable.
+    #[arg(
+        long,
+        value_name = "ARG",
+        allow_hyphen_values = true,
+        conflicts_with = "no_record"
+    )]
+    pub record_arg: Vec<String>,
     /// Record (the default; kept for scripts that ask for it).
     #[arg(long, conflicts_with = "no_record", hide = true)]
     pub record: bool,
@@ -169,6 +178,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let n = PARTICIPANTS.len().to_string();
             c.args(["--slot", &n, "--await-slots", &n]);
         }
+        c.args(&args.record_arg);
         c.arg("--out")
             .arg(out.join("run.mcap"))
             .arg("--summary")
@@ -352,6 +362,11 @@ fn summarise(
         "mode": mode,
         "sim_s": sim_s,
         "wall_s": wall_s,
+        // Every process of the run (all reaped by now) and the launcher itself.
+        "cpu": {
+            "processes": crate::cpu::reaped_children(),
+            "launcher": crate::cpu::this_process(),
+        },
         "speedup": sim_s / wall_s.max(1e-9),
         "end": sitl["end"],
         "mission_complete": gcs["complete"],

@@ -142,7 +142,14 @@ impl Ctx {
         if let Some(dir) = &self.args.out {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
             let path = dir.join(format!("{}.json", self.bus.name()));
-            std::fs::write(&path, serde_json::to_vec_pretty(value)?)
+            let mut value = value.clone();
+            if let Some(o) = value.as_object_mut() {
+                o.insert(
+                    "cpu".into(),
+                    serde_json::to_value(crate::cpu::this_process())?,
+                );
+            }
+            std::fs::write(&path, serde_json::to_vec_pretty(&value)?)
                 .with_context(|| format!("writing {}", path.display()))?;
         }
         Ok(())

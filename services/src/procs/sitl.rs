@@ -71,6 +71,9 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
             .context("waiting for the other processes to join the lockstep")?;
         Some(m)
     };
+    // Start-up (process start to every participant joined) apart from the ticking, so a
+    // run's wall time can be split into the two.
+    let joined_s = ctx.wall.elapsed().as_secs_f64();
     let mut pacer = Pacer::new(ctx.wall, Duration::from_nanos(tick_ns));
     let (mut acts, mut cmds) = (Vec::new(), Vec::new());
     let mut k: u64 = 0;
@@ -174,6 +177,7 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
         "ticks": k,
         "sim_s": k as f64 * dt_tick,
         "wall_s": ctx.wall.elapsed().as_secs_f64(),
+        "joined_s": joined_s,
         "end": reason,
         "plant_rate_hz": 1.0 / dt,
         "tick_hz": 1.0 / dt_tick,
