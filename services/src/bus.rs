@@ -141,12 +141,43 @@ impl RunId {
     /// The iceoryx2 configuration of this run (default settings, own prefix).
     pub fn config(&self) -> Result<Config, BusError> {
         let mut config = Config::default();
+        let root = iox_root();
+        config
+            .global
+            .set_root_path(
+                &Path::new(root.as_bytes()).map_err(|_| BusError::InvalidRunId {
+                    run: self.0.clone(),
+                    reason: "ROP_IOX_ROOT is not a valid iceoryx2 root path",
+                })?,
+            );
         config.global.prefix =
             FileName::new(self.prefix().as_bytes()).map_err(|_| BusError::InvalidRunId {
                 run: self.0.clone(),
                 reason: "not a valid file name",
             })?;
         Ok(config)
+    }
+}
+
+/// The directory of iceoryx2's own files (node and service descriptions, event sockets):
+/// `$ROP_IOX_ROOT` if set, else `/dev/shm/iceoryx2/` where `/dev/shm` is a directory
+/// (memory-backed, so creating, listing and removing them costs no journal: every
+/// process's start-up and the recorder's service discovery are several times faster than
+/// on a disk-backed `/tmp`), else iceoryx2's default. Every process of a run takes it from
+/// here, so they agree; a process started with another `ROP_IOX_ROOT` sees none of a run's
+/// services.
+pub fn iox_root() -> String {
+    if let Some(r) = std::env::var_os("ROP_IOX_ROOT") {
+        let mut r = r.to_string_lossy().into_owned();
+        if !r.ends_with('/') {
+            r.push('/');
+        }
+        return r;
+    }
+    if std::path::Path::new("/dev/shm").is_dir() {
+        "/dev/shm/iceoryx2/".to_owned()
+    } else {
+        Config::default().global.root_path().to_string()
     }
 }
 

@@ -111,7 +111,10 @@ pub fn leftovers(config: &Config) -> Vec<std::path::PathBuf> {
     let prefix = config.global.prefix.to_string();
     let root = std::path::PathBuf::from(config.global.root_path().to_string());
     let mut found = Vec::new();
-    let mut stack = vec![std::path::PathBuf::from("/dev/shm"), root];
+    let mut stack = vec![std::path::PathBuf::from("/dev/shm")];
+    if !root.starts_with("/dev/shm") {
+        stack.push(root);
+    }
     while let Some(dir) = stack.pop() {
         let Ok(entries) = std::fs::read_dir(&dir) else {
             continue;
@@ -126,5 +129,6 @@ pub fn leftovers(config: &Config) -> Vec<std::path::PathBuf> {
         }
     }
     found.sort();
+    found.dedup(); // the root may lie under /dev/shm
     found
 }

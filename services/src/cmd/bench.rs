@@ -86,7 +86,8 @@ enum Cmd {
         #[arg(long, default_value_t = 5)]
         rounds: usize,
         /// One more variant, `NAME=ARGS` with ARGS the `rop run` arguments that make it
-        /// (e.g. `nocomp=--record-arg=--compression=none`); repeatable.
+        /// (e.g. `nocomp=--record-arg=--compression=none`), optionally led by
+        /// `--bin=PATH` to run another build of rop; repeatable.
         #[arg(long, value_parser = super::bench_record::parse_variant)]
         variant: Vec<super::bench_record::Variant>,
         /// Keep every run's output under this directory (default: a temporary one, removed).

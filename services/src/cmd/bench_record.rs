@@ -29,6 +29,8 @@ struct Sample {
 #[derive(Clone, Debug)]
 pub struct Variant {
     name: String,
+    /// Another `rop` binary to run (another build, compared side by side); default: this one.
+    bin: Option<PathBuf>,
     args: Vec<String>,
 }
 
@@ -46,7 +48,18 @@ pub fn parse_variant(s: &str) -> Result<Variant, String> {
             "variant {s:?}: `no-record` and `record` are always measured; pick another name"
         ));
     }
-    let args: Vec<String> = args.split_whitespace().map(str::to_owned).collect();
+    let mut args: Vec<String> = args.split_whitespace().map(str::to_owned).collect();
+    let bin = match args.first().and_then(|a| a.strip_prefix("--bin=")) {
+        Some(b) => {
+            let b = PathBuf::from(b);
+            if !b.is_file() {
+                return Err(format!("variant {s:?}: {} is not a file", b.display()));
+            }
+            args.remove(0);
+            Some(b)
+        }
+        None => None,
+    };
     if let Some(bad) = args.iter().find(|a| {
         matches!(
             a.split('=').next(),
@@ -59,6 +72,7 @@ pub fn parse_variant(s: &str) -> Result<Variant, String> {
     }
     Ok(Variant {
         name: name.to_owned(),
+        bin,
         args,
     })
 }
@@ -150,10 +164,12 @@ pub fn run(
     let mut variants = vec![
         Variant {
             name: "no-record".into(),
+            bin: None,
             args: vec!["--no-record".into()],
         },
         Variant {
             name: "record".into(),
+            bin: None,
             args: Vec::new(),
         },
     ];
@@ -179,7 +195,8 @@ pub fn run(
             for i in 0..n {
                 let v = (r + i) % n;
                 let dir = base.join(&variants[v].name);
-                let s = measure_once(&exe, scenario.as_deref(), &dir, &variants[v].args)?;
+                let bin = variants[v].bin.as_deref().unwrap_or(&exe);
+                let s = measure_once(bin, scenario.as_deref(), &dir, &variants[v].args)?;
                 eprintln!(
                     "rop bench record: round {}/{rounds} {:<12} wall {:.3} s (start-up {:.3}, ticking {:.3}), cpu {:.2} s",
                     r + 1,
@@ -209,6 +226,7 @@ pub fn run(
         let rec_cpu: Vec<f64> = samples[v].iter().filter_map(|s| s.recorder_cpu_s).collect();
         out_variants.push(json!({
             "name": var.name,
+            "bin": var.bin.as_ref().map(|b| b.display().to_string()),
             "args": var.args,
             "wall_s": { "median": median(&walls), "min": walls.iter().copied().fold(f64::INFINITY, f64::min),
                         "max": walls.iter().copied().fold(0.0, f64::max), "rounds": walls },

@@ -52,9 +52,11 @@ pub struct Args {
     /// Write the summary (counts, lost, sha256) as JSON to this file.
     #[arg(long)]
     pub summary: Option<PathBuf>,
-    /// Chunk compression.
-    #[arg(long, value_enum, default_value_t = Compression::Zstd)]
-    pub compression: Compression,
+    /// Chunk compression. Default: none in lockstep (`--slot`), where the recorder's CPU
+    /// time is the run's wall time (zstd adds about a quarter to the flight demo's; the
+    /// file is 2.6 times larger without it), zstd in real time.
+    #[arg(long, value_enum)]
+    pub compression: Option<Compression>,
     /// Message encoding: cdr (ROS 2 messages with ros2msg schemas, the exact bytes behind a
     /// 4-byte header; Foxglove plots every field) or json (JSON schema, fields and base64 of
     /// the bytes; about ten times the CPU).
@@ -83,7 +85,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let shutdown = Shutdown::install().context("installing signal handlers")?;
     let run = RunId::new(&args.run)?;
     let mut opts = RecorderOptions::new(args.out.clone());
-    opts.compression = args.compression;
+    opts.compression = args.compression.unwrap_or(if args.slot.is_some() {
+        Compression::None
+    } else {
+        Compression::Zstd
+    });
     opts.encoding = args.encoding;
     opts.services = args.services.clone();
     opts.exclude = args

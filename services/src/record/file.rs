@@ -50,7 +50,7 @@ pub enum WriteError {
 pub enum Compression {
     /// No compression (fastest, largest).
     None,
-    /// zstd (default; JSON compresses about tenfold).
+    /// zstd level 1 (CDR compresses about 2.6-fold, JSON about tenfold).
     #[default]
     Zstd,
 }

@@ -127,13 +127,96 @@ pub trait LiveChannel {
     fn ports(&self) -> (usize, usize);
 }
 
+/// Samples copied out of shared memory into one byte arena: no allocation per sample (the
+/// arena and the index keep their capacity from one drain to the next).
+#[derive(Debug, Default)]
+pub struct Pending {
+    entries: Vec<PendingEntry>,
+    bytes: Vec<u8>,
+}
+
+/// One sample of a [`Pending`] arena.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PendingEntry {
+    /// Index of its channel in the caller's table.
+    pub channel: u32,
+    /// Its rop header.
+    pub header: Header,
+    start: u32,
+    len: u32,
+}
+
+impl Pending {
+    /// Appends one sample (payload bytes copied).
+    pub fn push(&mut self, channel: usize, header: Header, payload: &[u8]) {
+        let start = self.bytes.len();
+        self.bytes.extend_from_slice(payload);
+        self.entries.push(PendingEntry {
+            channel: channel as u32,
+            header,
+            start: start as u32,
+            len: payload.len() as u32,
+        });
+    }
+
+    /// The samples, in the order they were pushed.
+    pub fn entries(&self) -> &[PendingEntry] {
+        &self.entries
+    }
+
+    /// The payload bytes of `e` (an entry of this arena).
+    pub fn payload(&self, e: &PendingEntry) -> &[u8] {
+        &self.bytes[e.start as usize..(e.start + e.len) as usize]
+    }
+
+    /// How many samples it holds.
+    pub fn len(&self) -> usize {
+        self.entries.len()
+    }
+
+    /// Whether it holds none.
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty()
+    }
+
+    /// Drops every sample (capacity kept).
+    pub fn clear(&mut self) {
+        self.entries.clear();
+        self.bytes.clear();
+    }
+
+    /// Keeps only the samples `keep` accepts, in their order (their bytes moved to the
+    /// front of the arena).
+    pub fn retain(&mut self, mut keep: impl FnMut(&PendingEntry) -> bool) {
+        let mut at = 0usize;
+        let mut n = 0usize;
+        for i in 0..self.entries.len() {
+            let e = self.entries[i];
+            if !keep(&e) {
+                continue;
+            }
+            let (s, l) = (e.start as usize, e.len as usize);
+            self.bytes.copy_within(s..s + l, at);
+            self.entries[n] = PendingEntry {
+                start: at as u32,
+                ..e
+            };
+            at += l;
+            n += 1;
+        }
+        self.entries.truncate(n);
+        self.bytes.truncate(at);
+    }
+}
+
 /// A type-erased passive subscriber (no event listener: publishers make no system call for
 /// it); what the recorder reads with. See [`super::passive`].
 pub trait Drain {
     /// Service name.
     fn name(&self) -> &'static str;
-    /// Moves every waiting sample into `out`, tagged with `channel`; returns how many.
-    fn drain(&mut self, channel: usize, out: &mut Vec<RawSample>) -> Result<usize, LiveError>;
+    /// Copies every waiting sample into `out`, tagged with `channel`, and releases it;
+    /// returns how many.
+    fn drain(&mut self, channel: usize, out: &mut Pending) -> Result<usize, LiveError>;
 }
 
 /// A publisher of recorded bytes with the recorded header.
@@ -294,14 +377,10 @@ impl<T: Message> Drain for super::passive::Passive<T> {
         self.topic()
     }
 
-    fn drain(&mut self, channel: usize, out: &mut Vec<RawSample>) -> Result<usize, LiveError> {
+    fn drain(&mut self, channel: usize, out: &mut Pending) -> Result<usize, LiveError> {
         let mut n = 0;
         while let Some(s) = self.receive()? {
-            out.push(RawSample {
-                channel,
-                header: *s.user_header(),
-                payload: bytemuck::bytes_of(s.payload()).to_vec(),
-            });
+            out.push(channel, *s.user_header(), bytemuck::bytes_of(s.payload()));
             n += 1;
         }
         Ok(n)
@@ -369,5 +448,51 @@ impl<T: Message> RawPublisher for TypedPub<T> {
             .notify()
             .map_err(|e| io("notify", Box::new(e)))?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header(seq: u64, tick: u64) -> Header {
+        Header {
+            seq,
+            tick,
+            time_ns: tick * 10_000_000,
+            source: 7,
+        }
+    }
+
+    #[test]
+    fn pending_keeps_bytes_with_their_entries_through_retain() {
+        let mut p = Pending::default();
+        p.push(0, header(1, 0), b"aaaa");
+        p.push(1, header(1, 1), b"bb");
+        p.push(0, header(2, 1), b"cccccc");
+        p.push(2, header(1, 2), b"");
+        assert_eq!(p.len(), 4);
+        let e = p.entries()[2];
+        assert_eq!((e.channel, p.payload(&e)), (0, &b"cccccc"[..]));
+        p.retain(|e| e.header.tick >= 1);
+        let got: Vec<(u32, u64, Vec<u8>)> = p
+            .entries()
+            .iter()
+            .map(|e| (e.channel, e.header.seq, p.payload(e).to_vec()))
+            .collect();
+        assert_eq!(
+            got,
+            vec![
+                (1, 1, b"bb".to_vec()),
+                (0, 2, b"cccccc".to_vec()),
+                (2, 1, Vec::new())
+            ]
+        );
+        p.retain(|_| false);
+        assert!(p.is_empty());
+        p.push(3, header(9, 3), b"zz");
+        assert_eq!(p.payload(&p.entries()[0]), b"zz");
+        p.clear();
+        assert!(p.is_empty());
     }
 }

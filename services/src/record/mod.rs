@@ -21,9 +21,9 @@
 //! `rop record --run RUN --slot N --await-slots N --out DIR/run.mcap --summary
 //! DIR/record.json` with the other processes, as a separate process (its own failure
 //! domain) and lagging lockstep participant N (woken every 16 ticks, at most 32 behind:
-//! off the per-tick path); in real time, the same without `--slot`. The
-//! recorder drains on its lockstep thread and encodes, compresses, writes and hashes on a
-//! writer thread. The same loop is available in-process as [`Recorder::new`] +
+//! off the per-tick path); in real time, the same without `--slot`. The recorder drains,
+//! orders, encodes, hashes and writes on one thread, with uncompressed chunks in lockstep
+//! (where its CPU time is the run's wall time) and zstd in real time. The same loop is available in-process as [`Recorder::new`] +
 //! [`Recorder::run_lockstep`] (or [`Recorder::run_realtime`]).
 
 pub mod analyze;

@@ -18,7 +18,6 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
-use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::time::Duration;
 
 use iceoryx2::port::listener::Listener;
@@ -28,7 +27,7 @@ use sha2::{Digest, Sha256};
 
 use super::codec::{Codec, Encoding};
 use super::file::{Compression, RecordingWriter, WriteError};
-use super::live::{self, Drain, LiveError, RawSample, ServiceInfo};
+use super::live::{self, Drain, LiveError, Pending, ServiceInfo};
 use crate::bus::{Bus, BusError, RunId};
 use crate::clock::Monotonic;
 use crate::lockstep::{self, Lagging, LockstepError, Seen};
@@ -154,22 +153,8 @@ pub struct Summary {
     pub late: Vec<String>,
     /// Full discoveries of the run's services (the first, and one per change seen).
     pub discoveries: u64,
-    /// Batches handed to the writer thread.
-    pub writer_jobs: u64,
-    /// Times the writer thread was [`WRITER_QUEUE`] batches behind and the recorder waited.
-    pub writer_stalls: u64,
-    /// CPU time of the recorder's threads (not part of any comparison: wall-clock figures).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub cpu_s: Option<CpuSummary>,
-}
-
-/// CPU time of the recorder's threads, s.
-#[derive(Clone, Debug, Default, Serialize, PartialEq)]
-pub struct CpuSummary {
-    /// The thread that discovers, drains and acknowledges.
-    pub recorder: Option<f64>,
-    /// The thread that encodes, compresses, writes and hashes.
-    pub writer: Option<f64>,
+    /// Times the samples of finished ticks were written (one per wake-up in lockstep).
+    pub commits: u64,
 }
 
 struct Chan {
@@ -180,198 +165,22 @@ struct Chan {
     stats: ChannelSummary,
 }
 
-/// Work for the writer thread, in order.
-enum Job {
-    /// A new channel (its index is the number of channels sent before).
-    Channel(ServiceInfo, Codec, bool),
-    /// Samples to write and hash, in any order (the writer sorts them).
-    Batch(Vec<RawSample>),
-}
-
-/// What the writer thread owns: the file, the hash, the per-channel write counts.
-struct WriterSide {
-    writer: RecordingWriter,
-    names: Vec<&'static str>,
-    hashed: Vec<bool>,
-    written: Vec<(u64, Option<u64>, Option<u64>)>,
-    hasher: Sha256,
-    flushed: Monotonic,
-    flush_every: Duration,
-}
-
-impl WriterSide {
-    fn run(mut self, jobs: Receiver<Job>, back: SyncSender<Vec<RawSample>>) -> WriterDone {
-        let mut error = None;
-        for job in jobs {
-            if error.is_some() {
-                continue; // keep draining, so the recorder never blocks on a dead writer
-            }
-            let r = match job {
-                Job::Channel(info, codec, hashed) => self.channel(&info, codec, hashed),
-                Job::Batch(mut batch) => {
-                    let r = self.batch(&mut batch);
-                    batch.clear();
-                    let _ = back.try_send(batch);
-                    r
-                }
-            };
-            if let Err(e) = r {
-                error = Some(e);
-            }
-        }
-        WriterDone {
-            side: self,
-            error: error.map(|e: WriteError| e.to_string()),
-            cpu_s: thread_cpu_s(),
-        }
-    }
-
-    fn channel(
-        &mut self,
-        info: &ServiceInfo,
-        codec: Codec,
-        hashed: bool,
-    ) -> Result<(), WriteError> {
-        self.writer.add_channel(info, codec)?;
-        self.names.push(live::intern(&info.name));
-        self.hashed.push(hashed);
-        self.written.push((0, None, None));
-        Ok(())
-    }
-
-    fn batch(&mut self, batch: &mut [RawSample]) -> Result<(), WriteError> {
-        let names = &self.names;
-        batch.sort_unstable_by(|a, b| {
-            (
-                a.header.time_ns,
-                names[a.channel],
-                a.header.source,
-                a.header.seq,
-            )
-                .cmp(&(
-                    b.header.time_ns,
-                    names[b.channel],
-                    b.header.source,
-                    b.header.seq,
-                ))
-        });
-        for s in batch.iter() {
-            self.writer.write(s.channel, &s.header, &s.payload)?;
-            let w = &mut self.written[s.channel];
-            w.0 += 1;
-            w.1.get_or_insert(s.header.time_ns);
-            w.2 = Some(s.header.time_ns);
-            if self.hashed[s.channel] {
-                hash_sample(
-                    &mut self.hasher,
-                    self.names[s.channel],
-                    &s.header,
-                    &s.payload,
-                );
-            }
-        }
-        if self.flushed.elapsed() >= self.flush_every {
-            self.writer.flush()?;
-            self.flushed = Monotonic::start();
-        }
-        Ok(())
-    }
-}
-
-struct WriterDone {
-    side: WriterSide,
-    error: Option<String>,
-    cpu_s: Option<f64>,
-}
-
-/// CPU time of the calling thread, s (Linux `/proc/thread-self/schedstat`; `None` elsewhere).
-fn thread_cpu_s() -> Option<f64> {
-    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
-    let ns: u64 = s.split_whitespace().next()?.parse().ok()?;
-    Some(ns as f64 * 1e-9)
-}
-
-/// The writer thread and its queue.
-struct WriterThread {
-    jobs: Option<SyncSender<Job>>,
-    back: Receiver<Vec<RawSample>>,
-    handle: Option<std::thread::JoinHandle<WriterDone>>,
-    queued: u64,
-    stalls: u64,
-}
-
-/// How many batches may wait for the writer thread before the recorder waits for it
-/// (bounded memory: at most this many times [`BATCH`] samples are queued).
-pub const WRITER_QUEUE: usize = 128;
-/// Samples gathered before they are handed to the writer thread in one batch (so the writer
-/// wakes once per a few hundred ticks, not every tick).
-pub const BATCH: usize = 1024;
-
-impl WriterThread {
-    fn start(side: WriterSide) -> Result<Self, RecordError> {
-        let (tx, rx) = std::sync::mpsc::sync_channel(WRITER_QUEUE);
-        let (btx, brx) = std::sync::mpsc::sync_channel(64);
-        let handle = std::thread::Builder::new()
-            .name("record-writer".into())
-            .spawn(move || side.run(rx, btx))
-            .map_err(|e| RecordError::Wait(format!("cannot start the writer thread: {e}")))?;
-        Ok(Self {
-            jobs: Some(tx),
-            back: brx,
-            handle: Some(handle),
-            queued: 0,
-            stalls: 0,
-        })
-    }
-
-    fn send(&mut self, job: Job) -> Result<(), RecordError> {
-        let Some(tx) = &self.jobs else {
-            return Err(RecordError::Wait("the writer thread is finished".into()));
-        };
-        self.queued += 1;
-        match tx.try_send(job) {
-            Ok(()) => Ok(()),
-            Err(TrySendError::Full(job)) => {
-                // The writer fell behind: wait for it (nothing is dropped), and say so.
-                if self.stalls == 0 {
-                    tracing::warn!(
-                        queue = WRITER_QUEUE,
-                        "the recording writer fell behind; the recorder waits for it"
-                    );
-                }
-                self.stalls += 1;
-                tx.send(job).map_err(|_| writer_gone())
-            }
-            Err(TrySendError::Disconnected(_)) => Err(writer_gone()),
-        }
-    }
-
-    fn recycled(&self) -> Vec<RawSample> {
-        self.back.try_recv().unwrap_or_default()
-    }
-
-    fn join(&mut self) -> Option<WriterDone> {
-        self.jobs = None;
-        self.handle.take().and_then(|h| h.join().ok())
-    }
-}
-
-fn writer_gone() -> RecordError {
-    RecordError::Wait("the writer thread died".into())
-}
-
 /// The recorder; see the module docs.
 pub struct Recorder {
     bus: Bus,
     opts: RecorderOptions,
-    writer: WriterThread,
-    done: Option<WriterDone>,
+    /// `None` once finished.
+    writer: Option<RecordingWriter>,
+    hasher: Sha256,
+    sha256: Option<String>,
+    flushed: Monotonic,
+    commits: u64,
     chans: Vec<Chan>,
     known: BTreeSet<String>,
     skipped: BTreeMap<String, String>,
     late: BTreeSet<String>,
-    pending: Vec<RawSample>,
-    outgoing: Vec<RawSample>,
+    pending: Pending,
+    order: Vec<u32>,
     service_dir: PathBuf,
     dir_stamp: Option<(u64, u64)>,
     prefix: String,
@@ -394,7 +203,7 @@ impl std::fmt::Debug for Recorder {
 }
 
 impl Recorder {
-    /// Joins `run` as node `name`, creates the output file and starts the writer thread.
+    /// Joins `run` as node `name` and creates the output file.
     pub fn new(run: &RunId, name: &str, opts: RecorderOptions) -> Result<Self, RecordError> {
         let bus = Bus::new(run, name)?;
         let mut writer = RecordingWriter::create(&opts.out, opts.compression, opts.encoding)?;
@@ -409,27 +218,21 @@ impl Recorder {
             .into_iter()
             .collect(),
         )?;
-        let side = WriterSide {
-            writer,
-            names: Vec::new(),
-            hashed: Vec::new(),
-            written: Vec::new(),
-            hasher: Sha256::new(),
-            flushed: Monotonic::start(),
-            flush_every: opts.flush_every,
-        };
         let service_dir = PathBuf::from(bus.config().global.service_dir().to_string());
         Ok(Self {
             bus,
             opts,
-            writer: WriterThread::start(side)?,
-            done: None,
+            writer: Some(writer),
+            hasher: Sha256::new(),
+            sha256: None,
+            flushed: Monotonic::start(),
+            commits: 0,
             chans: Vec::new(),
             known: BTreeSet::new(),
             skipped: BTreeMap::new(),
             late: BTreeSet::new(),
-            pending: Vec::new(),
-            outgoing: Vec::with_capacity(BATCH),
+            pending: Pending::default(),
+            order: Vec::new(),
             service_dir,
             dir_stamp: None,
             prefix: run.prefix(),
@@ -511,9 +314,17 @@ impl Recorder {
             tracing::warn!(service = %info.name, tick = self.ticks, "service appeared during the run: recorded, not hashed");
             self.late.insert(info.name.clone());
         }
-        self.writer
-            .send(Job::Channel(info.clone(), codec, hashed))
+        let Some(writer) = self.writer.as_mut() else {
+            return Err("the recording is finished".into());
+        };
+        let index = writer
+            .add_channel(info, codec)
             .map_err(|e| format!("{e}"))?;
+        debug_assert_eq!(
+            index,
+            self.chans.len(),
+            "file and recorder channel tables agree"
+        );
         self.chans.push(Chan {
             name: live.name(),
             live,
@@ -534,62 +345,82 @@ impl Recorder {
         for (i, c) in self.chans.iter_mut().enumerate() {
             let start = self.pending.len();
             n += c.live.drain(i, &mut self.pending)?;
-            for s in &self.pending[start..] {
-                account(c, &s.header);
+            for e in &self.pending.entries()[start..] {
+                account(c, &e.header);
             }
         }
         Ok(n)
     }
 
-    /// Hands every pending sample published before tick `tick` to the writer thread, which
-    /// writes and hashes them in canonical order.
-    /// (Batches of whole ticks, at least [`BATCH`] samples, so the order stays canonical.)
+    /// Writes and hashes every pending sample published before tick `tick`, in canonical
+    /// order (in lockstep the samples of a tick are all in shared memory once the next
+    /// tick began, so whole ticks are written and the order is canonical over the file).
     pub fn commit_before(&mut self, tick: u64) -> Result<(), RecordError> {
-        let mut i = 0;
-        while i < self.pending.len() {
-            if self.pending[i].header.tick < tick {
-                let s = self.pending.swap_remove(i);
-                self.count(&s);
-                self.outgoing.push(s);
-            } else {
-                i += 1;
+        self.commit(|h| h.tick < tick)
+    }
+
+    /// Writes and hashes every pending sample.
+    pub fn commit_all(&mut self) -> Result<(), RecordError> {
+        self.commit(|_| true)
+    }
+
+    fn commit(&mut self, due: impl Fn(&crate::msg::Header) -> bool) -> Result<(), RecordError> {
+        if self.pending.is_empty() {
+            return Ok(());
+        }
+        let Some(writer) = self.writer.as_mut() else {
+            return Err(RecordError::Wait("the recording is finished".into()));
+        };
+        let entries = self.pending.entries();
+        self.order.clear();
+        self.order
+            .extend((0..entries.len() as u32).filter(|&i| due(&entries[i as usize].header)));
+        if self.order.is_empty() {
+            return Ok(());
+        }
+        let chans = &mut self.chans;
+        self.order.sort_unstable_by(|&a, &b| {
+            let (a, b) = (&entries[a as usize], &entries[b as usize]);
+            (
+                a.header.time_ns,
+                chans[a.channel as usize].name,
+                a.header.source,
+                a.header.seq,
+            )
+                .cmp(&(
+                    b.header.time_ns,
+                    chans[b.channel as usize].name,
+                    b.header.source,
+                    b.header.seq,
+                ))
+        });
+        for &i in &self.order {
+            let e = &entries[i as usize];
+            let payload = self.pending.payload(e);
+            writer.write(e.channel as usize, &e.header, payload)?;
+            let c = &mut chans[e.channel as usize];
+            let st = &mut c.stats;
+            st.messages += 1;
+            st.first_time_ns.get_or_insert(e.header.time_ns);
+            st.last_time_ns = Some(e.header.time_ns);
+            if st.hashed {
+                hash_sample(&mut self.hasher, c.name, &e.header, payload);
             }
         }
-        if self.outgoing.len() >= BATCH {
-            self.send_batch()?;
+        if self.order.len() == entries.len() {
+            self.pending.clear();
+        } else {
+            self.pending.retain(|e| !due(&e.header));
+        }
+        self.commits += 1;
+        if self.flushed.elapsed() >= self.opts.flush_every {
+            writer.flush()?;
+            self.flushed = Monotonic::start();
         }
         Ok(())
     }
 
-    /// Hands every pending sample to the writer thread.
-    pub fn commit_all(&mut self) -> Result<(), RecordError> {
-        let pending = std::mem::take(&mut self.pending);
-        for s in &pending {
-            self.count(s);
-        }
-        self.outgoing.extend(pending);
-        self.send_batch()
-    }
-
-    fn count(&mut self, s: &RawSample) {
-        let st = &mut self.chans[s.channel].stats;
-        st.messages += 1;
-        st.first_time_ns.get_or_insert(s.header.time_ns);
-        st.last_time_ns = Some(s.header.time_ns);
-    }
-
-    fn send_batch(&mut self) -> Result<(), RecordError> {
-        if self.outgoing.is_empty() {
-            return Ok(());
-        }
-        let mut next = self.writer.recycled();
-        next.reserve(BATCH);
-        let batch = std::mem::replace(&mut self.outgoing, next);
-        self.writer.send(Job::Batch(batch))
-    }
-
-    /// The summary: counts of what was committed so far; the hash once [`Self::finish`]ed
-    /// (the writer thread holds it until then).
+    /// The summary: counts of what was committed so far; the hash once [`Self::finish`]ed.
     pub fn summary(&self) -> Summary {
         let channels: BTreeMap<String, ChannelSummary> = self
             .chans
@@ -603,11 +434,7 @@ impl Recorder {
             messages: channels.values().map(|c| c.messages).sum(),
             lost: channels.values().map(|c| c.lost).sum(),
             missed_before_subscribe: channels.values().map(|c| c.missed_before_subscribe).sum(),
-            sha256: self
-                .done
-                .as_ref()
-                .map(|d| hex(&d.side.hasher.clone().finalize()))
-                .unwrap_or_default(),
+            sha256: self.sha256.clone().unwrap_or_default(),
             hash_exclude: self.opts.hash_exclude.clone(),
             ticks: self.ticks,
             lag_ticks: self.lag_ticks,
@@ -617,36 +444,24 @@ impl Recorder {
             skipped: self.skipped.clone(),
             late: self.late.iter().cloned().collect(),
             discoveries: self.discoveries,
-            writer_jobs: self.writer.queued,
-            writer_stalls: self.writer.stalls,
-            cpu_s: Some(CpuSummary {
-                recorder: thread_cpu_s(),
-                writer: self.done.as_ref().and_then(|d| d.cpu_s),
-            }),
+            commits: self.commits,
         }
     }
 
-    /// Drains and commits what is left, waits for the writer thread, writes the
-    /// `rop.summary` metadata and the MCAP summary, closes the file, and returns the summary.
+    /// Drains and commits what is left, writes the `rop.summary` metadata and the MCAP
+    /// summary, closes the file, and returns the summary. Once finished, it returns the
+    /// same summary again.
     pub fn finish(&mut self) -> Result<Summary, RecordError> {
-        if self.done.is_none() {
-            self.poll()?;
-            self.commit_all()?;
-            self.done = self.writer.join();
+        if self.writer.is_none() {
+            return Ok(self.summary());
         }
-        let Some(done) = self.done.as_mut() else {
-            return Err(writer_gone());
-        };
-        if let Some(e) = &done.error {
-            return Err(RecordError::Wait(format!(
-                "writing the recording failed: {e}"
-            )));
-        }
+        self.poll()?;
+        self.commit_all()?;
+        self.sha256 = Some(hex(&self.hasher.clone().finalize()));
         let summary = self.summary();
-        let Some(done) = self.done.as_mut() else {
-            return Err(writer_gone());
+        let Some(mut w) = self.writer.take() else {
+            return Ok(summary);
         };
-        let w = &mut done.side.writer;
         let json = serde_json::to_string(&summary).unwrap_or_default();
         w.metadata(
             "rop.summary",
@@ -663,10 +478,7 @@ impl Recorder {
             .into_iter()
             .collect(),
         )?;
-        if let Some(done) = self.done.take() {
-            done.side.writer.finish()?;
-        }
-        self.done = None;
+        w.finish()?;
         Ok(summary)
     }
 
@@ -677,7 +489,7 @@ impl Recorder {
     /// runs more than `lag` ticks ahead of its last acknowledgement. On each wake-up it
     /// reads the clock first (the latest tick L that began), then drains every channel
     /// (every sample of the ticks before L is in shared memory by then), acknowledges L,
-    /// and hands the samples of the ticks before L to the writer thread. So what it has
+    /// and writes and hashes the samples of the ticks before L. So what it has
     /// not read is at most `lag + 1` ticks of samples: nothing is overwritten on a service
     /// whose buffer holds that many samples per publisher. Services with smaller buffers
     /// (sporadic ones: maps, segments, commands) are listed in the summary as `woken_by`:
@@ -686,9 +498,11 @@ impl Recorder {
     /// itself. Its subscribers have no event listeners, so publishers make no system call
     /// for it. New services are looked for on the first wake-up and, afterwards, when the
     /// service directory changed (checked every `discover_every` ticks with one `stat`).
-    /// Encoding, compressing, writing and hashing run on the writer thread (and if it falls
-    /// [`WRITER_QUEUE`] batches behind, the recorder waits for it: `writer_stalls`, and the
-    /// master then waits for the recorder: nothing is dropped).
+    /// Everything runs on the calling thread: samples are copied into one reused arena
+    /// (no allocation per sample), ordered, encoded, hashed and written in place; a slow
+    /// disk makes the master wait for the recorder at the lag bound, nothing is dropped.
+    /// (A separate writer thread was measured to cost more than it saved: one more thread
+    /// competing for the run's cores, and a second copy of every sample.)
     ///
     /// With `await_slots` > 0 the recorder first waits (up to 30 s) until the participants
     /// in slots `0..await_slots` have sent `Join`: they create their services before they
