@@ -718,3 +718,89 @@ fn every_type_decodes_field_by_field_with_the_ros2_reference_decoder() {
     assert!(seen.values().all(|n| *n == 6), "{seen:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `rop bench record` runs the demo without recording, recording and with each variant in
+/// every round, and reports each against the round's baseline (figures are not asserted:
+/// tests never assert durations; what is checked is that every run happened and is read).
+#[test]
+fn bench_record_runs_every_variant_in_every_round() {
+    let run = Run::new("rec-bench");
+    let dir = tmp(&run);
+    let _ = std::fs::remove_dir_all(&dir);
+    let exe = env!("CARGO_BIN_EXE_rop");
+    let zstd = format!("zstd=--bin={exe} --record-arg=--compression=zstd");
+    let done = spawn(
+        "rop bench record",
+        &[
+            "bench",
+            "record",
+            "--rounds",
+            "2",
+            "--json",
+            "--out",
+            s(&dir),
+            "--variant",
+            &zstd,
+        ],
+    )
+    .wait(Duration::from_secs(240))
+    .ok("rop bench record");
+    let r: serde_json::Value = serde_json::from_str(&done.stdout).expect("bench JSON");
+    let v = r["variants"].as_array().expect("variants");
+    let names: Vec<&str> = v.iter().filter_map(|x| x["name"].as_str()).collect();
+    assert_eq!(names, ["no-record", "record", "zstd"], "{r:#}");
+    for x in v {
+        assert_eq!(
+            x["wall_s"]["rounds"].as_array().map(Vec::len),
+            Some(2),
+            "{x:#}"
+        );
+        let ratios = x["ratio_to_no_record"]["rounds"]
+            .as_array()
+            .expect("ratios");
+        assert_eq!(ratios.len(), 2);
+        assert!(
+            ratios.iter().all(|q| q.as_f64().is_some_and(|q| q > 0.0)),
+            "{x:#}"
+        );
+        assert!(x["cpu_s_median"].as_f64().is_some_and(|c| c > 0.0), "{x:#}");
+    }
+    assert!(
+        v[0]["ratio_to_no_record"]["rounds"]
+            .as_array()
+            .expect("ratios")
+            .iter()
+            .all(|q| q.as_f64() == Some(1.0))
+    );
+    assert!(v[0]["recorder_cpu_s_median"].is_null());
+    // Both recording variants recorded the same messages; uncompressed by default in
+    // lockstep, zstd on request (the files say so by their size).
+    assert!(
+        v[1]["messages_recorded"]
+            .as_u64()
+            .is_some_and(|n| n > 100_000),
+        "{r:#}"
+    );
+    assert_eq!(v[1]["messages_recorded"], v[2]["messages_recorded"]);
+    assert!(
+        v[1]["recorder_cpu_s_median"]
+            .as_f64()
+            .is_some_and(|c| c > 0.0)
+    );
+    let size = |name: &str| std::fs::metadata(dir.join(name).join("run.mcap")).map(|m| m.len());
+    let (plain, packed) = (size("record").expect("record"), size("zstd").expect("zstd"));
+    assert!(
+        packed * 2 < plain,
+        "zstd {packed} B vs uncompressed {plain} B"
+    );
+    assert!(!dir.join("no-record").join("run.mcap").exists());
+    // A bad variant is refused before anything runs.
+    let bad = spawn(
+        "rop bench record",
+        &["bench", "record", "--variant", "record=--wait poll"],
+    )
+    .wait(Duration::from_secs(20));
+    assert!(!bad.status.success());
+    assert!(bad.stderr.contains("always measured"), "{}", bad.stderr);
+    let _ = std::fs::remove_dir_all(&dir);
+}
