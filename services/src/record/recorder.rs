@@ -501,7 +501,8 @@ impl Recorder {
     /// Everything runs on the calling thread: samples are copied into one reused arena
     /// (no allocation per sample), ordered, encoded, hashed and written in place; a slow
     /// disk makes the master wait for the recorder at the lag bound, nothing is dropped.
-    /// (A separate writer thread was measured to cost more than it saved: one more thread
+    /// (The writer thread this replaced was no faster side by side on the flight demo:
+    /// x1.60 with it, x1.56 without, over 7 rounds, both zstd; it was one more thread
     /// competing for the run's cores, and a second copy of every sample.)
     ///
     /// With `await_slots` > 0 the recorder first waits (up to 30 s) until the participants
