@@ -77,8 +77,10 @@ pub fn parse_variant(s: &str) -> Result<Variant, String> {
     })
 }
 
+/// Median of the finite values (a figure an older build does not report is NaN); NaN if
+/// there are none (printed as JSON `null`).
 fn median(v: &[f64]) -> f64 {
-    let mut v = v.to_vec();
+    let mut v: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
     v.sort_by(f64::total_cmp);
     match v.len() {
         0 => f64::NAN,
@@ -125,10 +127,13 @@ fn measure_once(
             .with_context(|| format!("{what} has no number {k:?}"))
     };
     let wall_s = num(&s, "wall_s", "summary.json")?;
-    let joined_s = num(&sitl, "joined_s", "sitl.json")?;
+    // Start-up and CPU figures are newer than some builds `--bin` may run: NaN if absent.
+    let joined_s = sitl["joined_s"].as_f64().unwrap_or(f64::NAN);
     let cpu = &s["cpu"]["processes"];
-    let cpu_s = num(cpu, "user_s", "summary.json cpu.processes")?
-        + num(cpu, "system_s", "summary.json cpu.processes")?;
+    let cpu_s = match (cpu["user_s"].as_f64(), cpu["system_s"].as_f64()) {
+        (Some(u), Some(k)) => u + k,
+        _ => f64::NAN,
+    };
     let rec = &s["recording"]["summary"];
     let recorder_cpu_s = match (
         rec["cpu"]["user_s"].as_f64(),
@@ -312,5 +317,6 @@ mod tests {
         assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
         assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), 2.5);
         assert!(median(&[]).is_nan());
+        assert_eq!(median(&[f64::NAN, 1.0, 3.0]), 2.0);
     }
 }
