@@ -216,8 +216,16 @@ pub fn run(
         }
         Ok(())
     })();
-    if temporary {
-        let _ = std::fs::remove_dir_all(&base);
+    match (&result, temporary) {
+        // A failed run's log is what the error points to: keep it.
+        (Err(_), true) => eprintln!(
+            "rop bench record: the runs' outputs are kept in {}",
+            base.display()
+        ),
+        (Ok(()), true) => {
+            let _ = std::fs::remove_dir_all(&base);
+        }
+        (_, false) => {}
     }
     result?;
 
