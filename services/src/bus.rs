@@ -165,8 +165,13 @@ impl RunId {
 /// process's start-up and the recorder's service discovery are several times faster than
 /// on a disk-backed `/tmp`), else iceoryx2's default. Every process of a run takes it from
 /// here, so they agree; a process started with another `ROP_IOX_ROOT` sees none of a run's
-/// services.
+/// services. Decided once per process.
 pub fn iox_root() -> String {
+    static ROOT: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    ROOT.get_or_init(find_iox_root).clone()
+}
+
+fn find_iox_root() -> String {
     if let Some(r) = std::env::var_os("ROP_IOX_ROOT") {
         let mut r = r.to_string_lossy().into_owned();
         if !r.ends_with('/') {

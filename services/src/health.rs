@@ -113,7 +113,7 @@ pub fn leftovers(config: &Config) -> Vec<std::path::PathBuf> {
     let mut found = Vec::new();
     let mut stack = vec![std::path::PathBuf::from("/dev/shm")];
     if !root.starts_with("/dev/shm") {
-        stack.push(root);
+        stack.push(root); // a root under /dev/shm is walked from there
     }
     while let Some(dir) = stack.pop() {
         let Ok(entries) = std::fs::read_dir(&dir) else {
@@ -129,6 +129,5 @@ pub fn leftovers(config: &Config) -> Vec<std::path::PathBuf> {
         }
     }
     found.sort();
-    found.dedup(); // the root may lie under /dev/shm
     found
 }

@@ -681,7 +681,10 @@ fn case<T: Probe>(
     result
 }
 
-fn median(v: &mut [f64]) -> f64 {
+/// Median of the finite values (a figure a run did not report is NaN); NaN if there are
+/// none (printed as JSON `null`).
+pub(super) fn median(v: &[f64]) -> f64 {
+    let mut v: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
     v.sort_by(f64::total_cmp);
     match v.len() {
         0 => f64::NAN,
@@ -766,8 +769,8 @@ fn bench_bus(
                 modes.insert(
                     key(&mode),
                     json!({
-                        "p50_ns": median(&mut p50s.clone()) as u64,
-                        "p99_ns": median(&mut field(&case, "p99_ns")) as u64,
+                        "p50_ns": median(&p50s) as u64,
+                        "p99_ns": median(&field(&case, "p99_ns")) as u64,
                         "samples": field(&case, "samples").iter().sum::<f64>() as u64,
                         "p50_ns_per_round": p50s.iter().map(|&x| x as u64).collect::<Vec<_>>(),
                     }),
@@ -782,8 +785,8 @@ fn bench_bus(
             if a.is_empty() || a.len() != b.len() {
                 return None;
             }
-            let mut q: Vec<f64> = a.iter().zip(&b).map(|(x, y)| x / y).collect();
-            Some(median(&mut q))
+            let q: Vec<f64> = a.iter().zip(&b).map(|(x, y)| x / y).collect();
+            Some(median(&q))
         };
         for m in ["event", "poll"] {
             if let Some(q) = ratio("typed", "raw", m) {
@@ -811,7 +814,7 @@ fn bench_bus(
                     PayloadKind::Segment => in_process_hop_ns::<PlannedSegment>(run, transport, n)?,
                 });
             }
-            hop.insert(key(&transport), json!(median(&mut v).round() as u64));
+            hop.insert(key(&transport), json!(median(&v).round() as u64));
         }
         if !hop.is_empty() {
             entry.insert("in_process_hop_ns".into(), Value::Object(hop));

@@ -14,6 +14,8 @@ use std::process::{Command, Stdio};
 use anyhow::{Context, bail};
 use serde_json::{Value, json};
 
+use super::bench::median;
+
 /// One measured `rop run`.
 #[derive(Clone, Debug)]
 struct Sample {
@@ -75,18 +77,6 @@ pub fn parse_variant(s: &str) -> Result<Variant, String> {
         bin,
         args,
     })
-}
-
-/// Median of the finite values (a figure an older build does not report is NaN); NaN if
-/// there are none (printed as JSON `null`).
-fn median(v: &[f64]) -> f64 {
-    let mut v: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-    v.sort_by(f64::total_cmp);
-    match v.len() {
-        0 => f64::NAN,
-        n if n % 2 == 1 => v[n / 2],
-        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
-    }
 }
 
 fn read(dir: &Path, name: &str) -> anyhow::Result<Value> {

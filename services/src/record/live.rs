@@ -265,20 +265,14 @@ pub fn intern(name: &str) -> &'static str {
 
 /// Subscribes to a discovered service with the type its static config names.
 pub fn subscribe(bus: &Bus, info: &ServiceInfo) -> Result<Box<dyn LiveChannel>, LiveError> {
-    let codec = super::Codec::by_name(&info.type_name).ok_or_else(|| LiveError::UnknownType {
-        service: info.name.clone(),
-        type_name: info.type_name.clone(),
-    })?;
+    let codec = codec_of(&info.name, &info.type_name)?;
     (codec.live.subscribe)(bus, intern(&info.name), info.qos)
 }
 
 /// Subscribes passively (no event listener) to a discovered service with the type its
 /// static config names.
 pub fn subscribe_passive(bus: &Bus, info: &ServiceInfo) -> Result<Box<dyn Drain>, LiveError> {
-    let codec = super::Codec::by_name(&info.type_name).ok_or_else(|| LiveError::UnknownType {
-        service: info.name.clone(),
-        type_name: info.type_name.clone(),
-    })?;
+    let codec = codec_of(&info.name, &info.type_name)?;
     (codec.live.subscribe_passive)(bus, intern(&info.name), info.qos)
 }
 
@@ -289,11 +283,16 @@ pub fn publisher(
     type_name: &str,
     qos: Qos,
 ) -> Result<Box<dyn RawPublisher>, LiveError> {
-    let codec = super::Codec::by_name(type_name).ok_or_else(|| LiveError::UnknownType {
-        service: name.to_owned(),
-        type_name: type_name.to_owned(),
-    })?;
+    let codec = codec_of(name, type_name)?;
     (codec.live.publish)(bus, intern(name), qos)
+}
+
+/// The codec of rop message type `type_name`, or the error naming `service` and the type.
+fn codec_of(service: &str, type_name: &str) -> Result<super::Codec, LiveError> {
+    super::Codec::by_name(type_name).ok_or_else(|| LiveError::UnknownType {
+        service: service.to_owned(),
+        type_name: type_name.to_owned(),
+    })
 }
 
 /// A separate event listener on a service's companion event service, for a `WaitSet` that

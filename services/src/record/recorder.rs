@@ -535,20 +535,9 @@ impl Recorder {
                 }
             }
             self.listened = self.chans.len();
-            let ws = WaitSetBuilder::new()
-                .signal_handling_mode(SignalHandlingMode::Disabled)
-                .create::<ipc::Service>()
-                .map_err(|e| RecordError::Wait(format!("{e:?}")))?;
-            let wake_guard = ws
-                .attach_notification(&wake)
-                .map_err(|e| RecordError::Wait(format!("{e:?}")))?;
-            let mut guards = Vec::with_capacity(woken_by.len());
-            for l in &woken_by {
-                guards.push(
-                    ws.attach_notification(l)
-                        .map_err(|e| RecordError::Wait(format!("{e:?}")))?,
-                );
-            }
+            let ws = waitset()?;
+            let wake_guard = attach(&ws, std::slice::from_ref(&wake))?.remove(0);
+            let guards = attach(&ws, &woken_by)?;
             loop {
                 let mut fired = Vec::new();
                 ws.wait_and_process_once_with_timeout(
@@ -660,17 +649,8 @@ impl Recorder {
                     listeners.push(live::listener(&self.bus, c.name, c.qos)?);
                 }
             }
-            let ws = WaitSetBuilder::new()
-                .signal_handling_mode(SignalHandlingMode::Disabled)
-                .create::<ipc::Service>()
-                .map_err(|e| RecordError::Wait(format!("{e:?}")))?;
-            let mut guards = Vec::with_capacity(listeners.len());
-            for l in &listeners {
-                guards.push(
-                    ws.attach_notification(l)
-                        .map_err(|e| RecordError::Wait(format!("{e:?}")))?,
-                );
-            }
+            let ws = waitset()?;
+            let guards = attach(&ws, &listeners)?;
             let round = Monotonic::start();
             while round.elapsed() < discover_every && !over(shutdown) {
                 if !guards.is_empty() {
@@ -692,6 +672,27 @@ impl Recorder {
         }
         self.finish()
     }
+}
+
+fn waitset() -> Result<WaitSet<ipc::Service>, RecordError> {
+    WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| RecordError::Wait(format!("{e:?}")))
+}
+
+/// Attaches every listener to `ws`; the guards keep them attached.
+fn attach<'w, 'l>(
+    ws: &'w WaitSet<ipc::Service>,
+    listeners: &'l [Listener<ipc::Service>],
+) -> Result<Vec<WaitSetGuard<'w, 'l, ipc::Service>>, RecordError> {
+    listeners
+        .iter()
+        .map(|l| {
+            ws.attach_notification(l)
+                .map_err(|e| RecordError::Wait(format!("{e:?}")))
+        })
+        .collect()
 }
 
 fn account(c: &mut Chan, h: &crate::msg::Header) {
