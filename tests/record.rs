@@ -175,7 +175,8 @@ fn real_time_recording(name: &str, encoding: Option<&str>) {
 
 /// One lockstep run of the fixtures (source, answerer, recorder, master); returns the
 /// summary JSON.
-fn lockstep_recording(run: &Run, file: &Path, ticks: u64) -> serde_json::Value {
+/// Records `ticks` lockstep ticks of the fixture; `extra`: more `rop record` arguments.
+fn lockstep_recording(run: &Run, file: &Path, ticks: u64, extra: &[&str]) -> serde_json::Value {
     let summary = file.with_extension("json");
     let mut src = spawn(
         "source",
@@ -195,20 +196,19 @@ fn lockstep_recording(run: &Run, file: &Path, ticks: u64) -> serde_json::Value {
     // Start the recorder once the others have their services: nothing is missed.
     src.wait_for_line("ready", LIMIT);
     echo.wait_for_line("ready", LIMIT);
-    let rec = spawn(
+    let mut args = vec![
         "record",
-        &[
-            "record",
-            "--run",
-            &run.id,
-            "--slot",
-            "2",
-            "--out",
-            s(file),
-            "--summary",
-            s(&summary),
-        ],
-    );
+        "--run",
+        &run.id,
+        "--slot",
+        "2",
+        "--out",
+        s(file),
+        "--summary",
+        s(&summary),
+    ];
+    args.extend_from_slice(extra);
+    let rec = spawn("record", &args);
     let t = ticks.to_string();
     spawn(
         "master",
@@ -238,8 +238,9 @@ fn a_lockstep_recording_hashes_the_same_twice_and_replay_reproduces_the_output()
     let (ra, rb) = (Run::new("rec-ls-a"), Run::new("rec-ls-b"));
     let dir = tmp(&ra);
     let (fa, fb) = (dir.join("a.mcap"), dir.join("b.mcap"));
-    let sa = lockstep_recording(&ra, &fa, ticks);
-    let sb = lockstep_recording(&rb, &fb, ticks);
+    let sa = lockstep_recording(&ra, &fa, ticks, &[]);
+    // The second gives the core away after every sample and lags less: the same file.
+    let sb = lockstep_recording(&rb, &fb, ticks, &["--yield-every", "1", "--lag-ticks", "6"]);
     ra.assert_clean();
     rb.assert_clean();
     for sm in [&sa, &sb] {

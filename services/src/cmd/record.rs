@@ -17,6 +17,7 @@ use anyhow::Context;
 use crate::bus::RunId;
 use crate::lockstep::WaitMode;
 use crate::names::MAX_LAG_TICKS;
+use crate::record::recorder::YIELD_EVERY;
 use crate::record::{Compression, Encoding, Recorder, RecorderOptions};
 use crate::runtime::Shutdown;
 
@@ -62,7 +63,8 @@ pub struct Args {
     /// the bytes; about ten times the CPU).
     #[arg(long, value_enum, default_value_t = Encoding::Cdr)]
     pub encoding: Encoding,
-    /// Lockstep: look for new services every this many ticks (and on ticks 0 to 2).
+    /// Lockstep: check every this many ticks (and on the first wake-up) whether the run's
+    /// services changed, and if so look for new ones.
     #[arg(long, default_value_t = 100)]
     pub discover_every_ticks: u64,
     /// Lockstep: before the first listing, wait until the participants in slots 0..N have
@@ -78,6 +80,11 @@ pub struct Args {
     /// Node name of the recorder.
     #[arg(long, default_value = "record")]
     pub name: String,
+    /// Give the core away (`sched_yield`) after this many samples drained or written, so
+    /// the recorder never holds a core long while a process of the run waits for it (0:
+    /// never).
+    #[arg(long, default_value_t = YIELD_EVERY)]
+    pub yield_every: usize,
 }
 
 /// Runs `rop record`.
@@ -91,6 +98,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Compression::Zstd
     });
     opts.encoding = args.encoding;
+    opts.yield_every = args.yield_every;
     opts.services = args.services.clone();
     opts.exclude = args
         .exclude

@@ -214,9 +214,9 @@ impl Pending {
 pub trait Drain {
     /// Service name.
     fn name(&self) -> &'static str;
-    /// Copies every waiting sample into `out`, tagged with `channel`, and releases it;
-    /// returns how many.
-    fn drain(&mut self, channel: usize, out: &mut Pending) -> Result<usize, LiveError>;
+    /// Copies up to `max` waiting samples into `out`, tagged with `channel`, and releases
+    /// them; returns how many (fewer than `max`: none is left waiting).
+    fn drain(&mut self, channel: usize, out: &mut Pending, max: usize) -> Result<usize, LiveError>;
 }
 
 /// A publisher of recorded bytes with the recorded header.
@@ -376,9 +376,10 @@ impl<T: Message> Drain for super::passive::Passive<T> {
         self.topic()
     }
 
-    fn drain(&mut self, channel: usize, out: &mut Pending) -> Result<usize, LiveError> {
+    fn drain(&mut self, channel: usize, out: &mut Pending, max: usize) -> Result<usize, LiveError> {
         let mut n = 0;
-        while let Some(s) = self.receive()? {
+        while n < max {
+            let Some(s) = self.receive()? else { break };
             out.push(channel, *s.user_header(), bytemuck::bytes_of(s.payload()));
             n += 1;
         }

@@ -71,7 +71,20 @@ pub struct RecorderOptions {
     pub hash_exclude: Vec<String>,
     /// Flush a chunk to the file at least this often (wall time), so a crash loses little.
     pub flush_every: Duration,
+    /// Give the core away (`sched_yield`) after this many samples drained or written (0:
+    /// never); see [`YIELD_EVERY`].
+    pub yield_every: usize,
 }
+
+/// Default of [`RecorderOptions::yield_every`]. The lockstep recorder wakes every few ticks
+/// and then works for ~0.1 ms; a process of the run that the scheduler queued behind it on
+/// its core waits for all of it (its own wait is a `sched_yield` poll, so it is never woken
+/// to preempt), and while it waits the tick barrier holds everyone. Giving the core away
+/// every 16 samples (~15 µs of work) bounds that wait. Flight demo, `rop bench record`, three
+/// series of 11 to 15 rounds: ratio to no-record x1.28 / x1.21 / x1.38 with it against
+/// x1.37 / x1.32 / x1.41 without (every 2, 4 or 8 samples: the yields themselves cost more;
+/// 24 and 32: about the same as 16).
+pub const YIELD_EVERY: usize = 16;
 
 impl RecorderOptions {
     /// Defaults for recording into `out`.
@@ -84,6 +97,7 @@ impl RecorderOptions {
             exclude: vec!["rop/clock/ack".into()],
             hash_exclude: vec!["rop/health/".into()],
             flush_every: Duration::from_secs(1),
+            yield_every: YIELD_EVERY,
         }
     }
 }
@@ -180,6 +194,7 @@ pub struct Recorder {
     skipped: BTreeMap<String, String>,
     late: BTreeSet<String>,
     pending: Pending,
+    pacer: Pacer,
     order: Vec<u32>,
     service_dir: PathBuf,
     dir_stamp: Option<(u64, u64)>,
@@ -219,6 +234,7 @@ impl Recorder {
             .collect(),
         )?;
         let service_dir = PathBuf::from(bus.config().global.service_dir().to_string());
+        let pacer = Pacer::new(opts.yield_every);
         Ok(Self {
             bus,
             opts,
@@ -232,6 +248,7 @@ impl Recorder {
             skipped: BTreeMap::new(),
             late: BTreeSet::new(),
             pending: Pending::default(),
+            pacer,
             order: Vec::new(),
             service_dir,
             dir_stamp: None,
@@ -343,10 +360,18 @@ impl Recorder {
     pub fn poll(&mut self) -> Result<usize, RecordError> {
         let mut n = 0;
         for (i, c) in self.chans.iter_mut().enumerate() {
-            let start = self.pending.len();
-            n += c.live.drain(i, &mut self.pending)?;
-            for e in &self.pending.entries()[start..] {
-                account(c, &e.header);
+            loop {
+                let start = self.pending.len();
+                let room = self.pacer.room();
+                let got = c.live.drain(i, &mut self.pending, room)?;
+                for e in &self.pending.entries()[start..] {
+                    account(c, &e.header);
+                }
+                n += got;
+                self.pacer.spent(got);
+                if got < room {
+                    break;
+                }
             }
         }
         Ok(n)
@@ -406,6 +431,7 @@ impl Recorder {
             if st.hashed {
                 hash_sample(&mut self.hasher, c.name, &e.header, payload);
             }
+            self.pacer.spent(1);
         }
         if self.order.len() == entries.len() {
             self.pending.clear();
@@ -496,8 +522,9 @@ impl Recorder {
     /// their publishers notify the recorder, which drains at once. A sample lost anyway is
     /// a sequence gap, counted in `lost` (summary and file); the recorder never drops one
     /// itself. Its subscribers have no event listeners, so publishers make no system call
-    /// for it. New services are looked for on the first wake-up and, afterwards, when the
-    /// service directory changed (checked every `discover_every` ticks with one `stat`).
+    /// for it. New services are looked for whenever the run's files in the service directory
+    /// changed since the last listing (checked on the first wake-up and then every
+    /// `discover_every` ticks, with one directory read; a full listing costs ~10 ms).
     /// Everything runs on the calling thread: samples are copied into one reused arena
     /// (no allocation per sample), ordered, encoded, hashed and written in place; a slow
     /// disk makes the master wait for the recorder at the lag bound, nothing is dropped.
@@ -570,9 +597,7 @@ impl Recorder {
                         let k = t.tick;
                         let prev = self.ticks;
                         let round = k / every;
-                        if last_round.is_none()
-                            || (last_round != Some(round) && self.services_changed())
-                        {
+                        if last_round != Some(round) && self.services_changed() {
                             // Found now: late if the ticks already ran (tick 0 is not late).
                             self.ticks = k;
                             self.discover()?;
@@ -674,6 +699,40 @@ impl Recorder {
     }
 }
 
+/// Counts samples and gives the core away every `every` of them (see
+/// [`RecorderOptions::yield_every`]).
+#[derive(Debug)]
+struct Pacer {
+    every: usize,
+    left: usize,
+}
+
+impl Pacer {
+    fn new(every: usize) -> Self {
+        Self { every, left: every }
+    }
+
+    /// Samples that may be handled before the next yield.
+    fn room(&self) -> usize {
+        if self.every == 0 {
+            usize::MAX
+        } else {
+            self.left
+        }
+    }
+
+    fn spent(&mut self, n: usize) {
+        if self.every == 0 {
+            return;
+        }
+        self.left = self.left.saturating_sub(n);
+        if self.left == 0 {
+            std::thread::yield_now();
+            self.left = self.every;
+        }
+    }
+}
+
 fn waitset() -> Result<WaitSet<ipc::Service>, RecordError> {
     WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -746,4 +805,25 @@ pub fn hash_sample(h: &mut Sha256, channel: &str, header: &crate::msg::Header, p
     h.update(bytemuck::bytes_of(header));
     h.update((payload.len() as u64).to_le_bytes());
     h.update(payload);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Pacer;
+
+    #[test]
+    fn the_pacer_counts_samples_down_to_the_next_yield() {
+        let mut never = Pacer::new(0);
+        assert_eq!(never.room(), usize::MAX);
+        never.spent(1_000_000);
+        assert_eq!(never.room(), usize::MAX);
+        let mut p = Pacer::new(3);
+        assert_eq!(p.room(), 3);
+        p.spent(2);
+        assert_eq!(p.room(), 1);
+        p.spent(1);
+        assert_eq!(p.room(), 3, "yielded, a new budget");
+        p.spent(7);
+        assert_eq!(p.room(), 3, "more than the budget: one yield, a new budget");
+    }
 }
