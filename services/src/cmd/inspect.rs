@@ -59,7 +59,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             a.file_bytes
         )?;
         writeln!(o, "complete  {}", if a.complete { "yes" } else { "no" })?;
-        writeln!(o, "messages  {}", a.messages)?;
+        if a.cut_chunk_messages > 0 {
+            writeln!(
+                o,
+                "messages  {} ({} of them from the chunk the file ends inside, before the cut)",
+                a.messages, a.cut_chunk_messages
+            )?;
+        } else {
+            writeln!(o, "messages  {}", a.messages)?;
+        }
         writeln!(o, "time      {} .. {} s", span(a.start_ns), span(a.end_ns))?;
         writeln!(o, "sha256    {} (recomputed)", a.sha256)?;
         if let Some(s) = &a.recorder_summary {

@@ -57,6 +57,9 @@ pub struct Analysis {
     pub damage_offset: Option<u64>,
     /// Messages read.
     pub messages: u64,
+    /// Of them, read from the part before the cut of a chunk the file ends inside (whole
+    /// records, not checked against the chunk's CRC).
+    pub cut_chunk_messages: u64,
     /// Earliest log time, ns.
     pub start_ns: Option<u64>,
     /// Latest log time, ns.
@@ -171,6 +174,7 @@ pub fn analyze_bytes(bytes: &[u8]) -> (Analysis, ReadReport) {
         damage: report.damage.as_ref().map(|d| d.to_string()),
         damage_offset: report.damage.as_ref().map(|d| d.offset()),
         messages: report.messages,
+        cut_chunk_messages: report.cut_chunk_messages,
         start_ns,
         end_ns,
         channels,

@@ -10,7 +10,11 @@
 //!
 //! The reader walks the records itself so that it knows the byte offset of each one: a
 //! truncated or corrupted file yields everything before the damage plus a [`ReadError`]
-//! naming the offset, never a panic and never a silent stop.
+//! naming the offset, never a panic and never a silent stop. A file that ends inside a
+//! chunk (a recorder that died, a copy cut short) also yields the whole records of that
+//! chunk before the cut (uncompressed, or as far as zstd decompresses: whole 128 KiB
+//! blocks), counted in [`ReadReport::cut_chunk_messages`]: they cannot be checked against
+//! the chunk's CRC, which covers the whole chunk.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -315,6 +319,10 @@ pub struct ReadReport {
     pub messages: u64,
     /// Whether the file ended with a footer and the closing magic.
     pub complete: bool,
+    /// Of [`Self::messages`], those read from the part before the cut of a chunk the file
+    /// ends inside (a recorder that died mid-chunk): whole records only, not checked
+    /// against the chunk's CRC, which covers the whole chunk.
+    pub cut_chunk_messages: u64,
     /// The damage that stopped the read, if any.
     pub damage: Option<ReadError>,
     /// Bytes of the file.
@@ -414,12 +422,30 @@ impl<F: FnMut(&ReadReport, MessageRef<'_>)> Walker<'_, F> {
             let opcode = b[off];
             let len = le_u64(&b[off + 1..]);
             if len > (rest - 9) as u64 {
-                return Err(ReadError::Truncated {
-                    offset: off as u64,
-                    detail: format!(
+                let mut detail = if len == u64::MAX {
+                    format!(
+                        "record {opcode:#04x} was never finished (its length is the writer's \
+                         placeholder), {} bytes of it remain",
+                        rest - 9
+                    )
+                } else {
+                    format!(
                         "record {opcode:#04x} declares {len} bytes, {} remain",
                         rest - 9
-                    ),
+                    )
+                };
+                if opcode == 0x06 {
+                    let n = self.cut_chunk(&b[off + 9..], off as u64);
+                    if n > 0 {
+                        detail.push_str(&format!(
+                            "; {n} messages read from the chunk's part before the cut \
+                             (whole records, not checked against the chunk's CRC)"
+                        ));
+                    }
+                }
+                return Err(ReadError::Truncated {
+                    offset: off as u64,
+                    detail,
                 });
             }
             let body = &b[off + 9..off + 9 + len as usize];
@@ -444,6 +470,61 @@ impl<F: FnMut(&ReadReport, MessageRef<'_>)> Walker<'_, F> {
                 });
             }
         }
+    }
+
+    /// Reads the whole records in the part of a chunk before the end of the file (`body`:
+    /// the chunk's bytes after its 9-byte record header); returns how many messages it read.
+    /// Uncompressed chunks are read as they are, zstd chunks as far as they decompress.
+    /// Stops at the first record that is cut or does not parse.
+    fn cut_chunk(&mut self, body: &[u8], offset: u64) -> u64 {
+        // start time, end time, uncompressed size (8 each), uncompressed CRC (4), then the
+        // compression string (u32 length + bytes) and the records (u64 length + bytes).
+        const FIXED: usize = 8 + 8 + 8 + 4;
+        if body.len() < FIXED + 4 {
+            return 0;
+        }
+        let clen = u32::from_le_bytes([body[28], body[29], body[30], body[31]]) as usize;
+        let start = FIXED + 4 + clen + 8;
+        if clen > 64 || body.len() < start {
+            return 0;
+        }
+        let data = &body[start..];
+        let raw: std::borrow::Cow<[u8]> = match &body[FIXED + 4..FIXED + 4 + clen] {
+            b"" => std::borrow::Cow::Borrowed(data),
+            b"zstd" => {
+                use std::io::Read;
+                let mut out = Vec::new();
+                if let Ok(mut d) = zstd::stream::read::Decoder::new(data) {
+                    let mut buf = [0u8; 1 << 16];
+                    // Keep what decompresses before the cut (the read fails there).
+                    while let Ok(n) = d.read(&mut buf) {
+                        if n == 0 || out.len() as u64 + n as u64 > MAX_CHUNK {
+                            break;
+                        }
+                        out.extend_from_slice(&buf[..n]);
+                    }
+                }
+                std::borrow::Cow::Owned(out)
+            }
+            _ => return 0,
+        };
+        let before = self.report.messages;
+        let mut p = 0usize;
+        while raw.len() - p >= 9 {
+            let op = raw[p];
+            let len = le_u64(&raw[p + 1..]);
+            if len > (raw.len() - p - 9) as u64 {
+                break;
+            }
+            let inner = &raw[p + 9..p + 9 + len as usize];
+            if self.record(op, inner, offset, Some(offset)).is_err() {
+                break;
+            }
+            p += 9 + len as usize;
+        }
+        let n = self.report.messages - before;
+        self.report.cut_chunk_messages += n;
+        n
     }
 
     /// Handles one record; returns true for the footer.
@@ -538,7 +619,7 @@ impl<F: FnMut(&ReadReport, MessageRef<'_>)> Walker<'_, F> {
                     )));
                 }
                 if header.uncompressed_crc != 0 {
-                    let crc = crc32(&raw);
+                    let crc = crc32fast::hash(&raw);
                     if crc != header.uncompressed_crc {
                         return Err(corrupt(format!(
                             "chunk CRC mismatch (stored {:08x}, computed {crc:08x})",
@@ -578,31 +659,6 @@ impl<F: FnMut(&ReadReport, MessageRef<'_>)> Walker<'_, F> {
     }
 }
 
-/// CRC-32 (IEEE), as MCAP uses.
-fn crc32(data: &[u8]) -> u32 {
-    static TABLE: std::sync::OnceLock<[u32; 256]> = std::sync::OnceLock::new();
-    let t = TABLE.get_or_init(|| {
-        let mut t = [0u32; 256];
-        for (i, e) in t.iter_mut().enumerate() {
-            let mut c = i as u32;
-            for _ in 0..8 {
-                c = if c & 1 != 0 {
-                    0xEDB8_8320 ^ (c >> 1)
-                } else {
-                    c >> 1
-                };
-            }
-            *e = c;
-        }
-        t
-    });
-    let mut c = !0u32;
-    for &b in data {
-        c = t[((c ^ u32::from(b)) & 0xff) as usize] ^ (c >> 8);
-    }
-    !c
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -610,7 +666,20 @@ mod tests {
     use crate::names::Qos;
 
     fn sample_file(dir: &Path, compression: Compression, encoding: Encoding, n: u64) -> PathBuf {
-        let path = dir.join(format!("t-{compression:?}-{encoding:?}-{n}.mcap"));
+        sample_file_chunked(dir, compression, encoding, n, 100)
+    }
+
+    /// `n` messages, a chunk flushed every `per_chunk` of them.
+    fn sample_file_chunked(
+        dir: &Path,
+        compression: Compression,
+        encoding: Encoding,
+        n: u64,
+        per_chunk: u64,
+    ) -> PathBuf {
+        let path = dir.join(format!(
+            "t-{compression:?}-{encoding:?}-{n}-{per_chunk}.mcap"
+        ));
         let mut w = RecordingWriter::create(&path, compression, encoding).expect("create");
         let info = ServiceInfo {
             name: "rop/test/a".into(),
@@ -635,7 +704,7 @@ mod tests {
                 source: 9,
             };
             w.write(ch, &h, bytemuck::bytes_of(&v)).expect("write");
-            if k % 100 == 99 {
+            if k % per_chunk == per_chunk - 1 {
                 w.flush().expect("flush");
             }
         }
@@ -657,8 +726,13 @@ mod tests {
         out
     }
 
+    /// A directory of the calling test's own (tests run in parallel in one process).
     fn tmp() -> PathBuf {
-        let d = std::env::temp_dir().join(format!("rop-record-unit-{}", std::process::id()));
+        let test = std::thread::current()
+            .name()
+            .unwrap_or("main")
+            .replace("::", "-");
+        let d = std::env::temp_dir().join(format!("rop-record-unit-{}-{test}", std::process::id()));
         std::fs::create_dir_all(&d).expect("tmp");
         d
     }
@@ -700,6 +774,52 @@ mod tests {
             assert_eq!(r.channels[0].schema, want);
             assert_eq!(r.profile, PROFILE);
         }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_file_cut_inside_a_chunk_keeps_the_whole_records_before_the_cut() {
+        let dir = tmp();
+        // zstd decompresses whole blocks (128 KiB) only: its chunks here hold several.
+        for (c, n, per_chunk, cut) in [
+            (Compression::None, 500, 100, 0.5),
+            (Compression::Zstd, 3000, 1500, 0.8),
+        ] {
+            let p = sample_file_chunked(&dir, c, Encoding::Cdr, n, per_chunk);
+            let bytes = std::fs::read(&p).expect("read");
+            let take = |b: &[u8]| {
+                let mut got = Vec::new();
+                let r = read_bytes(b, |_, m| {
+                    got.push((m.sequence, m.log_time, m.data.to_vec()))
+                });
+                (r, got)
+            };
+            let (_, all) = take(&bytes);
+            assert_eq!(all.len(), n as usize);
+            let chunks = chunk_offsets(&bytes);
+            let at = chunks[1];
+            let len = le_u64(&bytes[at + 1..]) as usize;
+            // Cut at the chunk's start: only the first chunk's messages.
+            let (r0, whole) = take(&bytes[..at + 9]);
+            assert_eq!(r0.cut_chunk_messages, 0);
+            // Cut in its middle: those plus the whole records before the cut, exactly as
+            // written, and the error still names the chunk's offset.
+            let (r, got) = take(&bytes[..at + 9 + (len as f64 * cut) as usize]);
+            assert!(r.cut_chunk_messages > 0, "{c:?}: {:?}", r.damage);
+            assert_eq!(got.len(), whole.len() + r.cut_chunk_messages as usize);
+            assert_eq!(
+                got[..],
+                all[..got.len()],
+                "{c:?}: a prefix of the file's messages"
+            );
+            let d = r.damage.expect("damaged");
+            assert_eq!(d.offset(), at as u64, "{d}");
+            assert!(
+                format!("{d}").contains("messages read from the chunk"),
+                "{d}"
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
@@ -735,5 +855,6 @@ mod tests {
             assert!(format!("{d}").contains("corrupted at byte offset"), "{d}");
             assert!(r.messages > 0 && r.messages < 500, "{}", r.messages);
         }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
