@@ -80,10 +80,10 @@ pub struct RecorderOptions {
 /// and then works for ~0.1 ms; a process of the run that the scheduler queued behind it on
 /// its core waits for all of it (its own wait is a `sched_yield` poll, so it is never woken
 /// to preempt), and while it waits the tick barrier holds everyone. Giving the core away
-/// every 16 samples (~15 µs of work) bounds that wait. Flight demo, `rop bench record`, three
-/// series of 11 to 15 rounds: ratio to no-record x1.28 / x1.21 / x1.38 with it against
-/// x1.37 / x1.32 / x1.41 without (every 2, 4 or 8 samples: the yields themselves cost more;
-/// 24 and 32: about the same as 16).
+/// every 16 samples (~15 µs of work) bounds that wait. Flight demo, `rop bench record`, five
+/// series of 9 to 21 rounds: ratio to no-record x1.28 / 1.21 / 1.38 / 1.38 / 1.23 with it
+/// against x1.37 / 1.32 / 1.41 / 1.49 / 1.30 without (every 2, 4 or 8 samples: the yields
+/// themselves cost more; 24 and 32: about the same as 16).
 pub const YIELD_EVERY: usize = 16;
 
 impl RecorderOptions {
@@ -194,7 +194,7 @@ pub struct Recorder {
     skipped: BTreeMap<String, String>,
     late: BTreeSet<String>,
     pending: Pending,
-    pacer: Pacer,
+    yielder: Yielder,
     order: Vec<u32>,
     service_dir: PathBuf,
     dir_stamp: Option<(u64, u64)>,
@@ -234,7 +234,7 @@ impl Recorder {
             .collect(),
         )?;
         let service_dir = PathBuf::from(bus.config().global.service_dir().to_string());
-        let pacer = Pacer::new(opts.yield_every);
+        let yielder = Yielder::new(opts.yield_every);
         Ok(Self {
             bus,
             opts,
@@ -248,7 +248,7 @@ impl Recorder {
             skipped: BTreeMap::new(),
             late: BTreeSet::new(),
             pending: Pending::default(),
-            pacer,
+            yielder,
             order: Vec::new(),
             service_dir,
             dir_stamp: None,
@@ -362,13 +362,13 @@ impl Recorder {
         for (i, c) in self.chans.iter_mut().enumerate() {
             loop {
                 let start = self.pending.len();
-                let room = self.pacer.room();
+                let room = self.yielder.room();
                 let got = c.live.drain(i, &mut self.pending, room)?;
                 for e in &self.pending.entries()[start..] {
                     account(c, &e.header);
                 }
                 n += got;
-                self.pacer.spent(got);
+                self.yielder.spent(got);
                 if got < room {
                     break;
                 }
@@ -431,7 +431,7 @@ impl Recorder {
             if st.hashed {
                 hash_sample(&mut self.hasher, c.name, &e.header, payload);
             }
-            self.pacer.spent(1);
+            self.yielder.spent(1);
         }
         if self.order.len() == entries.len() {
             self.pending.clear();
@@ -702,12 +702,12 @@ impl Recorder {
 /// Counts samples and gives the core away every `every` of them (see
 /// [`RecorderOptions::yield_every`]).
 #[derive(Debug)]
-struct Pacer {
+struct Yielder {
     every: usize,
     left: usize,
 }
 
-impl Pacer {
+impl Yielder {
     fn new(every: usize) -> Self {
         Self { every, left: every }
     }
@@ -809,15 +809,15 @@ pub fn hash_sample(h: &mut Sha256, channel: &str, header: &crate::msg::Header, p
 
 #[cfg(test)]
 mod tests {
-    use super::Pacer;
+    use super::Yielder;
 
     #[test]
-    fn the_pacer_counts_samples_down_to_the_next_yield() {
-        let mut never = Pacer::new(0);
+    fn the_yielder_counts_samples_down_to_the_next_yield() {
+        let mut never = Yielder::new(0);
         assert_eq!(never.room(), usize::MAX);
         never.spent(1_000_000);
         assert_eq!(never.room(), usize::MAX);
-        let mut p = Pacer::new(3);
+        let mut p = Yielder::new(3);
         assert_eq!(p.room(), 3);
         p.spent(2);
         assert_eq!(p.room(), 1);
