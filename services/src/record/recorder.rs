@@ -80,9 +80,9 @@ pub struct RecorderOptions {
 /// and then works for ~0.1 ms; a process of the run that the scheduler queued behind it on
 /// its core waits for all of it (its own wait is a `sched_yield` poll, so it is never woken
 /// to preempt), and while it waits the tick barrier holds everyone. Giving the core away
-/// every 16 samples (~15 µs of work) bounds that wait. Flight demo, `rop bench record`, five
-/// series of 9 to 21 rounds: ratio to no-record x1.28 / 1.21 / 1.38 / 1.38 / 1.23 with it
-/// against x1.37 / 1.32 / 1.41 / 1.49 / 1.30 without (every 2, 4 or 8 samples: the yields
+/// every 16 samples (~15 µs of work) bounds that wait. Flight demo, `rop bench record`, six
+/// series of 9 to 21 rounds: ratio to no-record x1.28 / 1.21 / 1.38 / 1.38 / 1.23 / 1.27 with
+/// it against x1.37 / 1.32 / 1.41 / 1.49 / 1.30 / 1.37 without (every 2, 4 or 8 samples: the yields
 /// themselves cost more; 24 and 32: about the same as 16).
 pub const YIELD_EVERY: usize = 16;
 
