@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use common::{Run, rop, spawn};
 use rop_services::cmd::selftest::{digest_line, pattern};
+use rop_services::health;
 use rop_services::msg::{self, Message, TypeVisitor};
 
 const LIMIT: Duration = Duration::from_secs(60);
@@ -371,4 +372,70 @@ fn a_lag_bound_outside_the_buffers_is_refused() {
         }
     }
     run.assert_clean();
+}
+
+#[test]
+fn clean_removes_a_killed_run_and_leaves_a_live_one_alone() {
+    let dead = Run::new("clean");
+    // Its id extends the dead run's: `rop_<dead>_x_…` starts with `rop_<dead>_`.
+    let live = Run {
+        id: format!("{}_x", dead.id),
+    };
+    let hold = |run: &Run, name: &str| {
+        let mut p = spawn(
+            name,
+            &[
+                "selftest",
+                "hold",
+                "--run",
+                &run.id,
+                "--service",
+                "rop/selftest/clean",
+                "--type",
+                "ExtMan0",
+                "--secs",
+                "30",
+            ],
+        );
+        p.wait_for_line("holding", LIMIT);
+        p
+    };
+    let victim = hold(&dead, "victim");
+    let keeper = hold(&live, "keeper");
+    unsafe_kill(victim.pid(), 9);
+    assert!(!victim.wait(LIMIT).status.success());
+    let before = health::leftovers(&dead.config()).len();
+    assert!(before > 0, "a killed run leaves files");
+    let live_before = health::leftovers(&live.config());
+    // The runs are named: a bare `rop clean` would also clean other tests' runs between
+    // two of their processes (older than its settling time).
+    let out = rop()
+        .args(["clean", "--run", &dead.id, "--run", &live.id, "--json"])
+        .output()
+        .expect("rop clean");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    let (d, l) = (&v["runs"][0], &v["runs"][1]);
+    assert_eq!(d["run"], dead.id.as_str());
+    assert!(d["skipped"].is_null(), "{v}");
+    assert_eq!(d["dead_nodes"], 1, "{v}");
+    assert!(d["left"].as_array().is_some_and(|a| a.is_empty()), "{v}");
+    assert!(d["removed"].as_u64().is_some_and(|n| n > 0), "{v}");
+    dead.assert_clean();
+    assert!(
+        l["skipped"].as_str().is_some_and(|s| s.contains("alive")),
+        "{v}"
+    );
+    assert_eq!(
+        health::leftovers(&live.config()),
+        live_before,
+        "the live run is untouched"
+    );
+    unsafe_kill(keeper.pid(), 15);
+    keeper.wait(LIMIT).ok("keeper");
+    live.assert_clean();
 }

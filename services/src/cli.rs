@@ -47,6 +47,8 @@ pub enum Command {
     Inspect(cmd::inspect::Args),
     /// Measure the bus and the lockstep runtime between real processes.
     Bench(cmd::bench::Args),
+    /// Remove what runs whose processes are all gone left in shared memory.
+    Clean(cmd::clean::Args),
     /// Test fixtures started by the multi-process tests and benchmarks.
     #[command(hide = true)]
     Selftest(cmd::selftest::Args),
@@ -76,6 +78,7 @@ pub fn main() -> ExitCode {
         Command::Echo(a) => cmd::echo::run(a),
         Command::Inspect(a) => cmd::inspect::run(a),
         Command::Bench(a) => cmd::bench::run(a),
+        Command::Clean(a) => cmd::clean::run(a),
         Command::Selftest(a) => cmd::selftest::run(a),
         Command::RecordFixture(a) => cmd::record::fixture::run(a),
     };

@@ -39,6 +39,17 @@ pub fn sleep(d: Duration) {
     std::thread::sleep(d);
 }
 
+/// How long ago `path` was last modified, by the wall clock (housekeeping only, e.g.
+/// `rop clean`'s settling time; never part of a run's timing). `None` if it cannot be read.
+pub fn file_age(path: &std::path::Path) -> Option<Duration> {
+    let modified = std::fs::metadata(path).and_then(|m| m.modified()).ok()?;
+    Some(
+        std::time::SystemTime::now()
+            .duration_since(modified)
+            .unwrap_or_default(),
+    )
+}
+
 /// Busy-waits for `d` (used by polling modes and by benchmarks' injected work).
 pub fn spin_for(d: Duration) {
     let t0 = Instant::now();

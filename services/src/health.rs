@@ -105,8 +105,18 @@ pub enum DomainError {
     Remove(String),
 }
 
-/// Every file a run (by its iceoryx2 file prefix) still has in `/dev/shm` or under
-/// iceoryx2's root directory. Empty after a clean run.
+/// Whether the file `name` is one of the run with file prefix `prefix`. iceoryx2 follows
+/// the prefix with a hash or id of at least 20 hex digits, or with `node.`: so the files of
+/// a run whose id extends this one's (`a_b` against `a`: `rop_a_b_…` also starts with
+/// `rop_a_`) are not this run's.
+pub fn owned_by(name: &str, prefix: &str) -> bool {
+    name.strip_prefix(prefix).is_some_and(|rest| {
+        rest.starts_with("node.") || rest.bytes().take_while(u8::is_ascii_hexdigit).count() >= 20
+    })
+}
+
+/// Every file a run (by its iceoryx2 file prefix, see [`owned_by`]) still has in
+/// `/dev/shm` or under iceoryx2's root directory. Empty after a clean run.
 pub fn leftovers(config: &Config) -> Vec<std::path::PathBuf> {
     let prefix = config.global.prefix.to_string();
     let root = std::path::PathBuf::from(config.global.root_path().to_string());
@@ -123,11 +133,37 @@ pub fn leftovers(config: &Config) -> Vec<std::path::PathBuf> {
             let path = e.path();
             if e.file_type().is_ok_and(|t| t.is_dir()) {
                 stack.push(path);
-            } else if e.file_name().to_string_lossy().contains(&prefix) {
+            } else if owned_by(&e.file_name().to_string_lossy(), &prefix) {
                 found.push(path);
             }
         }
     }
     found.sort();
     found
+}
+
+#[cfg(test)]
+mod tests {
+    use super::owned_by;
+
+    #[test]
+    fn a_file_belongs_to_its_run_and_not_to_a_run_whose_id_it_extends() {
+        let (a, ab) = ("rop_a_", "rop_a_b_");
+        for name in [
+            "rop_a_0354a209029e7d094a819e2d4030ea331e6caaf0_158456492672919862211487217324.data",
+            "rop_a_475369319210191436827391458760.event",
+            "rop_a_node.details",
+            "rop_a_9204dd183d1c4d8e1ff592a30766ffa6765aa8b5_node.0_10_0.global_mgmt",
+        ] {
+            assert!(owned_by(name, a), "{name}");
+            assert!(!owned_by(name, ab), "{name}");
+            let other = name.replacen("rop_a_", "rop_a_b_", 1);
+            assert!(owned_by(&other, ab), "{other}");
+            assert!(!owned_by(&other, a), "{other} is run a_b's");
+        }
+        assert!(!owned_by(
+            "iox2_0354a209029e7d094a819e2d4030ea331e6caaf0.data",
+            a
+        ));
+    }
 }
