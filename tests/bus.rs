@@ -407,6 +407,20 @@ fn clean_removes_a_killed_run_and_leaves_a_live_one_alone() {
     let before = health::leftovers(&dead.config()).len();
     assert!(before > 0, "a killed run leaves files");
     let live_before = health::leftovers(&live.config());
+    // A dry run reports the files and removes nothing.
+    let dry = rop()
+        .args(["clean", "--run", &dead.id, "--dry-run", "--json"])
+        .output()
+        .expect("rop clean --dry-run");
+    assert!(dry.status.success());
+    let dv: serde_json::Value = serde_json::from_slice(&dry.stdout).expect("JSON");
+    assert_eq!(dv["runs"][0]["files"], before as u64, "{dv}");
+    assert_eq!(dv["runs"][0]["removed"], 0, "{dv}");
+    assert_eq!(
+        health::leftovers(&dead.config()).len(),
+        before,
+        "dry run removed nothing"
+    );
     // The runs are named: a bare `rop clean` would also clean other tests' runs between
     // two of their processes (older than its settling time).
     let out = rop()
