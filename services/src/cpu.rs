@@ -1,8 +1,10 @@
 //! CPU time used by this process or by its reaped children (`getrusage`), for reports and
 //! benchmarks. Figures, not clocks: nothing here feeds a process's timing.
 
+use serde::Deserialize;
+
 /// User and system CPU time, s.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CpuTime {
     /// User time, s.
     pub user_s: f64,
@@ -16,12 +18,9 @@ impl CpuTime {
         self.user_s + self.system_s
     }
 
-    /// What was used between `earlier` and `self`.
-    pub fn since(&self, earlier: &CpuTime) -> CpuTime {
-        CpuTime {
-            user_s: self.user_s - earlier.user_s,
-            system_s: self.system_s - earlier.system_s,
-        }
+    /// The total of a `cpu` object of a report (as written from a [`CpuTime`]), if it is one.
+    pub fn total_in(v: &serde_json::Value) -> Option<f64> {
+        CpuTime::deserialize(v).ok().map(|c| c.total_s())
     }
 }
 
@@ -64,6 +63,6 @@ mod tests {
         std::hint::black_box(x);
         let b = this_process();
         assert!(b.total_s() > a.total_s(), "{a:?} -> {b:?}");
-        assert!(b.since(&a).user_s > 0.0);
+        assert!(b.user_s - a.user_s > 0.0);
     }
 }

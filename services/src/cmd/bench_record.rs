@@ -15,6 +15,7 @@ use anyhow::{Context, bail};
 use serde_json::{Value, json};
 
 use super::bench::median;
+use crate::cpu::CpuTime;
 
 /// One measured `rop run`.
 #[derive(Clone, Debug)]
@@ -119,19 +120,9 @@ fn measure_once(
     let wall_s = num(&s, "wall_s", "summary.json")?;
     // Start-up and CPU figures are newer than some builds `--bin` may run: NaN if absent.
     let joined_s = sitl["joined_s"].as_f64().unwrap_or(f64::NAN);
-    let cpu = &s["cpu"]["processes"];
-    let cpu_s = match (cpu["user_s"].as_f64(), cpu["system_s"].as_f64()) {
-        (Some(u), Some(k)) => u + k,
-        _ => f64::NAN,
-    };
+    let cpu_s = CpuTime::total_in(&s["cpu"]["processes"]).unwrap_or(f64::NAN);
     let rec = &s["recording"]["summary"];
-    let recorder_cpu_s = match (
-        rec["cpu"]["user_s"].as_f64(),
-        rec["cpu"]["system_s"].as_f64(),
-    ) {
-        (Some(u), Some(k)) => Some(u + k),
-        _ => None,
-    };
+    let recorder_cpu_s = CpuTime::total_in(&rec["cpu"]);
     Ok(Sample {
         wall_s,
         joined_s,

@@ -64,15 +64,16 @@ pub struct RunReport {
 
 /// Runs `rop clean`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let (runs, explicit) = if args.run.is_empty() {
-        (found_runs(Path::new("/dev/shm")), false)
+    let explicit = !args.run.is_empty();
+    let names = if explicit {
+        args.run.clone()
     } else {
-        let mut v = Vec::new();
-        for r in &args.run {
-            v.push(RunId::new(r)?.as_str().to_owned());
-        }
-        (v, true)
+        found_runs(Path::new("/dev/shm"))
     };
+    let runs = names
+        .iter()
+        .map(|r| RunId::new(r))
+        .collect::<Result<Vec<_>, _>>()?;
     let mut reports = Vec::new();
     for r in &runs {
         reports.push(clean_run(r, explicit, args.dry_run)?);
@@ -111,8 +112,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 /// Cleans one run.
-fn clean_run(run: &str, explicit: bool, dry_run: bool) -> anyhow::Result<RunReport> {
-    let id = RunId::new(run)?;
+fn clean_run(id: &RunId, explicit: bool, dry_run: bool) -> anyhow::Result<RunReport> {
+    let run = id.as_str();
     let config = id.config()?;
     let files = health::leftovers(&config);
     let mut report = RunReport {

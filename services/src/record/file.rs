@@ -509,22 +509,47 @@ impl<F: FnMut(&ReadReport, MessageRef<'_>)> Walker<'_, F> {
             _ => return 0,
         };
         let before = self.report.messages;
-        let mut p = 0usize;
-        while raw.len() - p >= 9 {
-            let op = raw[p];
-            let len = le_u64(&raw[p + 1..]);
-            if len > (raw.len() - p - 9) as u64 {
-                break;
-            }
-            let inner = &raw[p + 9..p + 9 + len as usize];
-            if self.record(op, inner, offset, Some(offset)).is_err() {
-                break;
-            }
-            p += 9 + len as usize;
-        }
+        // Its end is cut: the walk stops at the first record that is cut or does not parse.
+        let _ = self.chunk_records(&raw, offset);
         let n = self.report.messages - before;
         self.report.cut_chunk_messages += n;
         n
+    }
+
+    /// Handles the records in the uncompressed bytes `raw` of the chunk at `offset`, in
+    /// order; the first one that is cut or does not parse ends the walk with its error (the
+    /// records before it have been handled).
+    fn chunk_records(&mut self, raw: &[u8], offset: u64) -> Result<(), ReadError> {
+        let corrupt = |detail: String| ReadError::Corrupt {
+            offset,
+            opcode: 0x06,
+            detail,
+        };
+        let mut p = 0usize;
+        while p < raw.len() {
+            let rest = raw.len() - p;
+            let op = raw[p];
+            if rest < 9 {
+                return Err(corrupt(format!("chunk record at +{p} is cut")));
+            }
+            let len = le_u64(&raw[p + 1..]);
+            if len > (rest - 9) as u64 {
+                return Err(corrupt(format!(
+                    "chunk record {op:#04x} at +{p} declares {len} bytes, {} remain",
+                    rest - 9
+                )));
+            }
+            let inner = &raw[p + 9..p + 9 + len as usize];
+            self.record(op, inner, offset, Some(offset))
+                .map_err(|e| match e {
+                    ReadError::Corrupt { detail, .. } => {
+                        corrupt(format!("record {op:#04x} at +{p} in the chunk: {detail}"))
+                    }
+                    e => e,
+                })?;
+            p += 9 + len as usize;
+        }
+        Ok(())
     }
 
     /// Handles one record; returns true for the footer.
@@ -627,30 +652,7 @@ impl<F: FnMut(&ReadReport, MessageRef<'_>)> Walker<'_, F> {
                         )));
                     }
                 }
-                let mut p = 0usize;
-                while p < raw.len() {
-                    let rest = raw.len() - p;
-                    let op = raw[p];
-                    if rest < 9 {
-                        return Err(corrupt(format!("chunk record at +{p} is cut")));
-                    }
-                    let len = le_u64(&raw[p + 1..]);
-                    if len > (rest - 9) as u64 {
-                        return Err(corrupt(format!(
-                            "chunk record {op:#04x} at +{p} declares {len} bytes, {} remain",
-                            rest - 9
-                        )));
-                    }
-                    let inner = &raw[p + 9..p + 9 + len as usize];
-                    self.record(op, inner, offset, Some(offset))
-                        .map_err(|e| match e {
-                            ReadError::Corrupt { detail, .. } => {
-                                corrupt(format!("record {op:#04x} at +{p} in the chunk: {detail}"))
-                            }
-                            e => e,
-                        })?;
-                    p += 9 + len as usize;
-                }
+                self.chunk_records(&raw, offset)?;
             }
             Record::Metadata(m) => self.report.metadata.push((m.name, m.metadata)),
             _ => {}
