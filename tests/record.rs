@@ -433,6 +433,10 @@ fn echo_prints_json_lines_and_top_lists_the_services() {
             "100",
             "--wait-subscribers",
             "1",
+            // Both echo and top subscribe to rop/t/echo: publishing must wait for echo too,
+            // or echo may join after the first sample (seen once in five suite runs).
+            "--wait-for",
+            "rop/t/echo=2",
         ],
     );
     let echo = spawn(

@@ -52,6 +52,9 @@ enum Cmd {
         /// Wait until every topic has this many subscribers before publishing.
         #[arg(long, default_value_t = 0)]
         wait_subscribers: usize,
+        /// `NAME=N`: wait for N subscribers on this topic instead (repeatable).
+        #[arg(long)]
+        wait_for: Vec<String>,
         /// Keep the publishers this long after the last sample, s.
         #[arg(long, default_value_t = 0.5)]
         linger_s: f64,
@@ -81,13 +84,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             count,
             rate_hz,
             wait_subscribers,
+            wait_for,
             linger_s,
         } => publish(
             &RunId::new(&run)?,
             &topics,
             count,
             rate_hz,
-            wait_subscribers,
+            (wait_subscribers, &wait_for),
             linger_s,
         ),
         Cmd::LsSource { run, slot } => ls_source(&RunId::new(&run)?, slot),
@@ -142,16 +146,29 @@ fn publish(
     topics: &[String],
     count: u64,
     rate_hz: f64,
-    wait_subscribers: usize,
+    (wait_subscribers, wait_for): (usize, &[String]),
     linger_s: f64,
 ) -> anyhow::Result<()> {
     let shutdown = Shutdown::install()?;
     let bus = Bus::new(run, "record-fixture-pub")?;
     let mut pubs = Vec::new();
+    let mut want = Vec::new();
     for t in topics {
         let (name, ty) = t
             .split_once('=')
             .with_context(|| format!("--topic {t:?} is not NAME=TYPE"))?;
+        let mut n = wait_subscribers;
+        for w in wait_for {
+            let (wn, count) = w
+                .split_once('=')
+                .with_context(|| format!("--wait-for {w:?} is not NAME=N"))?;
+            if wn == name {
+                n = count
+                    .parse()
+                    .with_context(|| format!("--wait-for {w:?}: N is not a count"))?;
+            }
+        }
+        want.push(n);
         let name = live::intern(name);
         pubs.push(
             crate::msg::visit_type(ty, MakeP { bus: &bus, name })
@@ -159,7 +176,7 @@ fn publish(
         );
     }
     let clock = Monotonic::start();
-    while pubs.iter().any(|p| p.subscribers() < wait_subscribers) {
+    while pubs.iter().zip(&want).any(|(p, &n)| p.subscribers() < n) {
         if clock.elapsed() > Duration::from_secs(20) || shutdown.requested() {
             bail!("subscribers did not come within 20 s");
         }
