@@ -140,9 +140,16 @@ fn clean_run(id: &RunId, explicit: bool, dry_run: bool) -> anyhow::Result<RunRep
     report.dead_nodes = health::reap_dead_nodes(&config)
         .with_context(|| format!("cleaning up after the dead processes of run {run}"))?
         .len();
-    // The management segment goes last, through iceoryx2 (it refuses while a node lives).
-    if let Err(e) = health::remove_run_domain(&config) {
-        tracing::debug!(run, error = %e, "management segment not removed by iceoryx2");
+    // The management segment, through iceoryx2: it checks again that no node lives. A
+    // process that started meanwhile stops the clean-up here, before any file is removed.
+    match health::remove_run_domain(&config) {
+        Err(health::DomainError::StillAlive { nodes }) => {
+            report.skipped = Some(format!("processes alive: {nodes:?}"));
+            report.alive = nodes;
+            return Ok(report);
+        }
+        Err(e) => tracing::debug!(run, error = %e, "management segment not removed by iceoryx2"),
+        Ok(()) => {}
     }
     let mut dirs = Vec::new();
     for f in health::leftovers(&config) {
