@@ -621,13 +621,22 @@ impl Lagging {
     /// else [`LockstepError::BadLag`]). Make the [`wake_listener`] first, so no wake-up is
     /// missed.
     pub fn join(bus: &Bus, slot: u32, lag: u64) -> Result<Self, LockstepError> {
+        let mut p = Self::prepare(bus, slot, lag)?;
+        p.announce()?;
+        Ok(p)
+    }
+
+    /// Makes the participant's ports without joining yet: the master does not count on it
+    /// before [`Self::announce`] (so a process can set up while the others start, and join
+    /// once it is ready).
+    pub fn prepare(bus: &Bus, slot: u32, lag: u64) -> Result<Self, LockstepError> {
         if slot as usize >= MAX_PARTICIPANTS {
             return Err(LockstepError::BadSlot { slot });
         }
         if !(1..=MAX_LAG_TICKS).contains(&lag) {
             return Err(LockstepError::BadLag { slot, lag });
         }
-        let mut p = Self {
+        Ok(Self {
             ticks: passive::subscribe(bus, &CLOCK_TICK)?,
             ack_pub: bus.publisher(&CLOCK_ACK)?,
             config: bus.config().clone(),
@@ -638,9 +647,13 @@ impl Lagging {
             left: false,
             since_join: Monotonic::start(),
             since_check: Monotonic::start(),
-        };
-        p.send(AckKind::JoinLagged, p.lag)?;
-        Ok(p)
+        })
+    }
+
+    /// Sends `JoinLagged` (repeated by [`Self::look`] until the first tick comes).
+    pub fn announce(&mut self) -> Result<(), LockstepError> {
+        self.since_join = Monotonic::start();
+        self.send(AckKind::JoinLagged, self.lag)
     }
 
     fn send(&mut self, kind: AckKind, tick: u64) -> Result<(), LockstepError> {

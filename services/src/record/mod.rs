@@ -33,6 +33,7 @@ pub mod live;
 pub mod passive;
 pub mod recorder;
 pub mod ros2;
+pub mod watch;
 
 pub use codec::{Codec, Encoding};
 pub use file::{Compression, ReadError, ReadReport, RecordingWriter, read_bytes, read_file};

@@ -17,7 +17,7 @@
 //! whose heartbeats carry process ids) are recorded but not hashed.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Duration;
 
 use iceoryx2::port::listener::Listener;
@@ -28,6 +28,7 @@ use sha2::{Digest, Sha256};
 use super::codec::{Codec, Encoding};
 use super::file::{Compression, RecordingWriter, WriteError};
 use super::live::{self, Drain, LiveError, Pending, ServiceInfo};
+use super::watch::ServiceWatch;
 use crate::bus::{Bus, BusError, RunId};
 use crate::clock::Monotonic;
 use crate::lockstep::{self, Lagging, LockstepError, Seen};
@@ -85,6 +86,9 @@ pub struct RecorderOptions {
 /// it against x1.37 / 1.32 / 1.41 / 1.49 / 1.30 / 1.37 without (every 2, 4 or 8 samples: the yields
 /// themselves cost more; 24 and 32: about the same as 16).
 pub const YIELD_EVERY: usize = 16;
+
+/// While the participants start, the recorder lists the services at most this often.
+const EARLY_LISTING: Duration = Duration::from_millis(3);
 
 impl RecorderOptions {
     /// Defaults for recording into `out`.
@@ -171,6 +175,14 @@ pub struct Summary {
     pub commits: u64,
 }
 
+/// Why a discovered service is not recorded.
+enum Refused {
+    /// Subscribing failed: its creator may still be setting it up.
+    Later(String),
+    /// It can never be recorded (not a rop type, or the file is finished).
+    Never(String),
+}
+
 struct Chan {
     name: &'static str,
     live: Box<dyn Drain>,
@@ -196,9 +208,9 @@ pub struct Recorder {
     pending: Pending,
     yielder: Yielder,
     order: Vec<u32>,
-    service_dir: PathBuf,
-    dir_stamp: Option<(u64, u64)>,
-    prefix: String,
+    watch: ServiceWatch,
+    /// A listing found a service it could not subscribe to yet (see `discover_with`).
+    unsettled: bool,
     discoveries: u64,
     ticks: u64,
     mode: &'static str,
@@ -250,9 +262,8 @@ impl Recorder {
             pending: Pending::default(),
             yielder,
             order: Vec::new(),
-            service_dir,
-            dir_stamp: None,
-            prefix: run.prefix(),
+            watch: ServiceWatch::new(&service_dir, &run.prefix()),
+            unsettled: false,
             discoveries: 0,
             ticks: 0,
             mode: "realtime",
@@ -273,21 +284,26 @@ impl Recorder {
         self.chans.iter().map(|c| c.name).collect()
     }
 
-    /// Whether the run's services changed since the last [`Self::discover`]: one listing
-    /// of the service directory, where iceoryx2 adds a static config file for every new
-    /// service, looking only at this run's files (the directory is shared by every run on
-    /// the machine, so its modification time changes whenever any other run or test
-    /// creates a service; a full discovery reads every config and checks its nodes). Errs
-    /// on the side of "changed".
-    pub fn services_changed(&self) -> bool {
-        self.dir_stamp.is_none() || self.dir_stamp != dir_stamp(&self.service_dir, &self.prefix)
+    /// Whether the run's services changed since the last [`Self::discover`] (see
+    /// [`ServiceWatch`]: one non-blocking inotify read; a full discovery reads every config
+    /// and checks its nodes, about 10 ms). Errs on the side of "changed".
+    pub fn services_changed(&mut self) -> bool {
+        self.watch.changed()
     }
 
     /// Subscribes to every matching service that appeared since the last call; returns how
     /// many channels were added.
     pub fn discover(&mut self) -> Result<usize, RecordError> {
-        // Stamp first: a service created while listing changes the stamp again.
-        self.dir_stamp = dir_stamp(&self.service_dir, &self.prefix);
+        self.discover_with(false)
+    }
+
+    /// [`Self::discover`]; with `retry`, a service that cannot be subscribed to yet (its
+    /// creator may still be setting it up) is tried again at the next call instead of being
+    /// listed as skipped.
+    fn discover_with(&mut self, retry: bool) -> Result<usize, RecordError> {
+        self.unsettled = false;
+        // Mark first: a service created while listing shows as a change at the next check.
+        self.watch.mark();
         self.discoveries += 1;
         let found = live::discover(self.bus.config())?;
         let mut added = 0;
@@ -295,33 +311,44 @@ impl Recorder {
             if self.known.contains(&info.name) {
                 continue;
             }
-            self.known.insert(info.name.clone());
             if matches(&self.opts.exclude, &info.name)
                 || (!self.opts.services.is_empty() && !matches(&self.opts.services, &info.name))
             {
+                self.known.insert(info.name.clone());
                 continue;
             }
-            if let Err(reason) = self.add(&info) {
-                tracing::warn!(service = %info.name, %reason, "not recorded");
-                self.skipped.insert(info.name.clone(), reason);
-            } else {
-                added += 1;
+            match self.add(&info) {
+                Ok(()) => added += 1,
+                // Not known yet: the next listing tries again.
+                Err(Refused::Later(_)) if retry => {
+                    self.unsettled = true;
+                    continue;
+                }
+                Err(Refused::Later(reason) | Refused::Never(reason)) => {
+                    tracing::warn!(service = %info.name, %reason, "not recorded");
+                    self.skipped.insert(info.name.clone(), reason);
+                }
             }
+            self.known.insert(info.name.clone());
         }
         Ok(added)
     }
 
-    fn add(&mut self, info: &ServiceInfo) -> Result<(), String> {
+    fn add(&mut self, info: &ServiceInfo) -> Result<(), Refused> {
         if info.header_type != <crate::msg::Header as crate::msg::Message>::TYPE_NAME {
-            return Err(format!("user header {:?} is not rop's", info.header_type));
+            return Err(Refused::Never(format!(
+                "user header {:?} is not rop's",
+                info.header_type
+            )));
         }
         let Some(codec) = Codec::by_name(&info.type_name) else {
-            return Err(format!(
+            return Err(Refused::Never(format!(
                 "type {:?} is not a rop message type",
                 info.type_name
-            ));
+            )));
         };
-        let live = live::subscribe_passive(&self.bus, info).map_err(|e| format!("{e}"))?;
+        let live =
+            live::subscribe_passive(&self.bus, info).map_err(|e| Refused::Later(format!("{e}")))?;
         // In lockstep, a service that appears once the ticks run is found at a tick that
         // depends on scheduling, so what it had sent before is too: such a channel is
         // recorded but left out of the hash (and listed in the summary as `late`).
@@ -332,11 +359,11 @@ impl Recorder {
             self.late.insert(info.name.clone());
         }
         let Some(writer) = self.writer.as_mut() else {
-            return Err("the recording is finished".into());
+            return Err(Refused::Never("the recording is finished".into()));
         };
         let index = writer
             .add_channel(info, codec)
-            .map_err(|e| format!("{e}"))?;
+            .map_err(|e| Refused::Never(format!("{e}")))?;
         debug_assert_eq!(
             index,
             self.chans.len(),
@@ -524,7 +551,7 @@ impl Recorder {
     /// itself. Its subscribers have no event listeners, so publishers make no system call
     /// for it. New services are looked for whenever the run's files in the service directory
     /// changed since the last listing (checked on the first wake-up and then every
-    /// `discover_every` ticks, with one directory read; a full listing costs ~10 ms).
+    /// `discover_every` ticks, with one non-blocking inotify read; a full listing costs ~10 ms).
     /// Everything runs on the calling thread: samples are copied into one reused arena
     /// (no allocation per sample), ordered, encoded, hashed and written in place; a slow
     /// disk makes the master wait for the recorder at the lag bound, nothing is dropped.
@@ -533,9 +560,13 @@ impl Recorder {
     /// competing for the run's cores, and a second copy of every sample.)
     ///
     /// With `await_slots` > 0 the recorder first waits (up to 30 s) until the participants
-    /// in slots `0..await_slots` have sent `Join`: they create their services before they
-    /// join, so the first listing finds every service and nothing is missed at the start
-    /// (`rop run` starts the recorder together with the others this way).
+    /// in slots `0..await_slots` have sent `Join`, and joins only then: they create their
+    /// services before they join, so nothing is missed at the start (`rop run` starts the
+    /// recorder together with the others this way). While they start it already lists and
+    /// subscribes to the services that appear (at most every [`EARLY_LISTING`]); once the
+    /// last one joined it lists again only if the run's service files changed since
+    /// ([`ServiceWatch`]), so the master does not wait for a listing (~10 ms) and a dozen
+    /// subscriptions (~1 ms each) after everybody else is ready.
     pub fn run_lockstep(
         &mut self,
         slot: u32,
@@ -545,10 +576,16 @@ impl Recorder {
         shutdown: &Shutdown,
     ) -> Result<Summary, RecordError> {
         self.mode = "lockstep";
-        self.await_joins(slot, await_slots, shutdown)?;
-        self.discover()?;
+        // Ports first (their services count as changes, seen by the listings below).
         let wake = lockstep::wake_listener(&self.bus)?;
-        let mut part = Lagging::join(&self.bus, slot, lag)?;
+        let mut part = Lagging::prepare(&self.bus, slot, lag)?;
+        self.await_joins(slot, await_slots, shutdown)?;
+        // Everything the participants made is in place once they joined: list once more
+        // only if something changed since the last listing made while they started.
+        if self.unsettled || self.services_changed() {
+            self.discover()?;
+        }
+        part.announce()?;
         self.lag_ticks = part.lag();
         let every = discover_every.max(1);
         let mut woken_by: Vec<Listener<ipc::Service>> = Vec::new();
@@ -618,7 +655,15 @@ impl Recorder {
         self.finish()
     }
 
-    fn await_joins(&self, own: u32, slots: u32, shutdown: &Shutdown) -> Result<(), RecordError> {
+    /// Waits until the participants in slots `0..slots` (but `own`) have sent `Join`,
+    /// meanwhile subscribing to the services as they appear (listing at most every
+    /// [`EARLY_LISTING`]), so that little is left to do once the last one joined.
+    fn await_joins(
+        &mut self,
+        own: u32,
+        slots: u32,
+        shutdown: &Shutdown,
+    ) -> Result<(), RecordError> {
         let want: u64 = (0..slots.min(64))
             .filter(|s| *s != own)
             .fold(0, |m, s| m | (1u64 << s));
@@ -628,12 +673,16 @@ impl Recorder {
         let mut acks = self.bus.subscriber(&crate::names::CLOCK_ACK)?;
         let mut seen = 0u64;
         let clock = Monotonic::start();
-        while seen & want != want {
+        let mut listed: Option<Monotonic> = None;
+        loop {
             while let Some(a) = acks.receive()? {
                 let a = *a.payload();
                 if a.kind == crate::msg::AckKind::Join as u32 && a.slot < 64 {
                     seen |= 1u64 << a.slot;
                 }
+            }
+            if seen & want == want {
+                return Ok(());
             }
             if shutdown.requested() {
                 return Err(LockstepError::Interrupted.into());
@@ -647,9 +696,14 @@ impl Recorder {
                 }
                 .into());
             }
-            acks.wait(Duration::from_millis(5))?;
+            let due = listed.as_ref().is_none_or(|t| t.elapsed() >= EARLY_LISTING);
+            if due && (self.unsettled || self.services_changed()) {
+                self.discover_with(true)?;
+                listed = Some(Monotonic::start());
+                continue;
+            }
+            acks.wait(Duration::from_millis(1))?;
         }
-        Ok(())
     }
 
     /// Records in real time: sleeps on the services' events (a `WaitSet`), drains on every
@@ -772,25 +826,6 @@ fn account(c: &mut Chan, h: &crate::msg::Header) {
         c.stats.missed_before_subscribe += h.seq.saturating_sub(1);
     }
     *last = h.seq;
-}
-
-/// The number of the run's files (names starting with `prefix`) in the service directory
-/// and an order-independent hash of their names, if the directory can be read.
-fn dir_stamp(dir: &Path, prefix: &str) -> Option<(u64, u64)> {
-    let (mut n, mut sum) = (0u64, 0u64);
-    for e in std::fs::read_dir(dir).ok()? {
-        let name = e.ok()?.file_name();
-        let b = name.as_encoded_bytes();
-        if b.starts_with(prefix.as_bytes()) {
-            n += 1;
-            let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-            for &c in b {
-                h = (h ^ u64::from(c)).wrapping_mul(0x0000_0100_0000_01b3);
-            }
-            sum = sum.wrapping_add(h);
-        }
-    }
-    Some((n, sum))
 }
 
 /// Lower-case hex of bytes.
