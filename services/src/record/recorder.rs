@@ -708,7 +708,8 @@ impl Recorder {
 
     /// Records in real time: sleeps on the services' events (a `WaitSet`), drains on every
     /// wake-up (and at least every `poll_every`, for publishers that do not notify), and
-    /// re-discovers every `discover_every`. Ends on shutdown or after `duration`.
+    /// every `discover_every` looks for new services (listing them only if the run's
+    /// service files changed, see [`ServiceWatch`]). Ends on shutdown or after `duration`.
     pub fn run_realtime(
         &mut self,
         discover_every: Duration,
@@ -723,7 +724,11 @@ impl Recorder {
         };
         let mut listeners: Vec<Listener<ipc::Service>> = Vec::new();
         while !over(shutdown) {
-            if self.discover()? > 0 || listeners.len() != self.chans.len() {
+            // A listing costs ~10 ms of CPU: only when the run's service files changed.
+            if self.services_changed() {
+                self.discover()?;
+            }
+            if listeners.len() != self.chans.len() {
                 for c in &self.chans[listeners.len()..] {
                     listeners.push(live::listener(&self.bus, c.name, c.qos)?);
                 }
