@@ -29,6 +29,12 @@ use crate::msg::Header;
 /// MCAP header profile of rop recordings.
 pub const PROFILE: &str = "rop";
 
+/// The file's user-space write buffer. A recorder killed with SIGKILL loses what is in it
+/// (whatever reached the file before is kept: the reader salvages the whole records of a
+/// chunk cut short), so it is small: 64 KiB is about 330 of the demo's samples, 0.7 s of
+/// simulated time. 64 KiB, 256 KiB and 1 MiB measured the same on the demo.
+pub const WRITE_BUFFER: usize = 64 << 10;
+
 /// Errors of writing a recording.
 #[derive(Debug, thiserror::Error)]
 pub enum WriteError {
@@ -98,7 +104,7 @@ impl RecordingWriter {
             .compression_level(1)
             // No compression threads: the recorder must not take cores from the run.
             .compression_threads(0);
-        let w = opts.create(BufWriter::with_capacity(1 << 20, file))?;
+        let w = opts.create(BufWriter::with_capacity(WRITE_BUFFER, file))?;
         Ok(Self {
             w,
             schemas: HashMap::new(),
@@ -821,6 +827,62 @@ mod tests {
                 "{d}"
             );
         }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_recorder_killed_mid_chunk_loses_at_most_its_write_buffer() {
+        // SIGKILL: the process ends without flushing; what it wrote to the file stays.
+        // Leaking the writer does the same (no flush, no drop).
+        let dir = tmp();
+        let path = dir.join("killed.mcap");
+        let mut w =
+            RecordingWriter::create(&path, Compression::None, Encoding::Cdr).expect("create");
+        let info = ServiceInfo {
+            name: "rop/test/a".into(),
+            type_name: ExtMan0::TYPE_NAME.into(),
+            size: std::mem::size_of::<ExtMan0>(),
+            header_type: Header::TYPE_NAME.into(),
+            qos: Qos::stream(4),
+            nodes: 1,
+        };
+        let ch = w
+            .add_channel(&info, Codec::by_name("ExtMan0").expect("codec"))
+            .expect("channel");
+        // Less than a chunk (so the open chunk is what is cut), more than the buffer.
+        let n = 3000u64;
+        for k in 0..n {
+            let v = ExtMan0 {
+                time_s: k as f64,
+                ..Default::default()
+            };
+            let h = Header {
+                seq: k + 1,
+                tick: k,
+                time_ns: k * 1000,
+                source: 9,
+            };
+            w.write(ch, &h, bytemuck::bytes_of(&v)).expect("write");
+        }
+        std::mem::forget(w);
+        let bytes = std::fs::read(&path).expect("read");
+        let mut seqs = Vec::new();
+        let r = read_bytes(&bytes, |_, m| seqs.push(m.sequence));
+        assert!(r.damage.is_some(), "an unfinished file is reported damaged");
+        assert!(r.cut_chunk_messages > 0, "{:?}", r.damage);
+        assert_eq!(
+            seqs,
+            (1..=seqs.len() as u32).collect::<Vec<_>>(),
+            "a prefix"
+        );
+        // A message record: opcode, length, channel, sequence, two times; then the data.
+        let record = 1 + 8 + 2 + 4 + 8 + 8 + 4 + 32 + std::mem::size_of::<ExtMan0>();
+        let lost = n as usize - seqs.len();
+        assert!(
+            lost <= WRITE_BUFFER / record + 1,
+            "{lost} messages lost, the buffer holds {}",
+            WRITE_BUFFER / record
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 
