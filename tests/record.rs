@@ -776,6 +776,12 @@ fn bench_record_runs_every_variant_in_every_round() {
             "{x:#}"
         );
         assert!(x["cpu_s_median"].as_f64().is_some_and(|c| c > 0.0), "{x:#}");
+        let q = &x["ratio_to_no_record"];
+        let (q1, m, q3) = (q["q1"].as_f64(), q["median"].as_f64(), q["q3"].as_f64());
+        assert!(
+            matches!((q1, m, q3), (Some(a), Some(b), Some(c)) if a <= b && b <= c),
+            "quartiles around the median: {x:#}"
+        );
     }
     assert!(
         v[0]["ratio_to_no_record"]["rounds"]

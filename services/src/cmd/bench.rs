@@ -684,13 +684,21 @@ fn case<T: Probe>(
 /// Median of the finite values (a figure a run did not report is NaN); NaN if there are
 /// none (printed as JSON `null`).
 pub(super) fn median(v: &[f64]) -> f64 {
+    quantile(v, 0.5)
+}
+
+/// The `q` quantile (0..=1) of the finite values, interpolated linearly between the two
+/// nearest order statistics (the median of an even count is the mean of the middle two);
+/// NaN if there are none.
+pub(super) fn quantile(v: &[f64], q: f64) -> f64 {
     let mut v: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
     v.sort_by(f64::total_cmp);
-    match v.len() {
-        0 => f64::NAN,
-        n if n % 2 == 1 => v[n / 2],
-        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    if v.is_empty() {
+        return f64::NAN;
     }
+    let at = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
+    let (lo, hi) = (at.floor() as usize, at.ceil() as usize);
+    v[lo] + (v[hi] - v[lo]) * (at - lo as f64)
 }
 
 fn bench_bus(

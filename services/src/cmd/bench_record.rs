@@ -14,7 +14,7 @@ use std::process::{Command, Stdio};
 use anyhow::{Context, bail};
 use serde_json::{Value, json};
 
-use super::bench::median;
+use super::bench::{median, quantile};
 use crate::cpu::CpuTime;
 
 /// One measured `rop run`.
@@ -230,6 +230,8 @@ pub fn run(
             "recorder_cpu_s_median": if rec_cpu.is_empty() { Value::Null } else { json!(median(&rec_cpu)) },
             "messages_recorded": samples[v].first().and_then(|s| s.messages),
             "ratio_to_no_record": { "median": median(&ratios),
+                                    "q1": quantile(&ratios, 0.25),
+                                    "q3": quantile(&ratios, 0.75),
                                     "min": ratios.iter().copied().fold(f64::INFINITY, f64::min),
                                     "max": ratios.iter().copied().fold(0.0, f64::max),
                                     "rounds": ratios },
@@ -249,12 +251,20 @@ pub fn run(
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!(
-            "{:<12} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>11}",
-            "variant", "wall_med", "wall_min", "wall_max", "startup", "ticking", "cpu", "ratio_med"
+            "{:<12} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>11} {:>15}",
+            "variant",
+            "wall_med",
+            "wall_min",
+            "wall_max",
+            "startup",
+            "ticking",
+            "cpu",
+            "ratio_med",
+            "ratio_q1..q3"
         );
         for v in report["variants"].as_array().into_iter().flatten() {
             println!(
-                "{:<12} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.2} {:>11.3}",
+                "{:<12} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.2} {:>11.3} {:>15}",
                 v["name"].as_str().unwrap_or(""),
                 v["wall_s"]["median"].as_f64().unwrap_or(f64::NAN),
                 v["wall_s"]["min"].as_f64().unwrap_or(f64::NAN),
@@ -265,6 +275,11 @@ pub fn run(
                 v["ratio_to_no_record"]["median"]
                     .as_f64()
                     .unwrap_or(f64::NAN),
+                format!(
+                    "{:.3}..{:.3}",
+                    v["ratio_to_no_record"]["q1"].as_f64().unwrap_or(f64::NAN),
+                    v["ratio_to_no_record"]["q3"].as_f64().unwrap_or(f64::NAN)
+                ),
             );
         }
     }
@@ -307,5 +322,13 @@ mod tests {
         assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), 2.5);
         assert!(median(&[]).is_nan());
         assert_eq!(median(&[f64::NAN, 1.0, 3.0]), 2.0);
+        // Quartiles interpolate between order statistics.
+        let v = [5.0, 1.0, 4.0, 2.0, 3.0];
+        assert_eq!(quantile(&v, 0.25), 2.0);
+        assert_eq!(quantile(&v, 0.75), 4.0);
+        assert_eq!(quantile(&[1.0, 2.0], 0.25), 1.25);
+        assert_eq!(quantile(&v, 0.0), 1.0);
+        assert_eq!(quantile(&v, 1.0), 5.0);
+        assert!(quantile(&[f64::NAN], 0.5).is_nan());
     }
 }
