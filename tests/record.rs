@@ -141,6 +141,9 @@ fn real_time_recording(name: &str, encoding: Option<&str>) {
     assert_eq!(sum["messages"], 120);
     assert_eq!(sum["lost"], 0);
     assert_eq!(sum["channels"]["rop/t/segment"]["messages"], 40);
+    // Buffers of 64: drained on the recorder's period, none of them wakes it (their
+    // publishers make no system call for the recorder).
+    assert_eq!(sum["woken_by"], serde_json::json!([]), "{sum:#}");
 
     // CSV export of one channel: a header and one row per sample.
     let csv = dir.join("state.csv");

@@ -87,6 +87,10 @@ pub struct RecorderOptions {
 /// themselves cost more; 24 and 32: about the same as 16).
 pub const YIELD_EVERY: usize = 16;
 
+/// In real time, the recorder listens to the events of services whose buffer holds fewer
+/// samples than this; it drains the others on its period.
+pub const LISTEN_BELOW: usize = 16;
+
 /// While the participants start, the recorder lists the services at most this often.
 const EARLY_LISTING: Duration = Duration::from_millis(3);
 
@@ -706,10 +710,13 @@ impl Recorder {
         }
     }
 
-    /// Records in real time: sleeps on the services' events (a `WaitSet`), drains on every
-    /// wake-up (and at least every `poll_every`, for publishers that do not notify), and
-    /// every `discover_every` looks for new services (listing them only if the run's
-    /// service files changed, see [`ServiceWatch`]). Ends on shutdown or after `duration`.
+    /// Records in real time: drains every service every `poll_every`, and at once when a
+    /// service whose buffer holds fewer than [`LISTEN_BELOW`] samples notifies (those are
+    /// the only ones it listens to, listed in the summary as `woken_by`: every listener
+    /// costs each publisher a system call per sample, and the recorder a wake-up); every
+    /// `discover_every` it looks for new services (listing them only if the run's service
+    /// files changed, see [`ServiceWatch`]). A buffer of 64 drained every 50 ms holds a
+    /// publisher at up to 1.28 kHz; a faster one loses samples, counted in `lost`. Ends on shutdown or after `duration`.
     pub fn run_realtime(
         &mut self,
         discover_every: Duration,
@@ -728,11 +735,15 @@ impl Recorder {
             if self.services_changed() {
                 self.discover()?;
             }
-            if listeners.len() != self.chans.len() {
-                for c in &self.chans[listeners.len()..] {
+            // Only services with short buffers wake the recorder (their publishers notify
+            // it); the others are drained every `poll_every`, their publishers pay nothing.
+            for c in &self.chans[self.listened..] {
+                if c.qos.buffer < LISTEN_BELOW {
                     listeners.push(live::listener(&self.bus, c.name, c.qos)?);
+                    self.woken_by.push(c.name.to_owned());
                 }
             }
+            self.listened = self.chans.len();
             let ws = waitset()?;
             let guards = attach(&ws, &listeners)?;
             let round = Monotonic::start();
