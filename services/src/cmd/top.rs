@@ -2,7 +2,9 @@
 //!
 //! Publishers and subscribers are iceoryx2's own counts for the service (`rop top`'s own
 //! subscriber is not counted). Rate, last sample age and lost samples (sequence gaps per
-//! source) come from a subscriber `rop top` opens on every rop service it discovers.
+//! source) come from a passive subscriber (no event listener, so publishers make no system
+//! call for it) `rop top` opens on every rop service it discovers and drains every 5 ms;
+//! it lists the services again only when the run's service files changed.
 //! `--once --json` samples for one interval and prints one JSON document, for scripts.
 
 use std::io::Write;
@@ -14,7 +16,8 @@ use serde::Serialize;
 use crate::bus::{Bus, RunId};
 use crate::clock::Monotonic;
 use crate::health;
-use crate::record::live::{self, LiveChannel, RawSample, ServiceInfo};
+use crate::record::live::{self, Drain, Pending, ServiceInfo};
+use crate::record::watch::ServiceWatch;
 use crate::runtime::Shutdown;
 
 /// Arguments of `rop top`.
@@ -60,7 +63,7 @@ pub struct Row {
 
 struct Watch {
     info: ServiceInfo,
-    ch: Option<Box<dyn LiveChannel>>,
+    ch: Option<Box<dyn Drain>>,
     samples: u64,
     window: u64,
     last_at: Option<Duration>,
@@ -77,9 +80,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let clock = Monotonic::start();
     let interval = Duration::from_secs_f64(args.interval_s.max(0.01));
     let mut watches: Vec<Watch> = Vec::new();
-    let mut buf: Vec<RawSample> = Vec::new();
+    let mut buf = Pending::default();
+    let mut changes = Changes {
+        watch: ServiceWatch::new(
+            std::path::Path::new(&bus.config().global.service_dir().to_string()),
+            &run.prefix(),
+        ),
+        failed: std::collections::BTreeMap::new(),
+    };
     loop {
-        refresh(&bus, &mut watches)?;
+        refresh(&bus, &mut watches, &mut changes)?;
         watches.sort_by(|a, b| a.info.name.cmp(&b.info.name));
         let start = clock.elapsed();
         for w in &mut watches {
@@ -88,14 +98,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let mut looked = clock.elapsed();
         while clock.elapsed() - start < interval && !shutdown.requested() {
             if clock.elapsed() - looked > Duration::from_millis(100) {
-                refresh(&bus, &mut watches)?;
+                refresh(&bus, &mut watches, &mut changes)?;
                 looked = clock.elapsed();
             }
             for w in &mut watches {
                 let Some(ch) = w.ch.as_mut() else { continue };
                 buf.clear();
-                ch.drain(0, &mut buf)?;
-                for s in &buf {
+                ch.drain(0, &mut buf, usize::MAX)?;
+                for s in buf.entries() {
                     let h = s.header;
                     w.samples += 1;
                     w.window += 1;
@@ -141,14 +151,43 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 }
 
-/// Watches every service that appeared since the last call.
-fn refresh(bus: &Bus, watches: &mut Vec<Watch>) -> anyhow::Result<()> {
+/// What tells `refresh` to list the services again.
+struct Changes {
+    watch: ServiceWatch,
+    /// Failed subscriptions per service, retried up to [`SUBSCRIBE_TRIES`] times.
+    failed: std::collections::BTreeMap<String, u32>,
+}
+
+/// How often `rop top` tries to subscribe to a service before listing it without figures.
+const SUBSCRIBE_TRIES: u32 = 10;
+
+/// Watches every service that appeared since the last call (listing them only if the
+/// run's service files changed: a listing costs ~10 ms). The subscribers are passive (no
+/// event listener): `rop top` polls, so publishers make no system call for it.
+fn refresh(bus: &Bus, watches: &mut Vec<Watch>, changes: &mut Changes) -> anyhow::Result<()> {
+    if !changes.watch.changed() {
+        return Ok(());
+    }
+    changes.watch.mark();
     for info in live::discover(bus.config())? {
         if watches.iter().any(|w| w.info.name == info.name) {
             continue;
         }
         let ch = if info.is_rop() {
-            live::subscribe(bus, &info).ok()
+            match live::subscribe_passive(bus, &info) {
+                Ok(ch) => Some(ch),
+                Err(e) => {
+                    // Its creator may still be setting it up: try again at the next refresh.
+                    let n = changes.failed.entry(info.name.clone()).or_insert(0);
+                    *n += 1;
+                    if *n < SUBSCRIBE_TRIES {
+                        changes.watch.touch();
+                        continue;
+                    }
+                    tracing::warn!(service = %info.name, error = %e, "cannot subscribe: listed without figures");
+                    None
+                }
+            }
         } else {
             None
         };

@@ -688,7 +688,22 @@ mod tests {
         let path = dir.join(format!(
             "t-{compression:?}-{encoding:?}-{n}-{per_chunk}.mcap"
         ));
-        let mut w = RecordingWriter::create(&path, compression, encoding).expect("create");
+        sample_writer(&path, compression, encoding, n, per_chunk)
+            .finish()
+            .expect("finish");
+        path
+    }
+
+    /// A writer on `path` that has written `n` ExtMan0 samples on one channel, ending a
+    /// chunk every `per_chunk` of them, not finished.
+    fn sample_writer(
+        path: &Path,
+        compression: Compression,
+        encoding: Encoding,
+        n: u64,
+        per_chunk: u64,
+    ) -> RecordingWriter {
+        let mut w = RecordingWriter::create(path, compression, encoding).expect("create");
         let info = ServiceInfo {
             name: "rop/test/a".into(),
             type_name: ExtMan0::TYPE_NAME.into(),
@@ -716,8 +731,7 @@ mod tests {
                 w.flush().expect("flush");
             }
         }
-        w.finish().expect("finish");
-        path
+        w
     }
 
     /// File offsets of the chunk records of an MCAP file (opcode 0x06).
@@ -836,34 +850,9 @@ mod tests {
         // Leaking the writer does the same (no flush, no drop).
         let dir = tmp();
         let path = dir.join("killed.mcap");
-        let mut w =
-            RecordingWriter::create(&path, Compression::None, Encoding::Cdr).expect("create");
-        let info = ServiceInfo {
-            name: "rop/test/a".into(),
-            type_name: ExtMan0::TYPE_NAME.into(),
-            size: std::mem::size_of::<ExtMan0>(),
-            header_type: Header::TYPE_NAME.into(),
-            qos: Qos::stream(4),
-            nodes: 1,
-        };
-        let ch = w
-            .add_channel(&info, Codec::by_name("ExtMan0").expect("codec"))
-            .expect("channel");
         // Less than a chunk (so the open chunk is what is cut), more than the buffer.
         let n = 3000u64;
-        for k in 0..n {
-            let v = ExtMan0 {
-                time_s: k as f64,
-                ..Default::default()
-            };
-            let h = Header {
-                seq: k + 1,
-                tick: k,
-                time_ns: k * 1000,
-                source: 9,
-            };
-            w.write(ch, &h, bytemuck::bytes_of(&v)).expect("write");
-        }
+        let w = sample_writer(&path, Compression::None, Encoding::Cdr, n, u64::MAX);
         std::mem::forget(w);
         let bytes = std::fs::read(&path).expect("read");
         let mut seqs = Vec::new();

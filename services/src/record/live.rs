@@ -217,6 +217,9 @@ pub trait Drain {
     /// Copies up to `max` waiting samples into `out`, tagged with `channel`, and releases
     /// them; returns how many (fewer than `max`: none is left waiting).
     fn drain(&mut self, channel: usize, out: &mut Pending, max: usize) -> Result<usize, LiveError>;
+    /// Current (publishers, subscribers) of the service, as iceoryx2 counts them (this
+    /// subscriber included).
+    fn ports(&self) -> (usize, usize);
 }
 
 /// A publisher of recorded bytes with the recorded header.
@@ -384,6 +387,10 @@ impl<T: Message> Drain for super::passive::Passive<T> {
             n += 1;
         }
         Ok(n)
+    }
+
+    fn ports(&self) -> (usize, usize) {
+        super::passive::Passive::ports(self)
     }
 }
 

@@ -18,8 +18,13 @@ use crate::names::Topic;
 /// A typed subscriber with no event listener; see the module docs.
 pub struct Passive<T: Message> {
     port: IoxSubscriber<ipc::Service, T, Header>,
+    /// The service's handle, for its port counts.
+    service: PsFactory<T>,
     topic: &'static str,
 }
+
+type PsFactory<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, Header>;
 
 impl<T: Message> std::fmt::Debug for Passive<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -43,6 +48,7 @@ pub fn subscribe<T: Message>(bus: &Bus, topic: &Topic<T>) -> Result<Passive<T>, 
         })?;
     Ok(Passive {
         port,
+        service: ps,
         topic: topic.name,
     })
 }
@@ -51,6 +57,13 @@ impl<T: Message> Passive<T> {
     /// Service name.
     pub fn topic(&self) -> &'static str {
         self.topic
+    }
+
+    /// Current (publishers, subscribers) of the service, as iceoryx2 counts them (this
+    /// subscriber included).
+    pub fn ports(&self) -> (usize, usize) {
+        let d = self.service.dynamic_config();
+        (d.number_of_publishers(), d.number_of_subscribers())
     }
 
     /// Takes the next sample, if any, zero-copy.

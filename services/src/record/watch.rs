@@ -140,6 +140,11 @@ impl ServiceWatch {
         self.dirty || self.stamp.is_none() || self.stamp != stamp(&self.dir, &self.prefix)
     }
 
+    /// Makes the next [`Self::changed`] say yes (a listing found something not ready yet).
+    pub fn touch(&mut self) {
+        self.dirty = true;
+    }
+
     /// Takes the current state as seen: call it right before listing the services, so a
     /// change made while listing shows at the next [`Self::changed`].
     pub fn mark(&mut self) {
