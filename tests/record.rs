@@ -54,6 +54,68 @@ fn a_json_recording_reads_back_the_same_way() {
     real_time_recording("rec-rt-json", Some("json"));
 }
 
+/// In real time the recorder listens to a service until its rate is known: a fast one
+/// (3 kHz, far more per 50 ms period than its buffer of 64 holds) keeps waking it and loses
+/// nothing; a slow one (100 Hz) is then only drained on the period (`woken_by` names the
+/// fast one only).
+#[test]
+fn a_real_time_recording_keeps_every_sample_of_a_fast_service() {
+    let run = Run::new("rec-rt-rates");
+    let dir = tmp(&run);
+    let file = dir.join("rates.mcap");
+    let summary = dir.join("rates.json");
+    let rec = spawn(
+        "record",
+        &[
+            "record",
+            "--run",
+            &run.id,
+            "--out",
+            s(&file),
+            "--summary",
+            s(&summary),
+        ],
+    );
+    let publisher = |topic: &str, count: &str, hz: &str| {
+        let t = format!("{topic}=ExtMan0");
+        spawn(
+            topic,
+            &[
+                "record-fixture",
+                "publish",
+                "--run",
+                &run.id,
+                "--topic",
+                &t,
+                "--count",
+                count,
+                "--rate-hz",
+                hz,
+                "--wait-subscribers",
+                "1",
+            ],
+        )
+    };
+    let slow = publisher("rop/t/slow", "150", "100");
+    let fast = publisher("rop/t/fast", "4500", "3000");
+    fast.wait(LIMIT).ok("fast publisher");
+    slow.wait(LIMIT).ok("slow publisher");
+    term(rec.pid());
+    rec.wait(LIMIT).ok("record");
+    let sum: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&summary).expect("summary")).expect("json");
+    assert_eq!(sum["lost"], 0, "{sum:#}");
+    assert_eq!(sum["channels"]["rop/t/fast"]["messages"], 4500, "{sum:#}");
+    assert_eq!(sum["channels"]["rop/t/slow"]["messages"], 150, "{sum:#}");
+    assert_eq!(
+        sum["woken_by"],
+        serde_json::json!(["rop/t/fast"]),
+        "{sum:#}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    run.assert_clean();
+}
+
 /// Records three fixture services in real time (`--encoding`, default cdr) and reads them
 /// back: names, schemas, encodings, counts, exact payloads.
 fn real_time_recording(name: &str, encoding: Option<&str>) {
@@ -141,9 +203,6 @@ fn real_time_recording(name: &str, encoding: Option<&str>) {
     assert_eq!(sum["messages"], 120);
     assert_eq!(sum["lost"], 0);
     assert_eq!(sum["channels"]["rop/t/segment"]["messages"], 40);
-    // Buffers of 64: drained on the recorder's period, none of them wakes it (their
-    // publishers make no system call for the recorder).
-    assert_eq!(sum["woken_by"], serde_json::json!([]), "{sum:#}");
 
     // CSV export of one channel: a header and one row per sample.
     let csv = dir.join("state.csv");

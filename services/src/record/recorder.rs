@@ -193,6 +193,8 @@ struct Chan {
     qos: crate::names::Qos,
     last_seq: Vec<(u64, u64)>,
     stats: ChannelSummary,
+    /// Samples drained so far (the real-time recorder's rate estimate).
+    drained: u64,
 }
 
 /// The recorder; see the module docs.
@@ -383,6 +385,7 @@ impl Recorder {
                 hashed,
                 ..Default::default()
             },
+            drained: 0,
         });
         Ok(())
     }
@@ -399,6 +402,7 @@ impl Recorder {
                     account(c, &e.header);
                 }
                 n += got;
+                c.drained += got as u64;
                 self.yielder.spent(got);
                 if got < room {
                     break;
@@ -710,13 +714,14 @@ impl Recorder {
         }
     }
 
-    /// Records in real time: drains every service every `poll_every`, and at once when a
-    /// service whose buffer holds fewer than [`LISTEN_BELOW`] samples notifies (those are
-    /// the only ones it listens to, listed in the summary as `woken_by`: every listener
-    /// costs each publisher a system call per sample, and the recorder a wake-up); every
-    /// `discover_every` it looks for new services (listing them only if the run's service
-    /// files changed, see [`ServiceWatch`]). A buffer of 64 drained every 50 ms holds a
-    /// publisher at up to 1.28 kHz; a faster one loses samples, counted in `lost`. Ends on shutdown or after `duration`.
+    /// Records in real time. A new service is listened to (its publishers notify the
+    /// recorder, which drains at once) until its rate is known; from then on a service
+    /// whose buffer holds at least [`LISTEN_BELOW`] samples and fills at most a quarter of it
+    /// per `poll_every` is only drained every `poll_every`, so its publishers make no system
+    /// call for the recorder and the recorder does not wake per sample; one that fills half
+    /// its buffer between two polls is listened to again. The summary's `woken_by` names the
+    /// services with short buffers and those found too fast for the period. Every `discover_every` it looks for new services
+    /// (listing them only if the run's service files changed, see [`ServiceWatch`]).
     pub fn run_realtime(
         &mut self,
         discover_every: Duration,
@@ -729,44 +734,100 @@ impl Recorder {
         let over = |shutdown: &Shutdown| {
             shutdown.requested() || duration.is_some_and(|d| clock.elapsed() >= d)
         };
-        let mut listeners: Vec<Listener<ipc::Service>> = Vec::new();
+        // Per channel: its event listener while the recorder listens to it.
+        let mut listening: Vec<Option<Listener<ipc::Service>>> = Vec::new();
+        let mut at_round: Vec<u64> = Vec::new();
+        // Channels found too fast to be drained on the period only.
+        let mut loud: BTreeSet<usize> = BTreeSet::new();
         while !over(shutdown) {
             // A listing costs ~10 ms of CPU: only when the run's service files changed.
             if self.services_changed() {
                 self.discover()?;
             }
-            // Only services with short buffers wake the recorder (their publishers notify
-            // it); the others are drained every `poll_every`, their publishers pay nothing.
-            for c in &self.chans[self.listened..] {
-                if c.qos.buffer < LISTEN_BELOW {
-                    listeners.push(live::listener(&self.bus, c.name, c.qos)?);
-                    self.woken_by.push(c.name.to_owned());
-                }
+            // A new channel is listened to until its rate is known (nothing is lost however
+            // fast it publishes); see `quiet_enough` for when the recorder stops listening.
+            while listening.len() < self.chans.len() {
+                let c = &self.chans[listening.len()];
+                listening.push(Some(live::listener(&self.bus, c.name, c.qos)?));
+                at_round.push(c.drained);
             }
-            self.listened = self.chans.len();
             let ws = waitset()?;
-            let guards = attach(&ws, &listeners)?;
+            let guards = listening
+                .iter()
+                .flatten()
+                .map(|l| {
+                    ws.attach_notification(l)
+                        .map_err(|e| RecordError::Wait(format!("{e:?}")))
+                })
+                .collect::<Result<Vec<_>, _>>()?;
             let round = Monotonic::start();
-            while round.elapsed() < discover_every && !over(shutdown) {
+            let mut hot: Vec<usize> = Vec::new();
+            while round.elapsed() < discover_every && !over(shutdown) && hot.is_empty() {
                 if !guards.is_empty() {
                     ws.wait_and_process_once_with_timeout(
                         |_| CallbackProgression::Continue,
                         poll_every,
                     )
                     .map_err(|e| RecordError::Wait(format!("{e:?}")))?;
-                    for l in &listeners {
+                    for l in listening.iter().flatten() {
                         l.try_wait(|_| {})
                             .map_err(|e| RecordError::Wait(format!("{e:?}")))?;
                     }
                 } else {
                     crate::clock::sleep(poll_every);
                 }
+                let before: Vec<u64> = self.chans.iter().map(|c| c.drained).collect();
                 self.poll()?;
                 self.commit_all()?;
+                // A channel not listened to that filled half its buffer between two polls
+                // is listened to again at once.
+                hot.extend(self.chans.iter().enumerate().filter_map(|(i, c)| {
+                    let burst = (c.drained - before[i]) * 2 >= c.qos.buffer as u64;
+                    (listening[i].is_none() && burst).then_some(i)
+                }));
+            }
+            drop(guards);
+            for &i in &hot {
+                let c = &self.chans[i];
+                listening[i] = Some(live::listener(&self.bus, c.name, c.qos)?);
+                loud.insert(i);
+            }
+            let secs = round.elapsed().as_secs_f64();
+            for (i, c) in self.chans.iter().enumerate() {
+                let n = c.drained - at_round[i];
+                at_round[i] = c.drained;
+                let quiet = quiet_enough(n, secs, poll_every, c.qos.buffer);
+                if n > 0 && !quiet && c.qos.buffer >= LISTEN_BELOW {
+                    loud.insert(i);
+                }
+                // A channel that has delivered nothing yet keeps its listener: its rate is
+                // not known.
+                if hot.is_empty() && listening[i].is_some() && c.drained > 0 && quiet {
+                    listening[i] = None;
+                }
             }
         }
+        self.woken_by = self
+            .chans
+            .iter()
+            .enumerate()
+            .filter(|(i, c)| c.qos.buffer < LISTEN_BELOW || loud.contains(i))
+            .map(|(_, c)| c.name.to_owned())
+            .collect();
         self.finish()
     }
+}
+
+/// Whether a channel that delivered `n` samples in `secs` may be drained on the recorder's
+/// period instead of waking it: its buffer holds at least [`LISTEN_BELOW`] samples and a
+/// period at that rate fills at most a quarter of it (four times the headroom, for a rate
+/// that rises; a channel that fills half its buffer between two polls is listened to again).
+fn quiet_enough(n: u64, secs: f64, period: Duration, buffer: usize) -> bool {
+    if buffer < LISTEN_BELOW || secs <= 0.0 {
+        return false;
+    }
+    let per_period = n as f64 / secs * period.as_secs_f64();
+    per_period * 4.0 <= buffer as f64
 }
 
 /// Counts samples and gives the core away every `every` of them (see
