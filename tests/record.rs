@@ -54,6 +54,19 @@ fn a_json_recording_reads_back_the_same_way() {
     real_time_recording("rec-rt-json", Some("json"));
 }
 
+/// `rop record` in real time for `run` into `file`, its summary into `summary`.
+fn record_args<'a>(run: &'a Run, file: &'a Path, summary: &'a Path) -> Vec<&'a str> {
+    vec![
+        "record",
+        "--run",
+        &run.id,
+        "--out",
+        s(file),
+        "--summary",
+        s(summary),
+    ]
+}
+
 /// In real time the recorder listens to a service until its rate is known: a fast one
 /// (3 kHz, far more per 50 ms period than its buffer of 64 holds) keeps waking it and loses
 /// nothing; a slow one (100 Hz) is then only drained on the period (`woken_by` names the
@@ -64,18 +77,7 @@ fn a_real_time_recording_keeps_every_sample_of_a_fast_service() {
     let dir = tmp(&run);
     let file = dir.join("rates.mcap");
     let summary = dir.join("rates.json");
-    let rec = spawn(
-        "record",
-        &[
-            "record",
-            "--run",
-            &run.id,
-            "--out",
-            s(&file),
-            "--summary",
-            s(&summary),
-        ],
-    );
+    let rec = spawn("record", &record_args(&run, &file, &summary));
     let publisher = |topic: &str, count: &str, hz: &str| {
         let t = format!("{topic}=ExtMan0");
         spawn(
@@ -123,15 +125,7 @@ fn real_time_recording(name: &str, encoding: Option<&str>) {
     let dir = tmp(&run);
     let file = dir.join("rt.mcap");
     let summary = dir.join("rt.json");
-    let mut rargs = vec![
-        "record",
-        "--run",
-        &run.id,
-        "--out",
-        s(&file),
-        "--summary",
-        s(&summary),
-    ];
+    let mut rargs = record_args(&run, &file, &summary);
     if let Some(e) = encoding {
         rargs.extend(["--encoding", e]);
     }
