@@ -82,10 +82,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut watches: Vec<Watch> = Vec::new();
     let mut buf = Pending::default();
     let mut changes = Changes {
-        watch: ServiceWatch::new(
-            std::path::Path::new(&bus.config().global.service_dir().to_string()),
-            &run.prefix(),
-        ),
+        watch: ServiceWatch::of_run(bus.config()),
         failed: std::collections::BTreeMap::new(),
     };
     loop {

@@ -159,12 +159,14 @@ pub struct Header {
 
 /// Stable 64-bit id of a process name (FNV-1a), the same in every run.
 pub fn source_id(name: &str) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in name.bytes() {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    h
+    fnv1a(name.bytes())
+}
+
+/// 64-bit FNV-1a of a byte sequence: stable across runs, builds and platforms.
+pub fn fnv1a(bytes: impl IntoIterator<Item = u8>) -> u64 {
+    bytes.into_iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
 }
 
 /// A fixed-capacity UTF-8 name inside a message (zero padded).

@@ -13,7 +13,6 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::prelude::*;
-use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PsFactory;
 use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as StaticPattern;
 
 use crate::bus::{Bus, BusError, Cause, Subscriber};
@@ -123,8 +122,6 @@ pub trait LiveChannel {
     fn listener(&self) -> &Listener<ipc::Service>;
     /// Drops pending notifications.
     fn clear_notifications(&self) -> Result<(), LiveError>;
-    /// Current (publishers, subscribers) of the service, as iceoryx2 counts them.
-    fn ports(&self) -> (usize, usize);
 }
 
 /// Samples copied out of shared memory into one byte arena: no allocation per sample (the
@@ -314,7 +311,6 @@ pub fn listener(bus: &Bus, name: &str, q: Qos) -> Result<Listener<ipc::Service>,
 
 struct Typed<T: Message> {
     sub: Subscriber<T>,
-    factory: Option<PsFactory<ipc::Service, T, Header>>,
 }
 
 fn subscribe_typed<T: Message>(
@@ -323,10 +319,9 @@ fn subscribe_typed<T: Message>(
     qos: Qos,
 ) -> Result<Box<dyn LiveChannel>, LiveError> {
     let topic = Topic::<T>::new(name, qos);
-    let sub = bus.subscriber(&topic)?;
-    // A second handle on the service, only to read its port counts.
-    let factory = bus.pubsub(&topic).ok();
-    Ok(Box::new(Typed { sub, factory }))
+    Ok(Box::new(Typed {
+        sub: bus.subscriber(&topic)?,
+    }))
 }
 
 impl<T: Message> LiveChannel for Typed<T> {
@@ -353,13 +348,6 @@ impl<T: Message> LiveChannel for Typed<T> {
 
     fn clear_notifications(&self) -> Result<(), LiveError> {
         Ok(self.sub.clear_notifications()?)
-    }
-
-    fn ports(&self) -> (usize, usize) {
-        self.factory.as_ref().map_or((0, 0), |f| {
-            let d = f.dynamic_config();
-            (d.number_of_publishers(), d.number_of_subscribers())
-        })
     }
 }
 

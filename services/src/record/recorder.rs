@@ -87,8 +87,9 @@ pub struct RecorderOptions {
 /// themselves cost more; 24 and 32: about the same as 16).
 pub const YIELD_EVERY: usize = 16;
 
-/// In real time, the recorder listens to the events of services whose buffer holds fewer
-/// samples than this; it drains the others on its period.
+/// In real time, the recorder always listens to the events of services whose buffer holds
+/// fewer samples than this; the others only while they are too fast to be drained on its
+/// period (see `Recorder::run_realtime`).
 pub const LISTEN_BELOW: usize = 16;
 
 /// While the participants start, the recorder lists the services at most this often.
@@ -193,8 +194,6 @@ struct Chan {
     qos: crate::names::Qos,
     last_seq: Vec<(u64, u64)>,
     stats: ChannelSummary,
-    /// Samples drained so far (the real-time recorder's rate estimate).
-    drained: u64,
 }
 
 /// The recorder; see the module docs.
@@ -251,8 +250,8 @@ impl Recorder {
             .into_iter()
             .collect(),
         )?;
-        let service_dir = PathBuf::from(bus.config().global.service_dir().to_string());
         let yielder = Yielder::new(opts.yield_every);
+        let watch = ServiceWatch::of_run(bus.config());
         Ok(Self {
             bus,
             opts,
@@ -268,7 +267,7 @@ impl Recorder {
             pending: Pending::default(),
             yielder,
             order: Vec::new(),
-            watch: ServiceWatch::new(&service_dir, &run.prefix()),
+            watch,
             unsettled: false,
             discoveries: 0,
             ticks: 0,
@@ -385,7 +384,6 @@ impl Recorder {
                 hashed,
                 ..Default::default()
             },
-            drained: 0,
         });
         Ok(())
     }
@@ -402,7 +400,6 @@ impl Recorder {
                     account(c, &e.header);
                 }
                 n += got;
-                c.drained += got as u64;
                 self.yielder.spent(got);
                 if got < room {
                     break;
@@ -720,8 +717,9 @@ impl Recorder {
     /// per `poll_every` is only drained every `poll_every`, so its publishers make no system
     /// call for the recorder and the recorder does not wake per sample; one that fills half
     /// its buffer between two polls is listened to again. The summary's `woken_by` names the
-    /// services with short buffers and those found too fast for the period. Every `discover_every` it looks for new services
-    /// (listing them only if the run's service files changed, see [`ServiceWatch`]).
+    /// services with short buffers and those found too fast for the period. Every
+    /// `discover_every` it looks for new services (listing them only if the run's service
+    /// files changed, see [`ServiceWatch`]).
     pub fn run_realtime(
         &mut self,
         discover_every: Duration,
@@ -734,7 +732,8 @@ impl Recorder {
         let over = |shutdown: &Shutdown| {
             shutdown.requested() || duration.is_some_and(|d| clock.elapsed() >= d)
         };
-        // Per channel: its event listener while the recorder listens to it.
+        // Per channel: its event listener while the recorder listens to it. Rates come from
+        // `stats.messages`: in real time every poll is committed at once.
         let mut listening: Vec<Option<Listener<ipc::Service>>> = Vec::new();
         let mut at_round: Vec<u64> = Vec::new();
         // Channels found too fast to be drained on the period only.
@@ -749,17 +748,10 @@ impl Recorder {
             while listening.len() < self.chans.len() {
                 let c = &self.chans[listening.len()];
                 listening.push(Some(live::listener(&self.bus, c.name, c.qos)?));
-                at_round.push(c.drained);
+                at_round.push(c.stats.messages);
             }
             let ws = waitset()?;
-            let guards = listening
-                .iter()
-                .flatten()
-                .map(|l| {
-                    ws.attach_notification(l)
-                        .map_err(|e| RecordError::Wait(format!("{e:?}")))
-                })
-                .collect::<Result<Vec<_>, _>>()?;
+            let guards = attach(&ws, listening.iter().flatten())?;
             let round = Monotonic::start();
             let mut hot: Vec<usize> = Vec::new();
             while round.elapsed() < discover_every && !over(shutdown) && hot.is_empty() {
@@ -776,13 +768,13 @@ impl Recorder {
                 } else {
                     crate::clock::sleep(poll_every);
                 }
-                let before: Vec<u64> = self.chans.iter().map(|c| c.drained).collect();
+                let before: Vec<u64> = self.chans.iter().map(|c| c.stats.messages).collect();
                 self.poll()?;
                 self.commit_all()?;
                 // A channel not listened to that filled half its buffer between two polls
                 // is listened to again at once.
                 hot.extend(self.chans.iter().enumerate().filter_map(|(i, c)| {
-                    let burst = (c.drained - before[i]) * 2 >= c.qos.buffer as u64;
+                    let burst = (c.stats.messages - before[i]) * 2 >= c.qos.buffer as u64;
                     (listening[i].is_none() && burst).then_some(i)
                 }));
             }
@@ -794,15 +786,15 @@ impl Recorder {
             }
             let secs = round.elapsed().as_secs_f64();
             for (i, c) in self.chans.iter().enumerate() {
-                let n = c.drained - at_round[i];
-                at_round[i] = c.drained;
+                let n = c.stats.messages - at_round[i];
+                at_round[i] = c.stats.messages;
                 let quiet = quiet_enough(n, secs, poll_every, c.qos.buffer);
                 if n > 0 && !quiet && c.qos.buffer >= LISTEN_BELOW {
                     loud.insert(i);
                 }
                 // A channel that has delivered nothing yet keeps its listener: its rate is
                 // not known.
-                if hot.is_empty() && listening[i].is_some() && c.drained > 0 && quiet {
+                if hot.is_empty() && listening[i].is_some() && c.stats.messages > 0 && quiet {
                     listening[i] = None;
                 }
             }
@@ -874,10 +866,10 @@ fn waitset() -> Result<WaitSet<ipc::Service>, RecordError> {
 /// Attaches every listener to `ws`; the guards keep them attached.
 fn attach<'w, 'l>(
     ws: &'w WaitSet<ipc::Service>,
-    listeners: &'l [Listener<ipc::Service>],
+    listeners: impl IntoIterator<Item = &'l Listener<ipc::Service>>,
 ) -> Result<Vec<WaitSetGuard<'w, 'l, ipc::Service>>, RecordError> {
     listeners
-        .iter()
+        .into_iter()
         .map(|l| {
             ws.attach_notification(l)
                 .map_err(|e| RecordError::Wait(format!("{e:?}")))

@@ -42,6 +42,14 @@ impl ServiceWatch {
         Self::with(dir, prefix, true)
     }
 
+    /// Watches the service directory of the run whose iceoryx2 config is `config`.
+    pub fn of_run(config: &iceoryx2::config::Config) -> Self {
+        Self::new(
+            Path::new(&config.global.service_dir().to_string()),
+            &config.global.prefix.to_string(),
+        )
+    }
+
     fn with(dir: &Path, prefix: &str, allow_inotify: bool) -> Self {
         let mut w = Self {
             dir: dir.to_owned(),
@@ -171,10 +179,7 @@ fn stamp(dir: &Path, prefix: &str) -> Option<Stamp> {
         if b.starts_with(prefix.as_bytes()) {
             n += 1;
             let mode = e.metadata().map_or(u32::MAX, |m| m.permissions().mode());
-            let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-            for &c in b.iter().chain(&mode.to_le_bytes()) {
-                h = (h ^ u64::from(c)).wrapping_mul(0x0000_0100_0000_01b3);
-            }
+            let h = crate::msg::fnv1a(b.iter().copied().chain(mode.to_le_bytes()));
             sum = sum.wrapping_add(h);
         }
     }

@@ -106,7 +106,8 @@ trait Send1 {
 
 struct P<T: Message> {
     p: crate::bus::Publisher<T>,
-    probe: Box<dyn live::LiveChannel>,
+    /// A passive subscriber of our own, only for the service's port counts.
+    probe: Box<dyn live::Drain>,
 }
 impl<T: Message> Send1 for P<T> {
     fn send(&mut self, stamp: Stamp, seed: u64) -> anyhow::Result<()> {
@@ -136,7 +137,7 @@ impl TypeVisitor for MakeP<'_> {
             qos: topic.qos,
             nodes: 0,
         };
-        let probe = live::subscribe(self.bus, &info)?;
+        let probe = live::subscribe_passive(self.bus, &info)?;
         Ok(Box::new(P { p, probe }))
     }
 }
