@@ -138,9 +138,14 @@ impl RunId {
         format!("rop_{}_", self.0)
     }
 
-    /// The iceoryx2 configuration of this run (default settings, own prefix).
+    /// The iceoryx2 configuration of this run: default settings, own prefix and root
+    /// path, and an expired-connection buffer of [`EXPIRED_CONNECTIONS`].
     pub fn config(&self) -> Result<Config, BusError> {
         let mut config = Config::default();
+        config
+            .defaults
+            .publish_subscribe
+            .subscriber_expired_connection_buffer = EXPIRED_CONNECTIONS;
         let root = iox_root();
         config
             .global
@@ -158,6 +163,16 @@ impl RunId {
         Ok(config)
     }
 }
+
+/// Connections a subscriber keeps after their publisher left, until it has read what they
+/// still hold: the most publishers any rop service admits ([`crate::names::MAX_PARTICIPANTS`],
+/// the clock acknowledgements), so that every publisher of a service may leave with unread
+/// samples and none is lost (`every_publisher_may_leave_with_unread_samples`).
+///
+/// iceoryx2's default is 128, and every `receive` and `has_samples` walks that many slots
+/// plus one per possible publisher even when no publisher ever left. Subscribers poll in
+/// every lockstep tick, so the walk is a measurable share of a run: see ARCHITECTURE.md.
+pub const EXPIRED_CONNECTIONS: usize = crate::names::MAX_PARTICIPANTS;
 
 /// The directory of iceoryx2's own files (node and service descriptions, event sockets):
 /// `$ROP_IOX_ROOT` if set, else `/dev/shm/iceoryx2/` where `/dev/shm` is a directory
@@ -686,5 +701,55 @@ impl<T: Message> Subscriber<T> {
     /// The event listener (to attach to a `WaitSet`).
     pub fn listener(&self) -> &Listener<ipc::Service> {
         &self.listener
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::msg::{AckKind, ClockAck};
+    use crate::names::{CLOCK_ACK, MAX_PARTICIPANTS};
+
+    #[test]
+    fn every_publisher_may_leave_with_unread_samples() {
+        // The clock acknowledgements admit the most publishers of any service: all of them
+        // send and leave before the one subscriber reads; it must still get every sample.
+        let run = RunId::new(&format!("expired-{}", std::process::id())).expect("run id");
+        let config = run.config().expect("config");
+        let slots = {
+            let bus = Bus::new(&run, "expired").expect("bus");
+            let mut sub = bus.subscriber(&CLOCK_ACK).expect("subscriber");
+            let mut pubs: Vec<_> = (0..MAX_PARTICIPANTS)
+                .map(|_| bus.publisher(&CLOCK_ACK).expect("publisher"))
+                .collect();
+            assert!(sub.receive().expect("connect").is_none());
+            for (slot, p) in pubs.iter_mut().enumerate() {
+                let ack = ClockAck {
+                    tick: 7,
+                    slot: slot as u32,
+                    kind: AckKind::Leave as u32,
+                };
+                p.send(
+                    Stamp {
+                        tick: 7,
+                        time_ns: 0,
+                    },
+                    &ack,
+                )
+                .expect("send");
+            }
+            drop(pubs);
+            let mut slots = Vec::new();
+            while let Some(a) = sub.receive().expect("receive") {
+                slots.push(a.payload().slot);
+            }
+            slots.sort_unstable();
+            slots
+        };
+        crate::health::remove_run_domain(&config).expect("run domain");
+        let left = crate::health::leftovers(&config);
+        assert!(left.is_empty(), "left behind: {left:?}");
+        let all: Vec<u32> = (0..MAX_PARTICIPANTS as u32).collect();
+        assert_eq!(slots, all, "samples of publishers that left were lost");
     }
 }

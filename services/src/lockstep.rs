@@ -179,10 +179,17 @@ fn bit(slot: u32) -> u64 {
     1u64 << slot
 }
 
-fn slots_of(mask: u64) -> Vec<u32> {
-    (0..MAX_PARTICIPANTS as u32)
-        .filter(|s| mask & bit(*s) != 0)
-        .collect()
+/// The slots set in `mask`, lowest first (no allocation: the master's wait loop asks
+/// this on every poll).
+fn slots_of(mask: u64) -> impl Iterator<Item = u32> {
+    let mut rest = mask;
+    std::iter::from_fn(move || {
+        (rest != 0).then(|| {
+            let slot = rest.trailing_zeros();
+            rest &= rest - 1;
+            slot
+        })
+    })
 }
 
 impl Master {
@@ -240,8 +247,7 @@ impl Master {
         self.lag[slot as usize] = lag;
         self.lagging |= bit(slot);
         self.wake_every = slots_of(self.lagging)
-            .iter()
-            .map(|s| (self.lag[*s as usize] / 2).max(1))
+            .map(|s| (self.lag[s as usize] / 2).max(1))
             .min()
             .unwrap_or(1);
         if self.wake.is_none() {
@@ -285,7 +291,7 @@ impl Master {
             }
             if clock.elapsed() > timeout {
                 return Err(LockstepError::JoinTimeout {
-                    missing: slots_of(self.expected & !self.live),
+                    missing: slots_of(self.expected & !self.live).collect(),
                     waited: timeout,
                 });
             }
@@ -369,7 +375,6 @@ impl Master {
         loop {
             self.read_acks()?;
             let waiting = slots_of(self.live)
-                .into_iter()
                 .filter(|s| !self.satisfied(*s, k))
                 .fold(0u64, |m, s| m | bit(s));
             if waiting == 0 {
@@ -741,5 +746,18 @@ impl Lagging {
     /// The latest tick seen.
     pub fn latest(&self) -> Option<u64> {
         self.latest
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::slots_of;
+
+    #[test]
+    fn slots_of_lists_the_set_bits_lowest_first() {
+        let mask = 1 | 1 << 5 | 1 << 7 | 1 << 63;
+        assert_eq!(slots_of(mask).collect::<Vec<_>>(), vec![0, 5, 7, 63]);
+        assert_eq!(slots_of(0).count(), 0);
+        assert_eq!(slots_of(u64::MAX).count(), 64);
     }
 }
