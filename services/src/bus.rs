@@ -169,9 +169,10 @@ impl RunId {
 /// the clock acknowledgements), so that every publisher of a service may leave with unread
 /// samples and none is lost (`every_publisher_may_leave_with_unread_samples`).
 ///
-/// iceoryx2's default is 128, and every `receive` and `has_samples` walks that many slots
-/// plus one per possible publisher even when no publisher ever left. Subscribers poll in
-/// every lockstep tick, so the walk is a measurable share of a run: see ARCHITECTURE.md.
+/// iceoryx2's default is 128, and every `receive` and `has_samples` that finds nothing walks
+/// that many slots plus one per possible publisher, even when no publisher ever left; the
+/// waiting lockstep processes do that on every poll. Criterion `bus_receive`: 42 ns against
+/// 66 ns per empty `receive`; a whole run does not show it beyond the noise.
 pub const EXPIRED_CONNECTIONS: usize = crate::names::MAX_PARTICIPANTS;
 
 /// The directory of iceoryx2's own files (node and service descriptions, event sockets):
