@@ -10,7 +10,13 @@
 //!
 //! The reader walks the records itself so that it knows the byte offset of each one: a
 //! truncated or corrupted file yields everything before the damage plus a [`ReadError`]
-//! naming the offset, never a panic and never a silent stop. A file that ends inside a
+//! naming the offset, never a panic and never a silent stop. It checks every CRC the file
+//! carries: each chunk's (its records, before any of them is visited), the data section's
+//! (at the Data End record: every byte before it, so also the records outside chunks and
+//! the chunks' headers) and the summary section's (at the footer); and since rop writes no
+//! record of an opcode MCAP does not define, one in a rop recording is damage at its own
+//! offset. A seeded test damages files at random (9,000 byte flips, overwrites and cuts)
+//! and checks that every one is reported and that what was visited is what was written. A file that ends inside a
 //! chunk (a recorder that died, a copy cut short) also yields the whole records of that
 //! chunk before the cut (uncompressed, or as far as zstd decompresses: whole 128 KiB
 //! blocks), counted in [`ReadReport::cut_chunk_messages`]: they cannot be checked against
@@ -389,6 +395,37 @@ pub fn read_bytes(bytes: &[u8], mut visit: impl FnMut(&ReadReport, MessageRef<'_
     w.report
 }
 
+/// Checks the CRC-32 that the first four bytes of `stored` hold (0: none was written)
+/// against the bytes it covers; `what` names them in the error.
+fn check_crc(
+    covered: &[u8],
+    stored: &[u8],
+    offset: u64,
+    opcode: u8,
+    what: &str,
+) -> Result<(), ReadError> {
+    let Some(saved) = stored.get(..4) else {
+        return Err(ReadError::Corrupt {
+            offset,
+            opcode,
+            detail: format!("the CRC of {what} is missing"),
+        });
+    };
+    let saved = u32::from_le_bytes([saved[0], saved[1], saved[2], saved[3]]);
+    let computed = crc32fast::hash(covered);
+    if saved != 0 && saved != computed {
+        return Err(ReadError::Corrupt {
+            offset,
+            opcode,
+            detail: format!(
+                "the CRC of {what} does not match (stored {saved:08x}, computed {computed:08x}): \
+                 a byte there differs from what was written"
+            ),
+        });
+    }
+    Ok(())
+}
+
 fn le_u64(b: &[u8]) -> u64 {
     let mut a = [0u8; 8];
     a.copy_from_slice(&b[..8]);
@@ -410,6 +447,8 @@ impl<F: FnMut(&ReadReport, MessageRef<'_>)> Walker<'_, F> {
             );
         }
         let mut off = mcap::MAGIC.len();
+        // Where the summary section begins (right after the Data End record), once seen.
+        let mut summary_from = None;
         loop {
             let rest = b.len() - off;
             if rest == 0 {
@@ -456,6 +495,34 @@ impl<F: FnMut(&ReadReport, MessageRef<'_>)> Walker<'_, F> {
             }
             let body = &b[off + 9..off + 9 + len as usize];
             let footer = self.record(opcode, body, off as u64, None)?;
+            if opcode == mcap::records::op::DATA_END {
+                check_crc(
+                    &b[..off],
+                    body,
+                    off as u64,
+                    opcode,
+                    "the data section (every byte before this record)",
+                )?;
+                summary_from = Some(off + 9 + len as usize);
+            }
+            if footer {
+                // The footer's CRC covers the summary section and the footer itself up to
+                // the CRC field: opcode, length, summary start and summary offset start.
+                let Some(from) = summary_from else {
+                    return Err(ReadError::Corrupt {
+                        offset: off as u64,
+                        opcode,
+                        detail: "the footer has no Data End record before it".into(),
+                    });
+                };
+                check_crc(
+                    &b[from..off + 9 + 16],
+                    &body[16..],
+                    off as u64,
+                    opcode,
+                    "the summary section",
+                )?;
+            }
             off += 9 + len as usize;
             if footer {
                 let tail = &b[off..];
@@ -661,6 +728,13 @@ impl<F: FnMut(&ReadReport, MessageRef<'_>)> Walker<'_, F> {
                 self.chunk_records(&raw, offset)?;
             }
             Record::Metadata(m) => self.report.metadata.push((m.name, m.metadata)),
+            // MCAP lets readers skip records of opcodes they do not know, but rop writes
+            // none: in a rop recording one is a damaged opcode (a chunk's, say, whose
+            // messages would otherwise go missing without a word until the data section's
+            // CRC, at its end, reports the damage without its place).
+            Record::Unknown { .. } if self.report.profile == PROFILE => {
+                return Err(corrupt("unknown record opcode (rop writes none)".into()));
+            }
             _ => {}
         }
         Ok(false)
@@ -907,6 +981,94 @@ mod tests {
             assert!(d.offset() <= at as u64, "{d}");
             assert!(format!("{d}").contains("corrupted at byte offset"), "{d}");
             assert!(r.messages > 0 && r.messages < 500, "{}", r.messages);
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A message as visited: channel topic, sequence, log and publish time, bytes.
+    type Visited = (String, u32, u64, u64, Vec<u8>);
+
+    /// Every message a read visits.
+    fn visited(b: &[u8]) -> (ReadReport, Vec<Visited>) {
+        let mut got = Vec::new();
+        let r = read_bytes(b, |r, m| {
+            got.push((
+                r.channels[m.channel].topic.clone(),
+                m.sequence,
+                m.log_time,
+                m.publish_time,
+                m.data.to_vec(),
+            ))
+        });
+        (r, got)
+    }
+
+    #[test]
+    fn random_damage_is_reported_and_what_is_visited_is_exactly_what_was_written() {
+        use rand::{RngExt, SeedableRng};
+        let dir = tmp();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for (c, e) in [
+            (Compression::None, Encoding::Cdr),
+            (Compression::Zstd, Encoding::Cdr),
+            (Compression::Zstd, Encoding::Json),
+        ] {
+            let p = sample_file_chunked(&dir, c, e, 300, 60);
+            let bytes = std::fs::read(&p).expect("read");
+            let (_, all) = visited(&bytes);
+            assert_eq!(all.len(), 300);
+            for round in 0..3000 {
+                let mut bad = bytes.clone();
+                let at = rng.random_range(0..bad.len());
+                let what = match rng.random_range(0..3) {
+                    0 => {
+                        bad[at] ^= rng.random_range(1..=255u8);
+                        "flip"
+                    }
+                    1 => {
+                        let end = (at + 8).min(bad.len());
+                        let v = [u64::MAX, 1 << 40, rng.random::<u64>()][rng.random_range(0..3)];
+                        bad[at..end].copy_from_slice(&v.to_le_bytes()[..end - at]);
+                        "overwrite"
+                    }
+                    _ => {
+                        bad[at] ^= 0x01;
+                        bad.truncate(rng.random_range(at..bytes.len()));
+                        "flip+cut"
+                    }
+                };
+                let ctx = format!("{c:?}/{e:?} round {round}: {what} at {at}");
+                let (r, got) = std::panic::catch_unwind(|| visited(&bad))
+                    .unwrap_or_else(|_| panic!("{ctx}: the reader panicked"));
+                assert!(
+                    r.damage.is_some() || bad == bytes,
+                    "{ctx}: damage not reported"
+                );
+                assert!(got.len() <= all.len(), "{ctx}");
+                // Messages come out of chunks whose CRCs matched, so each is exactly as
+                // written; not so the records salvaged from a chunk the file ends inside
+                // (the chunk's CRC covers the whole chunk), which the report counts apart.
+                // A channel record outside the chunks is checked only by the data
+                // section's CRC at its end, after the messages were visited: the damage
+                // is reported then (above), so topics are not compared here.
+                let checked = got.len() - r.cut_chunk_messages as usize;
+                let key = |m: &Visited| (m.1, m.2, m.3, m.4.clone());
+                let written: Vec<_> = all.iter().map(key).collect();
+                let mut next = 0;
+                for (k, g) in got[..checked].iter().enumerate() {
+                    // In file order, each one of the messages written: usually a prefix;
+                    // a chunk whose header was damaged (its CRC covers only its records)
+                    // may be skipped, and the data section's CRC reports that at its end.
+                    let at = written[next..].iter().position(|w| *w == key(g));
+                    let at = at.unwrap_or_else(|| {
+                        panic!(
+                            "{ctx}: message {k} is not one written, in order: {:?}",
+                            key(g)
+                        )
+                    });
+                    next += at + 1;
+                }
+            }
         }
         let _ = std::fs::remove_dir_all(&dir);
     }
