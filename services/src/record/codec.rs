@@ -17,6 +17,8 @@
 //! derived from the serde form of its all-zero value: objects, fixed-length arrays, integers
 //! and numbers, which is all a `Pod` message can hold.
 
+use base64::Engine as _;
+use base64::engine::general_purpose::STANDARD as BASE64;
 use serde_json::{Map, Value, json};
 
 use crate::msg::{self, Header, Message, TypeVisitor};
@@ -236,7 +238,13 @@ impl Codec {
         out.extend_from_slice(b",\"payload\":");
         (self.payload_json)(payload, out)?;
         out.extend_from_slice(b",\"raw\":\"");
-        base64_encode(payload, out);
+        // Into the reused buffer, without a String in between.
+        let at = out.len();
+        out.resize(at + payload.len().div_ceil(3) * 4, 0);
+        let n = BASE64
+            .encode_slice(payload, &mut out[at..])
+            .map_err(|e| CodecError::Malformed(format!("base64: {e}")))?;
+        out.truncate(at + n);
         out.extend_from_slice(b"\"}");
         Ok(())
     }
@@ -308,8 +316,9 @@ pub fn decode_json(data: &[u8]) -> Result<(Header, Vec<u8>), CodecError> {
         raw: std::borrow::Cow<'a, str>,
     }
     let r: Rec = serde_json::from_slice(data)?;
-    let raw = base64_decode(r.raw.as_bytes())
-        .ok_or_else(|| CodecError::Malformed("field raw is not base64".into()))?;
+    let raw = BASE64
+        .decode(r.raw.as_bytes())
+        .map_err(|e| CodecError::Malformed(format!("field raw is not base64: {e}")))?;
     Ok((r.header, raw))
 }
 
@@ -370,93 +379,46 @@ pub fn schema_from_value(v: &Value) -> Value {
     }
 }
 
-const B64: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-
-/// Standard base64 with padding.
-pub fn base64_encode(data: &[u8], out: &mut Vec<u8>) {
-    out.reserve(data.len().div_ceil(3) * 4);
-    let mut chunks = data.chunks_exact(3);
-    for c in &mut chunks {
-        let n = (u32::from(c[0]) << 16) | (u32::from(c[1]) << 8) | u32::from(c[2]);
-        out.extend_from_slice(&[
-            B64[(n >> 18) as usize & 63],
-            B64[(n >> 12) as usize & 63],
-            B64[(n >> 6) as usize & 63],
-            B64[n as usize & 63],
-        ]);
-    }
-    let rest = chunks.remainder();
-    if !rest.is_empty() {
-        let b1 = rest.get(1).copied().unwrap_or(0);
-        let n = (u32::from(rest[0]) << 16) | (u32::from(b1) << 8);
-        out.extend_from_slice(&[
-            B64[(n >> 18) as usize & 63],
-            B64[(n >> 12) as usize & 63],
-            if rest.len() > 1 {
-                B64[(n >> 6) as usize & 63]
-            } else {
-                b'='
-            },
-            b'=',
-        ]);
-    }
-}
-
-/// Decodes standard base64 with padding; `None` if it is not.
-pub fn base64_decode(s: &[u8]) -> Option<Vec<u8>> {
-    fn val(c: u8) -> Option<u32> {
-        Some(u32::from(match c {
-            b'A'..=b'Z' => c - b'A',
-            b'a'..=b'z' => c - b'a' + 26,
-            b'0'..=b'9' => c - b'0' + 52,
-            b'+' => 62,
-            b'/' => 63,
-            _ => return None,
-        }))
-    }
-    if !s.len().is_multiple_of(4) {
-        return None;
-    }
-    let mut out = Vec::with_capacity(s.len() / 4 * 3);
-    for (i, q) in s.chunks(4).enumerate() {
-        let last = i + 1 == s.len() / 4;
-        let pad = q.iter().rev().take_while(|&&c| c == b'=').count();
-        if pad > 2 || (pad > 0 && !last) {
-            return None;
-        }
-        let mut n = 0u32;
-        for &c in &q[..4 - pad] {
-            n = (n << 6) | val(c)?;
-        }
-        n <<= 6 * pad as u32;
-        out.push((n >> 16) as u8);
-        if pad < 2 {
-            out.push((n >> 8) as u8);
-        }
-        if pad < 1 {
-            out.push(n as u8);
-        }
-    }
-    Some(out)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::msg::ExtMan0;
 
     #[test]
-    fn base64_round_trips_every_length() {
-        for len in 0..40usize {
+    fn the_raw_field_is_standard_padded_base64_of_the_exact_bytes() {
+        // Every payload length modulo 3 (the padding cases), through encode and decode.
+        let c = Codec::by_name("ExtMan0").expect("known");
+        let h = Header {
+            seq: 3,
+            tick: 2,
+            time_ns: 1,
+            source: 4,
+        };
+        let v = ExtMan0 {
+            time_s: 1.5,
+            ..Default::default()
+        };
+        let payload = bytemuck::bytes_of(&v);
+        let mut out = Vec::new();
+        c.encode(&h, payload, &mut out).expect("encodes");
+        let j: Value = serde_json::from_slice(&out).expect("JSON");
+        assert_eq!(
+            j["raw"].as_str().expect("raw").len(),
+            payload.len().div_ceil(3) * 4
+        );
+        assert_eq!(decode_json(&out).expect("decodes"), (h, payload.to_vec()));
+        for len in 0..7usize {
             let data: Vec<u8> = (0..len).map(|i| (i * 37 + 11) as u8).collect();
-            let mut enc = Vec::new();
-            base64_encode(&data, &mut enc);
-            assert_eq!(base64_decode(&enc).as_deref(), Some(&data[..]));
+            let rec = format!(
+                r#"{{"header":{{"seq":1,"source":2,"tick":3,"time_ns":4}},"raw":"{}"}}"#,
+                BASE64.encode(&data)
+            );
+            assert_eq!(decode_json(rec.as_bytes()).expect("decodes").1, data);
         }
-        let mut enc = Vec::new();
-        base64_encode(b"foobar", &mut enc);
-        assert_eq!(enc, b"Zm9vYmFy");
-        assert!(base64_decode(b"Zm9=YmFy").is_none());
+        assert_eq!(BASE64.encode(b"foobar"), "Zm9vYmFy");
+        let bad = br#"{"header":{"seq":1,"source":2,"tick":3,"time_ns":4},"raw":"Zm9=YmFy"}"#;
+        let e = decode_json(bad).expect_err("not base64");
+        assert!(e.to_string().contains("field raw is not base64"), "{e}");
     }
 
     #[test]
