@@ -16,11 +16,11 @@
 //! the chunks' headers) and the summary section's (at the footer); and since rop writes no
 //! record of an opcode MCAP does not define, one in a rop recording is damage at its own
 //! offset. A seeded test damages files at random (9,000 byte flips, overwrites and cuts)
-//! and checks that every one is reported and that what was visited is what was written. A file that ends inside a
-//! chunk (a recorder that died, a copy cut short) also yields the whole records of that
-//! chunk before the cut (uncompressed, or as far as zstd decompresses: whole 128 KiB
-//! blocks), counted in [`ReadReport::cut_chunk_messages`]: they cannot be checked against
-//! the chunk's CRC, which covers the whole chunk.
+//! and checks that every one is reported and that what was visited is what was written.
+//! A file that ends inside a chunk (a recorder that died, a copy cut short) also yields
+//! the whole records of that chunk before the cut (uncompressed, or as far as zstd
+//! decompresses: whole 128 KiB blocks), counted in [`ReadReport::cut_chunk_messages`]:
+//! they cannot be checked against the chunk's CRC, which covers the whole chunk.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -515,6 +515,7 @@ impl<F: FnMut(&ReadReport, MessageRef<'_>)> Walker<'_, F> {
                         detail: "the footer has no Data End record before it".into(),
                     });
                 };
+                // A footer that parsed has its 20 bytes.
                 check_crc(
                     &b[from..off + 9 + 16],
                     &body[16..],
