@@ -642,11 +642,22 @@ impl Scenario {
                         ));
                     }
                 }
-                if !(t.north_m[0] < t.north_m[1] && t.east_m[0] < t.east_m[1]) {
+                if !t.base_height_m.is_finite() {
+                    return Err(invalid(
+                        tline,
+                        "terrain.base_height_m",
+                        "must be finite".into(),
+                    ));
+                }
+                let bounds = [t.north_m[0], t.north_m[1], t.east_m[0], t.east_m[1]];
+                if !(t.north_m[0] < t.north_m[1]
+                    && t.east_m[0] < t.east_m[1]
+                    && bounds.iter().all(|x| x.is_finite()))
+                {
                     return Err(invalid(
                         tline,
                         "terrain bounds",
-                        "north_m and east_m must be [min, max] with min < max".into(),
+                        "north_m and east_m must be finite [min, max] with min < max".into(),
                     ));
                 }
                 BaseTerrain::Hills(
@@ -700,11 +711,16 @@ impl Scenario {
                 "must be in (0, 60) s".into(),
             ));
         }
-        if !(p.map_spacing_m > 0.0 && p.map_margin_m >= 0.0 && p.core_clearance_m >= 0.0) {
+        let map = [p.map_spacing_m, p.map_margin_m, p.core_clearance_m];
+        if !(p.map_spacing_m > 0.0
+            && p.map_margin_m >= 0.0
+            && p.core_clearance_m >= 0.0
+            && map.iter().all(|x| x.is_finite()))
+        {
             return Err(invalid(
                 pline,
                 "planner map settings",
-                "spacing must be > 0, margin and clearance >= 0".into(),
+                "spacing must be finite and > 0, margin and clearance finite and >= 0".into(),
             ));
         }
         // Waypoints.
@@ -892,5 +908,72 @@ impl World {
             None => {}
         }
         self.revision = self.revision.max(ev.revision);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The flight demo with line `i` (1-based index `i + 1`) replaced by `line`.
+    fn demo_with(i: usize, line: &str) -> String {
+        let mut lines: Vec<&str> = FLIGHT_DEMO.lines().collect();
+        lines[i] = line;
+        lines.join("\n")
+    }
+
+    #[test]
+    fn every_number_of_the_demo_made_non_finite_is_refused() {
+        let check = |text: &str, what: &str| match Scenario::from_text(
+            Path::new("demo.toml"),
+            text,
+            Some(PIONEER_GT),
+        ) {
+            Ok(_) => panic!("accepted: {what}"),
+            Err(e) => assert!(e.to_string().contains("demo.toml"), "{what}: {e}"),
+        };
+        let mut tried = 0;
+        for (i, l) in FLIGHT_DEMO.lines().enumerate() {
+            let Some((key, value)) = l.split_once('=') else {
+                continue;
+            };
+            let value = value.split('#').next().unwrap_or("").trim();
+            for bad in ["nan", "inf", "-inf"] {
+                if value.parse::<f64>().is_ok() && value.contains('.') {
+                    // A float field (integers such as the seed or ids are typed).
+                    check(
+                        &demo_with(i, &format!("{key}= {bad}")),
+                        &format!("{key}= {bad}"),
+                    );
+                    tried += 1;
+                } else if let Some(items) =
+                    value.strip_prefix('[').and_then(|v| v.strip_suffix(']'))
+                {
+                    let items: Vec<&str> = items.split(',').map(str::trim).collect();
+                    for j in 0..items.len() {
+                        let mut v = items.clone();
+                        v[j] = bad;
+                        let line = format!("{key}= [{}]", v.join(", "));
+                        check(&demo_with(i, &line), &line);
+                        tried += 1;
+                    }
+                } else if let Some(cmd) = value.strip_prefix("\"popup ") {
+                    // The numbers of a scripted pop-up obstacle (after its id).
+                    let words: Vec<&str> = cmd.trim_end_matches('"').split(' ').collect();
+                    for j in 1..words.len() {
+                        let mut w = words.clone();
+                        w[j] = bad;
+                        let line = format!("{key}= \"popup {}\"", w.join(" "));
+                        check(&demo_with(i, &line), &line);
+                        tried += 1;
+                    }
+                }
+            }
+        }
+        // Every float of the demo: vehicle, terrain, planner, waypoints, obstacle, events.
+        assert!(
+            tried >= 3 * 25,
+            "only {tried} cases: the demo's format changed"
+        );
     }
 }
