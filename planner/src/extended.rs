@@ -409,6 +409,10 @@ impl<'a> ExtendedProblem<'a> {
                 "separation: distance and weight ≥ 0, width > 0, all finite",
             ));
         }
+        if let Some(problem) = self.threats.iter().find_map(|t| t.check().err()) {
+            return Err(ExtendedError::Invalid(problem));
+        }
+        self.wind.check().map_err(ExtendedError::Invalid)?;
         if self.threats.iter().any(|t| t.speed_mps != 0.0) {
             return Err(ExtendedError::MovingThreat);
         }

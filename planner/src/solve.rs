@@ -76,6 +76,17 @@ pub enum ProblemError {
     /// The search settings are inconsistent.
     #[error("search settings: {0}")]
     Search(&'static str),
+    /// A threat cannot be evaluated.
+    #[error("threat {index}: {problem}")]
+    Threat {
+        /// Its index in the problem's threats.
+        index: usize,
+        /// What is wrong.
+        problem: &'static str,
+    },
+    /// The wind field cannot be evaluated.
+    #[error("wind: {0}")]
+    Wind(&'static str),
 }
 
 /// Why a solve found no extremal meeting the target.
@@ -295,6 +306,12 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
     check_finite(problem.target.east_m, "target east")?;
     check_finite(problem.target.speed_mps, "target speed")?;
     check_finite(problem.target.heading_rad, "target heading")?;
+    check_finite(problem.clearance_m, "clearance")?;
+    for (index, t) in problem.threats.iter().enumerate() {
+        t.check()
+            .map_err(|problem| ProblemError::Threat { index, problem })?;
+    }
+    problem.wind.check().map_err(ProblemError::Wind)?;
     if problem.target.speed_mps.abs() >= cp.airspeed_mps {
         return Err(ProblemError::TargetTooFast {
             target_mps: problem.target.speed_mps,

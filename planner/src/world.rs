@@ -37,6 +37,29 @@ pub struct ThreatSample {
 }
 
 impl Threat {
+    /// Refuses a threat that cannot be evaluated: a number that is not finite, or a width
+    /// b that is not positive.
+    ///
+    /// # Errors
+    /// What is wrong, for [`crate::ProblemError::Threat`].
+    pub fn check(&self) -> Result<(), &'static str> {
+        let values = [
+            self.north_m,
+            self.east_m,
+            self.height_m,
+            self.width_b_m2,
+            self.speed_mps,
+            self.heading_rad,
+        ];
+        if !values.iter().all(|x| x.is_finite()) {
+            return Err("position, height, width, speed and heading must be finite");
+        }
+        if self.width_b_m2 <= 0.0 {
+            return Err("width b must be positive");
+        }
+        Ok(())
+    }
+
     /// Centre at time t, m (north, east).
     #[must_use]
     pub fn centre(&self, t_s: f64) -> (f64, f64) {
@@ -198,6 +221,29 @@ impl Wind {
     #[must_use]
     pub fn calm() -> Wind {
         Wind::default()
+    }
+
+    /// Refuses a field that cannot be evaluated: a number that is not finite, or a vortex
+    /// whose core radius is not positive.
+    ///
+    /// # Errors
+    /// What is wrong, for [`crate::ProblemError::Wind`].
+    pub fn check(&self) -> Result<(), &'static str> {
+        let uniform = [self.north_mps, self.east_mps];
+        let gradient = self.gradient_per_s.iter().flatten();
+        if !uniform.iter().chain(gradient).all(|x| x.is_finite()) {
+            return Err("the uniform part and the gradient must be finite");
+        }
+        for v in &self.vortices {
+            let values = [v.north_m, v.east_m, v.core_radius_m, v.peak_speed_mps];
+            if !values.iter().all(|x| x.is_finite()) {
+                return Err("a vortex's centre, core radius and peak speed must be finite");
+            }
+            if v.core_radius_m <= 0.0 {
+                return Err("a vortex's core radius must be positive");
+            }
+        }
+        Ok(())
     }
 
     /// Whether the field is identically zero.

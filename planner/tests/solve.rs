@@ -4,8 +4,8 @@
 use rop_planner::grid::{AsciiGrid, GridTerrain};
 use rop_planner::solve::polyline_cost;
 use rop_planner::{
-    CostParams, EndReason, Flat, Formulation, Hills, IntegrationParams, Problem, SearchParams,
-    Solution, Target, Terrain, Threat, Wind, formulation, solve,
+    CostParams, EndReason, Flat, Formulation, Hills, IntegrationParams, Problem, ProblemError,
+    SearchParams, Solution, Target, Terrain, Threat, Wind, formulation, solve,
 };
 
 use rop_planner::cases::{FT, jacksboro_placement};
@@ -600,6 +600,54 @@ fn ill_posed_problems_are_refused_and_hopeless_ones_degrade() {
     p.cost.airspeed_mps = 30.0;
     p.target = Target::fixed(0.0, 0.0);
     assert!(solve(&p, &SearchParams::default()).is_err());
+    // a threat, the wind or the clearance that cannot be evaluated is named, not flown
+    let p = problem(Formulation::Simplified, &hill, &[], &wind, 0.5);
+    let mut bad = Threat {
+        north_m: 450.0,
+        east_m: 250.0,
+        height_m: 60.0,
+        width_b_m2: 8100.0,
+        speed_mps: 15.0,
+        heading_rad: 0.0,
+    };
+    for (field, value) in [(0, f64::NAN), (2, f64::INFINITY), (3, 0.0), (5, f64::NAN)] {
+        let mut t = bad;
+        match field {
+            0 => t.north_m = value,
+            2 => t.height_m = value,
+            3 => t.width_b_m2 = value,
+            _ => t.heading_rad = value,
+        }
+        let threats = [bad, t];
+        let q = Problem {
+            threats: &threats,
+            ..p
+        };
+        assert!(
+            matches!(
+                solve(&q, &SearchParams::default()),
+                Err(ProblemError::Threat { index: 1, .. })
+            ),
+            "threat field {field} = {value}"
+        );
+    }
+    bad.speed_mps = f64::NAN;
+    assert!(bad.check().is_err());
+    let mut gusty = Wind::calm();
+    gusty.gradient_per_s[1][0] = f64::NAN;
+    let q = Problem { wind: &gusty, ..p };
+    assert!(matches!(
+        solve(&q, &SearchParams::default()),
+        Err(ProblemError::Wind(_))
+    ));
+    let q = Problem {
+        clearance_m: f64::INFINITY,
+        ..p
+    };
+    assert_eq!(
+        solve(&q, &SearchParams::default()).err(),
+        Some(ProblemError::NotFinite("clearance"))
+    );
     // K = 1 over a plane of height zero: A4 − H = 0, every run violates Legendre-Clebsch
     let flat = Flat { height_m: 0.0 };
     let p = problem(Formulation::Simplified, &flat, &[], &wind, 1.0);

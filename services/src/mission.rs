@@ -506,6 +506,61 @@ fn line_of_nth(text: &str, needle: &str, n: usize) -> usize {
         .unwrap_or(0)
 }
 
+/// A float of a TOML text that is not finite: `nan`, `inf` (TOML has both) or a literal
+/// too large for f64.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct NonFinite {
+    /// 1-based line of the value.
+    pub line: usize,
+    /// Dotted path of its key (`[[array]]` entries and array items by index).
+    pub key: String,
+    /// The value as written.
+    pub text: String,
+}
+
+/// Finds the first float of a TOML text that is not finite. Scenario and planning files
+/// are refused on one: no quantity of theirs is meaningful as NaN or infinity, and a NaN
+/// would pass every range check written as `!(x > a)`. A text that does not parse yields
+/// `None` (the typed parse reports it with its line).
+#[must_use]
+pub fn first_non_finite(text: &str) -> Option<NonFinite> {
+    use toml::de::{DeTable, DeValue};
+    fn walk(v: &toml::Spanned<DeValue<'_>>, key: &str, text: &str) -> Option<NonFinite> {
+        match v.get_ref() {
+            DeValue::Float(f) => {
+                let raw = f.as_str();
+                let finite = raw
+                    .replace('_', "")
+                    .parse::<f64>()
+                    .is_ok_and(f64::is_finite);
+                (!finite).then(|| NonFinite {
+                    line: text[..v.span().start.min(text.len())].matches('\n').count() + 1,
+                    key: key.to_owned(),
+                    text: raw.to_owned(),
+                })
+            }
+            DeValue::Array(a) => a
+                .iter()
+                .enumerate()
+                .find_map(|(i, x)| walk(x, &format!("{key}[{i}]"), text)),
+            DeValue::Table(t) => table(t, key, text),
+            _ => None,
+        }
+    }
+    fn table(t: &DeTable<'_>, key: &str, text: &str) -> Option<NonFinite> {
+        t.iter().find_map(|(k, v)| {
+            let k = if key.is_empty() {
+                k.get_ref().to_string()
+            } else {
+                format!("{key}.{}", k.get_ref())
+            };
+            walk(v, &k, text)
+        })
+    }
+    let doc = DeTable::parse(text).ok()?;
+    table(doc.get_ref(), "", text)
+}
+
 impl Scenario {
     /// Reads and checks a scenario file (and its aircraft and DEM).
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
@@ -536,6 +591,14 @@ impl Scenario {
             path: path.to_owned(),
             message: e.to_string(),
         })?;
+        if let Some(n) = first_non_finite(text) {
+            return Err(ScenarioError::Invalid {
+                path: path.to_owned(),
+                line: n.line,
+                what: n.key,
+                problem: format!("{} is not a finite number", n.text),
+            });
+        }
         let base = path.parent().unwrap_or_else(|| Path::new("."));
         let invalid = |line: usize, what: &str, problem: String| ScenarioError::Invalid {
             path: path.to_owned(),
@@ -920,6 +983,32 @@ mod tests {
         let mut lines: Vec<&str> = FLIGHT_DEMO.lines().collect();
         lines[i] = line;
         lines.join("\n")
+    }
+
+    #[test]
+    fn the_first_non_finite_float_is_found_with_its_line_and_key() {
+        let found = |t: &str| first_non_finite(t).map(|n| (n.line, n.key, n.text));
+        let text = "name = \"nan inf\"  # strings and comments: inf\n\
+                    a = 1.5\n\
+                    big = 1_000.25\n\
+                    [t]\n\
+                    x = [1.0, 2.0]\n\
+                    [[w]]\n\
+                    y = 3.0\n\
+                    [[w]]\n\
+                    y = -inf\n";
+        assert_eq!(found(text), Some((9, "w[1].y".into(), "-inf".into())));
+        assert_eq!(found(&text.replace("-inf", "-4.0")), None);
+        assert_eq!(
+            found("[t]\nx = [1.0, nan]\n"),
+            Some((2, "t.x[1]".into(), "nan".into()))
+        );
+        assert_eq!(
+            found("v = { p = +inf }\n"),
+            Some((1, "v.p".into(), "+inf".into()))
+        );
+        assert_eq!(found("o = 1e999\n"), Some((1, "o".into(), "1e999".into())));
+        assert_eq!(found("broken = [\n"), None, "the typed parse reports that");
     }
 
     #[test]

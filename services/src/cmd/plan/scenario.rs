@@ -519,6 +519,15 @@ pub fn load(path: &Path) -> anyhow::Result<Loaded> {
         .with_context(|| format!("reading scenario {}", path.display()))?;
     let scenario =
         Scenario::parse(&text).map_err(|e| anyhow::anyhow!("scenario {}: {e}", path.display()))?;
+    if let Some(n) = crate::mission::first_non_finite(&text) {
+        anyhow::bail!(
+            "scenario {}, line {}: {}: {} is not a finite number",
+            path.display(),
+            n.line,
+            n.key,
+            n.text
+        );
+    }
     let base = path.parent().unwrap_or_else(|| Path::new("."));
     let dem = match &scenario.terrain.dem {
         Some(d) => {
