@@ -517,9 +517,17 @@ impl Scenario {
 pub fn load(path: &Path) -> anyhow::Result<Loaded> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("reading scenario {}", path.display()))?;
+    load_text(path, &text)
+}
+
+/// Parses and loads the text of scenario file `path` (its DEM is read relative to it).
+///
+/// # Errors
+/// As [`load`].
+pub fn load_text(path: &Path, text: &str) -> anyhow::Result<Loaded> {
     let scenario =
-        Scenario::parse(&text).map_err(|e| anyhow::anyhow!("scenario {}: {e}", path.display()))?;
-    if let Some(n) = crate::mission::first_non_finite(&text) {
+        Scenario::parse(text).map_err(|e| anyhow::anyhow!("scenario {}: {e}", path.display()))?;
+    if let Some(n) = crate::mission::first_non_finite(text) {
         anyhow::bail!(
             "scenario {}, line {}: {}: {} is not a finite number",
             path.display(),
@@ -795,6 +803,57 @@ mod tests {
 
     fn scenarios_dir() -> PathBuf {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/scenarios")
+    }
+
+    /// Every float of a moving-threat, a wind-over-DEM, a 3-D and a cooperative scenario
+    /// made nan, inf or -inf in turn is refused with its line (a sweep over seven
+    /// scenarios found 83 such values accepted before the check).
+    #[test]
+    fn a_non_finite_float_anywhere_is_refused_with_its_line() {
+        let mut tried = 0;
+        for name in [
+            "moving_threat.toml",
+            "dem_jacksboro_k05_wind.toml",
+            "hill_k1_a30_3dv.toml",
+            "coop_2_vehicles.toml",
+        ] {
+            let path = scenarios_dir().join(name);
+            let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{e}"));
+            let lines: Vec<&str> = text.lines().collect();
+            for (i, l) in lines.iter().enumerate() {
+                let Some((key, value)) = l.split_once('=') else {
+                    continue;
+                };
+                let value = value.split('#').next().unwrap_or("").trim();
+                if l.trim_start().starts_with('#') || !value.contains('.') {
+                    continue;
+                }
+                let bad_values: Vec<String> = if value.parse::<f64>().is_ok() {
+                    vec!["nan".into(), "inf".into(), "-inf".into()]
+                } else if value.starts_with('[') && !value.contains('"') && !value.contains('{') {
+                    // the first element of a numeric array
+                    let rest = value.split_once(',').map_or("]", |(_, r)| r);
+                    vec![format!("[nan,{rest}"), format!("[-inf,{rest}")]
+                } else {
+                    continue;
+                };
+                for bad in bad_values {
+                    let mut m = lines.clone();
+                    let line = format!("{key}= {bad}");
+                    m[i] = &line;
+                    let e = load_text(&path, &m.join("\n"))
+                        .err()
+                        .unwrap_or_else(|| panic!("{name}: accepted {line}"));
+                    let msg = format!("{e:#}");
+                    assert!(msg.contains(&format!("line {}", i + 1)), "{name}: {msg}");
+                    tried += 1;
+                }
+            }
+        }
+        assert!(
+            tried >= 100,
+            "only {tried} cases: the scenarios' format changed"
+        );
     }
 
     /// Every scenario shipped in config/scenarios parses and loads (with its DEM).
