@@ -534,7 +534,11 @@ pub fn first_non_finite(text: &str) -> Option<NonFinite> {
                     .parse::<f64>()
                     .is_ok_and(f64::is_finite);
                 (!finite).then(|| NonFinite {
-                    line: text[..v.span().start.min(text.len())].matches('\n').count() + 1,
+                    line: text.as_bytes()[..v.span().start.min(text.len())]
+                        .iter()
+                        .filter(|&&b| b == b'\n')
+                        .count()
+                        + 1,
                     key: key.to_owned(),
                     text: raw.to_owned(),
                 })
@@ -1011,6 +1015,19 @@ mod tests {
         assert_eq!(found("broken = [\n"), None, "the typed parse reports that");
     }
 
+    /// `items` with item `j` replaced by `bad`, for each `j` from `from` on.
+    fn each_replaced<'a>(
+        items: &'a [&'a str],
+        from: usize,
+        bad: &'a str,
+    ) -> impl Iterator<Item = Vec<&'a str>> + 'a {
+        (from..items.len()).map(move |j| {
+            let mut v = items.to_vec();
+            v[j] = bad;
+            v
+        })
+    }
+
     #[test]
     fn every_number_of_the_demo_made_non_finite_is_refused() {
         let check = |text: &str, what: &str| match Scenario::from_text(
@@ -1039,9 +1056,7 @@ mod tests {
                     value.strip_prefix('[').and_then(|v| v.strip_suffix(']'))
                 {
                     let items: Vec<&str> = items.split(',').map(str::trim).collect();
-                    for j in 0..items.len() {
-                        let mut v = items.clone();
-                        v[j] = bad;
+                    for v in each_replaced(&items, 0, bad) {
                         let line = format!("{key}= [{}]", v.join(", "));
                         check(&demo_with(i, &line), &line);
                         tried += 1;
@@ -1049,9 +1064,7 @@ mod tests {
                 } else if let Some(cmd) = value.strip_prefix("\"popup ") {
                     // The numbers of a scripted pop-up obstacle (after its id).
                     let words: Vec<&str> = cmd.trim_end_matches('"').split(' ').collect();
-                    for j in 1..words.len() {
-                        let mut w = words.clone();
-                        w[j] = bad;
+                    for w in each_replaced(&words, 1, bad) {
                         let line = format!("{key}= \"popup {}\"", w.join(" "));
                         check(&demo_with(i, &line), &line);
                         tried += 1;
