@@ -709,22 +709,12 @@ impl Scenario {
                         ));
                     }
                 }
-                if !t.base_height_m.is_finite() {
-                    return Err(invalid(
-                        tline,
-                        "terrain.base_height_m",
-                        "must be finite".into(),
-                    ));
-                }
-                let bounds = [t.north_m[0], t.north_m[1], t.east_m[0], t.east_m[1]];
-                if !(t.north_m[0] < t.north_m[1]
-                    && t.east_m[0] < t.east_m[1]
-                    && bounds.iter().all(|x| x.is_finite()))
-                {
+                // (Every float is finite here: `first_non_finite` refused the text otherwise.)
+                if !(t.north_m[0] < t.north_m[1] && t.east_m[0] < t.east_m[1]) {
                     return Err(invalid(
                         tline,
                         "terrain bounds",
-                        "north_m and east_m must be finite [min, max] with min < max".into(),
+                        "north_m and east_m must be [min, max] with min < max".into(),
                     ));
                 }
                 BaseTerrain::Hills(
@@ -778,16 +768,11 @@ impl Scenario {
                 "must be in (0, 60) s".into(),
             ));
         }
-        let map = [p.map_spacing_m, p.map_margin_m, p.core_clearance_m];
-        if !(p.map_spacing_m > 0.0
-            && p.map_margin_m >= 0.0
-            && p.core_clearance_m >= 0.0
-            && map.iter().all(|x| x.is_finite()))
-        {
+        if !(p.map_spacing_m > 0.0 && p.map_margin_m >= 0.0 && p.core_clearance_m >= 0.0) {
             return Err(invalid(
                 pline,
                 "planner map settings",
-                "spacing must be finite and > 0, margin and clearance finite and >= 0".into(),
+                "spacing must be > 0, margin and clearance >= 0".into(),
             ));
         }
         // Waypoints.
