@@ -636,25 +636,16 @@ impl Scenario {
                 format!("{} is outside 5..200 m/s", v.airspeed_mps),
             ));
         }
-        if !(v.start_agl_m > 0.0 && v.start_agl_m.is_finite()) {
+        // Every float of the text is finite here: `first_non_finite` refused it otherwise,
+        // so the checks below are of ranges only.
+        if v.start_agl_m <= 0.0 {
             return Err(invalid(
                 vline,
                 "vehicle.start_agl_m",
                 "must be positive".into(),
             ));
         }
-        for (name, x) in [
-            ("vehicle.start_north_m", v.start_north_m),
-            ("vehicle.start_east_m", v.start_east_m),
-            ("vehicle.start_heading_deg", v.start_heading_deg),
-            ("vehicle.wind_north_mps", v.wind_north_mps),
-            ("vehicle.wind_east_mps", v.wind_east_mps),
-        ] {
-            if !x.is_finite() {
-                return Err(invalid(vline, name, "must be finite".into()));
-            }
-        }
-        if !(v.turbulence_w20_mps >= 0.0 && v.turbulence_w20_mps.is_finite()) {
+        if v.turbulence_w20_mps < 0.0 {
             return Err(invalid(
                 vline,
                 "vehicle.turbulence_w20_mps",
@@ -696,20 +687,14 @@ impl Scenario {
             }
             None => {
                 for (i, h) in t.hills.iter().enumerate() {
-                    if !(h.b_m2 > 0.0
-                        && h.b_m2.is_finite()
-                        && h.height_m.is_finite()
-                        && h.north_m.is_finite()
-                        && h.east_m.is_finite())
-                    {
+                    if h.b_m2 <= 0.0 {
                         return Err(invalid(
                             tline,
                             &format!("terrain.hills[{i}]"),
-                            "needs finite values and b_m2 > 0".into(),
+                            "b_m2 must be > 0".into(),
                         ));
                     }
                 }
-                // (Every float is finite here: `first_non_finite` refused the text otherwise.)
                 if !(t.north_m[0] < t.north_m[1] && t.east_m[0] < t.east_m[1]) {
                     return Err(invalid(
                         tline,
@@ -799,7 +784,7 @@ impl Scenario {
                     format!("({}, {}) m is outside the terrain", w.north_m, w.east_m),
                 ));
             }
-            if !(w.agl_m > 0.0 && w.agl_m.is_finite()) {
+            if w.agl_m <= 0.0 {
                 return Err(invalid(
                     line,
                     &format!("waypoint {i}"),
@@ -824,7 +809,7 @@ impl Scenario {
         let mut script = Vec::new();
         for (i, e) in file.events.iter().enumerate() {
             let line = line_of_nth(text, "[[events]]", i);
-            if !(e.t_s >= 0.0 && e.t_s.is_finite()) {
+            if e.t_s < 0.0 {
                 return Err(invalid(
                     line,
                     &format!("event {i}"),
@@ -859,7 +844,7 @@ impl Scenario {
             script.push((e.t_s, c));
         }
         script.sort_by(|a, b| a.0.total_cmp(&b.0));
-        if !(file.run.duration_s > 0.0 && file.run.duration_s.is_finite()) {
+        if file.run.duration_s <= 0.0 {
             return Err(invalid(
                 line_of_nth(text, "[run]", 0),
                 "run.duration_s",
