@@ -422,6 +422,8 @@ impl Bus {
             last_seq: Vec::new(),
             lost: 0,
             received: 0,
+            refused: 0,
+            first_refusal: None,
             pending: Vec::new(),
         })
     }
@@ -548,6 +550,41 @@ impl<T: Message> std::ops::Deref for Received<T> {
     }
 }
 
+/// 1, 10, 100, ...: the refusals that are logged.
+fn is_power_of_ten(mut n: u64) -> bool {
+    while n >= 10 && n.is_multiple_of(10) {
+        n /= 10;
+    }
+    n == 1
+}
+
+/// What a process reports of one of its inputs (see [`crate::procs::input_report`]).
+pub trait InputStats {
+    /// Service name.
+    fn topic(&self) -> &'static str;
+    /// Samples lost (sequence gaps).
+    fn lost(&self) -> u64;
+    /// Samples refused by their type's check.
+    fn refused(&self) -> u64;
+    /// The first refused sample and its defect.
+    fn first_refusal(&self) -> Option<&str>;
+}
+
+impl<T: Message> InputStats for Subscriber<T> {
+    fn topic(&self) -> &'static str {
+        self.topic
+    }
+    fn lost(&self) -> u64 {
+        self.lost
+    }
+    fn refused(&self) -> u64 {
+        self.refused
+    }
+    fn first_refusal(&self) -> Option<&str> {
+        self.first_refusal.as_deref()
+    }
+}
+
 /// A typed subscriber with gap counting and an event listener to sleep on.
 pub struct Subscriber<T: Message> {
     port: IoxSubscriber<ipc::Service, T, Header>,
@@ -557,6 +594,8 @@ pub struct Subscriber<T: Message> {
     last_seq: Vec<(u64, u64)>,
     lost: u64,
     received: u64,
+    refused: u64,
+    first_refusal: Option<String>,
     pending: Vec<(Header, T)>,
 }
 
@@ -574,6 +613,16 @@ impl<T: Message> Subscriber<T> {
     /// Samples received so far.
     pub fn received(&self) -> u64 {
         self.received
+    }
+
+    /// Samples [`take_before`](Self::take_before) refused so far.
+    pub fn refused(&self) -> u64 {
+        self.refused
+    }
+
+    /// The first refused sample: which one, and its defect.
+    pub fn first_refusal(&self) -> Option<&str> {
+        self.first_refusal.as_deref()
     }
 
     fn io(&self, op: &'static str, e: impl std::error::Error + Send + Sync + 'static) -> BusError {
@@ -629,6 +678,43 @@ impl<T: Message> Subscriber<T> {
             }
         }
         out.sort_by_key(|(h, _)| (h.tick, h.source, h.seq));
+        Ok(())
+    }
+
+    /// [`drain_before`](Self::drain_before), keeping only the samples a process may act
+    /// on ([`Message::check`]). A refused sample is as if never received: it is counted
+    /// ([`refused`](Self::refused)), the first is kept as text
+    /// ([`first_refusal`](Self::first_refusal)), and the 1st, 10th, 100th, ... are
+    /// logged as warnings. Only what this call appends to `out` is checked.
+    pub fn take_before(&mut self, tick: u64, out: &mut Vec<(Header, T)>) -> Result<(), BusError> {
+        let start = out.len();
+        self.drain_before(tick, out)?;
+        let mut i = 0;
+        out.retain(|(h, m)| {
+            i += 1;
+            if i <= start {
+                return true;
+            }
+            match m.check() {
+                Ok(()) => true,
+                Err(d) => {
+                    self.refused += 1;
+                    let what = || {
+                        format!(
+                            "{}: sample {} of source {:#018x} (tick {}): {d}",
+                            self.topic, h.seq, h.source, h.tick
+                        )
+                    };
+                    if is_power_of_ten(self.refused) {
+                        tracing::warn!(refused = self.refused, "refused {}", what());
+                    }
+                    if self.first_refusal.is_none() {
+                        self.first_refusal = Some(what());
+                    }
+                    false
+                }
+            }
+        });
         Ok(())
     }
 

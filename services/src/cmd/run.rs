@@ -322,6 +322,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )?;
     }
     crate::report::write_plots(out, &scenario)?;
+    let refused = summary["messages_refused"].as_u64().unwrap_or(0);
+    if refused > 0 {
+        eprintln!(
+            "rop run: warning: the processes refused {refused} malformed samples (as if never \
+             received; which and why: \"refused\" in {})",
+            out.join("summary.json").display()
+        );
+    }
     println!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())
 }
@@ -380,6 +388,13 @@ fn summarise(
         "final_miss_m": gcs["final_miss_m"],
         "deadline_misses": sum("deadline_misses"),
         "messages_lost": sum("messages_lost"),
+        "messages_refused": sum("messages_refused"),
+        // Per process, per service: samples refused by their type's check, and the first.
+        "refused": r
+            .iter()
+            .filter(|(_, v)| v["refused"].as_object().is_some_and(|o| !o.is_empty()))
+            .map(|(k, v)| ((*k).to_owned(), v["refused"].clone()))
+            .collect::<serde_json::Map<_, _>>(),
         "record_sha256": Value::Null,
         "messages_recorded": Value::Null,
         "gcs_sha256": gcs["history_sha256"],

@@ -76,3 +76,17 @@ pub struct ClockAck {
     /// [`AckKind`] as `u32`.
     pub kind: u32,
 }
+
+impl ClockTick {
+    /// Integers only: every value is a tick (the lockstep checks the protocol itself).
+    pub(crate) fn check_fields(&self) -> Result<(), super::Defect> {
+        Ok(())
+    }
+}
+
+impl ClockAck {
+    /// `kind` is an [`AckKind`].
+    pub(crate) fn check_fields(&self) -> Result<(), super::Defect> {
+        super::check::known("kind", self.kind, AckKind::from_u32(self.kind))
+    }
+}

@@ -42,3 +42,10 @@ pub struct GcsCommand {
     /// Argument (segment index for `Replan`).
     pub arg: u32,
 }
+
+impl GcsCommand {
+    /// `kind` is a [`GcsCommandKind`] (`arg` depends on the scenario: its users check it).
+    pub(crate) fn check_fields(&self) -> Result<(), super::Defect> {
+        super::check::known("kind", self.kind, GcsCommandKind::from_u32(self.kind))
+    }
+}

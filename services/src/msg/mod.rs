@@ -34,6 +34,7 @@ macro_rules! wire_enum {
     };
 }
 
+pub mod check;
 pub mod clock;
 pub mod gcs;
 pub mod health;
@@ -41,6 +42,7 @@ pub mod plan;
 pub mod vehicle;
 pub mod world;
 
+pub use check::Defect;
 pub use clock::{AckKind, ClockAck, ClockTick};
 pub use gcs::{GcsCommand, GcsCommandKind};
 pub use health::Heartbeat;
@@ -61,11 +63,21 @@ pub trait Message:
 {
     /// Versioned type name, e.g. `rop.ExtMan0.v1`.
     const TYPE_NAME: &'static str;
+
+    /// Whether a process may act on this sample: every float finite (NaN only where the
+    /// field's documentation says it means "not known"), counts within their arrays,
+    /// codes known ([`check`](mod@check)). The first defect found, by field.
+    fn check(&self) -> Result<(), Defect>;
 }
 
 macro_rules! impl_message {
     ($($t:ty => $name:literal),* $(,)?) => {
-        $(impl Message for $t { const TYPE_NAME: &'static str = $name; })*
+        $(impl Message for $t {
+            const TYPE_NAME: &'static str = $name;
+            fn check(&self) -> Result<(), Defect> {
+                self.check_fields()
+            }
+        })*
         /// Every message type name with its size in bytes, for introspection and tests.
         pub const ALL_TYPES: &[(&str, usize)] = &[$(($name, std::mem::size_of::<$t>())),*];
     };
@@ -155,6 +167,13 @@ pub struct Header {
     pub time_ns: u64,
     /// Stable id of the publishing process (hash of its role name), see [`source_id`].
     pub source: u64,
+}
+
+impl Header {
+    /// Integers only: the bus stamps it, its users count gaps.
+    pub(crate) fn check_fields(&self) -> Result<(), Defect> {
+        Ok(())
+    }
 }
 
 /// Stable 64-bit id of a process name (FNV-1a), the same in every run.

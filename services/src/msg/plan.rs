@@ -181,3 +181,98 @@ impl Default for Mission {
         bytemuck::Zeroable::zeroed()
     }
 }
+
+use super::Defect;
+use super::check::{count, finite, finite_or_unknown, flag};
+
+impl TrajPoint {
+    fn check_fields(&self) -> Result<(), Defect> {
+        finite("t_s", self.t_s)?;
+        finite("north_m", self.north_m)?;
+        finite("east_m", self.east_m)?;
+        finite("alt_m", self.alt_m)?;
+        finite("heading_rad", self.heading_rad)?;
+        finite("heading_rate_radps", self.heading_rate_radps)?;
+        finite("speed_mps", self.speed_mps)?;
+        finite("climb_mps", self.climb_mps)
+    }
+}
+
+impl PlannedSegment {
+    /// `valid` 0 or 1, `n_points` at most [`MAX_TRAJ_POINTS`]. A valid segment has at
+    /// least 2 points, every float of them and of its cost, time, miss and solve time
+    /// finite, and strictly increasing times (the interpolator divides by their steps).
+    /// An invalid one (a failed solve) may carry NaN there, "not known", never infinity.
+    pub(crate) fn check_fields(&self) -> Result<(), Defect> {
+        flag("valid", self.valid)?;
+        count("n_points", u64::from(self.n_points), MAX_TRAJ_POINTS)?;
+        let scalars = [
+            ("cost", self.cost),
+            ("tf_s", self.tf_s),
+            ("miss_m", self.miss_m),
+            ("solve_wall_ms", self.solve_wall_ms),
+        ];
+        if self.valid == 0 {
+            return scalars
+                .iter()
+                .try_for_each(|(f, v)| finite_or_unknown(f, *v));
+        }
+        scalars.iter().try_for_each(|(f, v)| finite(f, *v))?;
+        let pts = self.points();
+        if pts.len() < 2 {
+            return Err(Defect::new(
+                "n_points",
+                self.n_points,
+                "a valid segment needs at least 2 points",
+            ));
+        }
+        let mut last = f64::NEG_INFINITY;
+        for (i, p) in pts.iter().enumerate() {
+            p.check_fields().map_err(|d| d.within("points", i))?;
+            if p.t_s <= last {
+                return Err(Defect::new(
+                    format_args!("points[{i}].t_s"),
+                    p.t_s,
+                    format_args!("not after the point before ({last})"),
+                ));
+            }
+            last = p.t_s;
+        }
+        Ok(())
+    }
+}
+
+impl ReplanRequest {
+    /// `reason` is 0, 1 or 2.
+    pub(crate) fn check_fields(&self) -> Result<(), Defect> {
+        if self.reason <= 2 {
+            Ok(())
+        } else {
+            Err(Defect::new(
+                "reason",
+                self.reason,
+                "no such code (0, 1 or 2)",
+            ))
+        }
+    }
+}
+
+impl Waypoint {
+    fn check_fields(&self) -> Result<(), Defect> {
+        finite("north_m", self.north_m)?;
+        finite("east_m", self.east_m)?;
+        finite("agl_m", self.agl_m)?;
+        finite("speed_mps", self.speed_mps)
+    }
+}
+
+impl Mission {
+    /// `n_waypoints` at most [`MAX_WAYPOINTS`], and every float of those finite.
+    pub(crate) fn check_fields(&self) -> Result<(), Defect> {
+        count("n_waypoints", u64::from(self.n_waypoints), MAX_WAYPOINTS)?;
+        self.waypoints[..self.n_waypoints as usize]
+            .iter()
+            .enumerate()
+            .try_for_each(|(i, w)| w.check_fields().map_err(|d| d.within("waypoints", i)))
+    }
+}

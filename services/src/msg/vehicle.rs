@@ -177,3 +177,72 @@ pub struct ActuatorCmd {
     /// Throttle, 0..1.
     pub throttle: f64,
 }
+
+use super::Defect;
+use super::check::{all_finite, finite, finite_or_unknown, flag, known};
+
+impl ExtMan0 {
+    /// Every float finite, `agl_m` finite or NaN (not known).
+    pub(crate) fn check_fields(&self) -> Result<(), Defect> {
+        finite("time_s", self.time_s)?;
+        all_finite("pos_ned_m", &self.pos_ned_m)?;
+        all_finite("vel_ned_mps", &self.vel_ned_mps)?;
+        all_finite("euler_rad", &self.euler_rad)?;
+        all_finite("rates_radps", &self.rates_radps)?;
+        finite("airspeed_mps", self.airspeed_mps)?;
+        finite("alt_m", self.alt_m)?;
+        finite_or_unknown("agl_m", self.agl_m)
+    }
+}
+
+impl ExtMan1 {
+    /// `valid` 0 or 1, `source` a [`CommandSource`], `time_s` finite; a valid command has
+    /// every float finite (an invalid one is not flown, so its other fields do not matter).
+    pub(crate) fn check_fields(&self) -> Result<(), Defect> {
+        flag("valid", self.valid)?;
+        known("source", self.source, CommandSource::from_u32(self.source))?;
+        finite("time_s", self.time_s)?;
+        if self.valid == 0 {
+            return Ok(());
+        }
+        all_finite("pos_ned_m", &self.pos_ned_m)?;
+        all_finite("vel_ned_mps", &self.vel_ned_mps)?;
+        all_finite("acc_ned_mps2", &self.acc_ned_mps2)?;
+        finite("heading_rad", self.heading_rad)?;
+        finite("heading_rate_radps", self.heading_rate_radps)?;
+        finite("alt_m", self.alt_m)?;
+        finite("agl_m", self.agl_m)?;
+        finite("airspeed_mps", self.airspeed_mps)?;
+        finite("segment_time_s", self.segment_time_s)
+    }
+}
+
+impl SensorState {
+    /// Every float finite (a sensor that is out keeps a finite value; `dropout_mask` says
+    /// which).
+    pub(crate) fn check_fields(&self) -> Result<(), Defect> {
+        finite("time_s", self.time_s)?;
+        all_finite("pos_ned_m", &self.pos_ned_m)?;
+        all_finite("vel_ned_mps", &self.vel_ned_mps)?;
+        all_finite("euler_rad", &self.euler_rad)?;
+        all_finite("rates_radps", &self.rates_radps)?;
+        all_finite("accel_body_mps2", &self.accel_body_mps2)?;
+        finite("airspeed_mps", self.airspeed_mps)?;
+        finite("alpha_rad", self.alpha_rad)?;
+        finite("beta_rad", self.beta_rad)?;
+        finite("alt_m", self.alt_m)?;
+        all_finite("true_pos_ned_m", &self.true_pos_ned_m)
+    }
+}
+
+impl ActuatorCmd {
+    /// Every float finite (travel and throttle beyond their limits saturate in the plant,
+    /// as real actuators do).
+    pub(crate) fn check_fields(&self) -> Result<(), Defect> {
+        finite("time_s", self.time_s)?;
+        finite("elevator_rad", self.elevator_rad)?;
+        finite("aileron_rad", self.aileron_rad)?;
+        finite("rudder_rad", self.rudder_rad)?;
+        finite("throttle", self.throttle)
+    }
+}

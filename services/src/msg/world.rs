@@ -157,3 +157,59 @@ impl Default for AltitudeMap {
         bytemuck::Zeroable::zeroed()
     }
 }
+
+use super::Defect;
+use super::check::{all_finite, finite, known};
+
+impl Obstacle {
+    fn check_fields(&self) -> Result<(), Defect> {
+        finite("north_m", self.north_m)?;
+        finite("east_m", self.east_m)?;
+        finite("height_m", self.height_m)?;
+        finite("b_m2", self.b_m2)?;
+        finite("vn_mps", self.vn_mps)?;
+        finite("ve_mps", self.ve_mps)
+    }
+}
+
+impl WorldEvent {
+    /// `kind` a [`WorldEventKind`], every float of the obstacle finite (its ranges are the
+    /// world database's to judge).
+    pub(crate) fn check_fields(&self) -> Result<(), Defect> {
+        known("kind", self.kind, WorldEventKind::from_u32(self.kind))?;
+        self.obstacle
+            .check_fields()
+            .map_err(|d| d.inside("obstacle"))
+    }
+}
+
+impl AltitudeMapRequest {
+    /// Origin and spacing finite (the sizes a map may have are the world database's).
+    pub(crate) fn check_fields(&self) -> Result<(), Defect> {
+        finite("north0_m", self.north0_m)?;
+        finite("east0_m", self.east0_m)?;
+        finite("spacing_m", self.spacing_m)
+    }
+}
+
+impl AltitudeMap {
+    /// `rows × cols` at most [`MAX_MAP_NODES`]; origin, spacing and the used nodes'
+    /// heights and derivatives finite.
+    pub(crate) fn check_fields(&self) -> Result<(), Defect> {
+        let n = u64::from(self.rows) * u64::from(self.cols);
+        if n > MAX_MAP_NODES as u64 {
+            return Err(Defect::new(
+                "rows × cols",
+                format_args!("{} × {} = {n}", self.rows, self.cols),
+                format_args!("more than the {MAX_MAP_NODES} nodes the message holds"),
+            ));
+        }
+        finite("north0_m", self.north0_m)?;
+        finite("east0_m", self.east0_m)?;
+        finite("spacing_m", self.spacing_m)?;
+        let n = n as usize;
+        all_finite("height_m", &self.height_m[..n])?;
+        all_finite("d_north", &self.d_north[..n])?;
+        all_finite("d_east", &self.d_east[..n])
+    }
+}

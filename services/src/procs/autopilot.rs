@@ -142,11 +142,14 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
         ctx.beat.tick(&tick, ticker.deadline_misses())?;
         ticker.done()?;
     }
-    ctx.report(&json!({
-        "updates": updates,
-        "stale_ticks": stale_ticks,
-        "deadline_misses": ticker.deadline_misses(),
-        "messages_lost": sensors.lost() + commands.lost(),
-        "network": ap.status().weight_norms,
-    }))
+    ctx.report(
+        &json!({
+            "updates": updates,
+            "stale_ticks": stale_ticks,
+            "deadline_misses": ticker.deadline_misses(),
+
+            "network": ap.status().weight_norms,
+        }),
+        &[&sensors, &commands],
+    )
 }

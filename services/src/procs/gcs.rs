@@ -289,14 +289,6 @@ pub fn run(args: GcsArgs) -> anyhow::Result<()> {
         ctx.beat.tick(&tick, ticker.deadline_misses())?;
         ticker.done()?;
     }
-    let lost = s_e0.lost()
-        + s_e1.lost()
-        + s_seg.lost()
-        + s_ev.lost()
-        + s_cmd.lost()
-        + s_edit.lost()
-        + s_sens.lost()
-        + s_act.lost();
     let valid = plans
         .iter()
         .filter(|p| followed.contains(&p.request_id))
@@ -321,19 +313,24 @@ pub fn run(args: GcsArgs) -> anyhow::Result<()> {
             })
         })
         .collect();
-    ctx.report(&json!({
-        "complete": completed,
-        "valid": valid,
-        "rms_cross_track_m": if xt_n > 0 { (xt_sum2 / xt_n as f64).sqrt() } else { f64::NAN },
-        "max_cross_track_m": xt_max,
-        "min_obstacle_margin_m": min_margin,
-        "final_miss_m": final_miss,
-        "messages_seen": hash.1,
-        "history_sha256": digest,
-        "messages_lost": lost,
-        "deadline_misses": ticker.deadline_misses(),
-        "commands": issued,
-        "plans": plans_json,
-        "obstacles": seen_obstacles.values().collect::<Vec<_>>(),
-    }))
+    ctx.report(
+        &json!({
+            "complete": completed,
+            "valid": valid,
+            "rms_cross_track_m": if xt_n > 0 { (xt_sum2 / xt_n as f64).sqrt() } else { f64::NAN },
+            "max_cross_track_m": xt_max,
+            "min_obstacle_margin_m": min_margin,
+            "final_miss_m": final_miss,
+            "messages_seen": hash.1,
+            "history_sha256": digest,
+
+            "deadline_misses": ticker.deadline_misses(),
+            "commands": issued,
+            "plans": plans_json,
+            "obstacles": seen_obstacles.values().collect::<Vec<_>>(),
+        }),
+        &[
+            &s_e0, &s_e1, &s_seg, &s_ev, &s_cmd, &s_edit, &s_sens, &s_act,
+        ],
+    )
 }

@@ -601,13 +601,16 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
         ctx.beat.tick(&tick, ticker.deadline_misses())?;
         ticker.done()?;
     }
-    ctx.report(&json!({
-        "commands_planner": interp.counts[1],
-        "commands_waypoint": interp.counts[2],
-        "commands_hold": interp.counts[3],
-        "final_segment": interp.segment,
-        "complete": interp.complete(),
-        "deadline_misses": ticker.deadline_misses(),
-        "messages_lost": states.lost() + plans.lost() + cmds.lost() + events.lost(),
-    }))
+    ctx.report(
+        &json!({
+            "commands_planner": interp.counts[1],
+            "commands_waypoint": interp.counts[2],
+            "commands_hold": interp.counts[3],
+            "final_segment": interp.segment,
+            "complete": interp.complete(),
+            "deadline_misses": ticker.deadline_misses(),
+
+        }),
+        &[&states, &plans, &cmds, &events],
+    )
 }

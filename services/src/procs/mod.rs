@@ -14,7 +14,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use crate::bus::{Bus, BusError, Publisher, RunId, Subscriber};
+use crate::bus::{Bus, BusError, InputStats, Publisher, RunId, Subscriber};
 use crate::clock::Monotonic;
 use crate::lockstep::WaitMode;
 use crate::mission::Scenario;
@@ -137,13 +137,21 @@ impl Ctx {
         }
     }
 
-    /// Writes this process's report as `OUT/NAME.json` (nothing without `--out`).
-    pub fn report(&self, value: &serde_json::Value) -> anyhow::Result<()> {
+    /// Writes this process's report as `OUT/NAME.json` (nothing without `--out`), with
+    /// what its `inputs` lost and refused ([`input_report`]).
+    pub fn report(
+        &self,
+        value: &serde_json::Value,
+        inputs: &[&dyn InputStats],
+    ) -> anyhow::Result<()> {
         if let Some(dir) = &self.args.out {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
             let path = dir.join(format!("{}.json", self.bus.name()));
             let mut value = value.clone();
             if let Some(o) = value.as_object_mut() {
+                if let serde_json::Value::Object(r) = input_report(inputs) {
+                    o.extend(r);
+                }
                 o.insert(
                     "cpu".into(),
                     serde_json::to_value(crate::cpu::this_process())?,
@@ -157,7 +165,8 @@ impl Ctx {
 }
 
 /// The inputs of tick `tick`: in lockstep everything published before it (canonical
-/// order), in real time everything received so far.
+/// order), in real time everything received so far; without the samples that fail their
+/// type's check ([`Subscriber::take_before`]).
 pub fn inputs<T: Message>(
     sub: &mut Subscriber<T>,
     tick: &Tick,
@@ -165,5 +174,26 @@ pub fn inputs<T: Message>(
     out: &mut Vec<(Header, T)>,
 ) -> Result<(), BusError> {
     out.clear();
-    sub.drain_before(if realtime { u64::MAX } else { tick.k }, out)
+    sub.take_before(if realtime { u64::MAX } else { tick.k }, out)
+}
+
+/// A report's account of a process's inputs: `messages_lost` (sequence gaps),
+/// `messages_refused` (samples that failed their type's check) and `refused`, per service
+/// that refused any, its count and the first refused sample with its defect.
+pub fn input_report(inputs: &[&dyn InputStats]) -> serde_json::Value {
+    let refused: serde_json::Map<String, serde_json::Value> = inputs
+        .iter()
+        .filter(|i| i.refused() > 0)
+        .map(|i| {
+            (
+                i.topic().to_owned(),
+                serde_json::json!({"count": i.refused(), "first": i.first_refusal()}),
+            )
+        })
+        .collect();
+    serde_json::json!({
+        "messages_lost": inputs.iter().map(|i| i.lost()).sum::<u64>(),
+        "messages_refused": inputs.iter().map(|i| i.refused()).sum::<u64>(),
+        "refused": refused,
+    })
 }

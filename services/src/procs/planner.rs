@@ -421,9 +421,12 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
         ctx.beat.tick(&tick, ticker.deadline_misses())?;
         ticker.done()?;
     }
-    ctx.report(&json!({
-        "replans": log,
-        "deadline_misses": ticker.deadline_misses(),
-        "messages_lost": cmds.lost() + events.lost() + states.lost() + maps.lost(),
-    }))
+    ctx.report(
+        &json!({
+            "replans": log,
+            "deadline_misses": ticker.deadline_misses(),
+
+        }),
+        &[&cmds, &events, &states, &maps],
+    )
 }

@@ -173,16 +173,19 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
         }
         None => Vec::new(),
     };
-    ctx.report(&json!({
-        "ticks": k,
-        "sim_s": k as f64 * dt_tick,
-        "wall_s": ctx.wall.elapsed().as_secs_f64(),
-        "joined_s": joined_s,
-        "end": reason,
-        "plant_rate_hz": 1.0 / dt,
-        "tick_hz": 1.0 / dt_tick,
-        "deadline_misses": pacer.misses(),
-        "messages_lost": actuators.lost() + gcs.lost(),
-        "died": departures,
-    }))
+    ctx.report(
+        &json!({
+            "ticks": k,
+            "sim_s": k as f64 * dt_tick,
+            "wall_s": ctx.wall.elapsed().as_secs_f64(),
+            "joined_s": joined_s,
+            "end": reason,
+            "plant_rate_hz": 1.0 / dt,
+            "tick_hz": 1.0 / dt_tick,
+            "deadline_misses": pacer.misses(),
+
+            "died": departures,
+        }),
+        &[&actuators, &gcs],
+    )
 }

@@ -195,12 +195,14 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
         ctx.beat.tick(&tick, ticker.deadline_misses())?;
         ticker.done()?;
     }
-    ctx.report(&json!({
-        "revision": world.revision,
-        "obstacles": world.obstacles.values().collect::<Vec<_>>(),
-        "maps_served": served,
-        "rejected": rejected,
-        "deadline_misses": ticker.deadline_misses(),
-        "messages_lost": edits.lost() + requests.lost(),
-    }))
+    ctx.report(
+        &json!({
+            "revision": world.revision,
+            "obstacles": world.obstacles.values().collect::<Vec<_>>(),
+            "maps_served": served,
+            "rejected": rejected,
+            "deadline_misses": ticker.deadline_misses(),
+        }),
+        &[&edits, &requests],
+    )
 }
