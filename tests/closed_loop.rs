@@ -228,3 +228,101 @@ fn sigterm_to_the_launcher_stops_every_process_and_leaves_nothing() {
         let _ = std::fs::remove_dir_all(&out);
     }
 }
+
+#[test]
+fn malformed_samples_from_a_foreign_publisher_are_refused_and_the_aircraft_flies_on() {
+    use rop_services::bus::{Bus, RunId, Stamp};
+    use rop_services::msg::{ActuatorCmd, CommandSource, ExtMan1};
+    use rop_services::names::{ACTUATORS, EXTMAN1, HEARTBEAT};
+    const BAD: u64 = 20;
+    let dir = std::env::temp_dir().join(format!("rop-rogue-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("short.toml");
+    let text = demo_text().replace("duration_s = 400.0", "duration_s = 4.0");
+    std::fs::write(&file, text).unwrap();
+    let out = dir.join("out");
+    let p = spawn(
+        "rop run",
+        &[
+            "run",
+            file.to_str().unwrap(),
+            "--realtime",
+            "--no-record",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    let run = RunId::new(&format!("run{}", p.pid())).unwrap();
+    let sent = {
+        let bus = Bus::new(&run, "rogue").unwrap();
+        // Every process subscribes before its first heartbeat: wait for all six.
+        let mut beats = bus.subscriber(&HEARTBEAT).unwrap();
+        let mut seen = std::collections::BTreeSet::new();
+        let clock = rop_services::clock::Monotonic::start();
+        while seen.len() < 6 {
+            assert!(clock.elapsed() < Duration::from_secs(60), "never came up");
+            while let Some(h) = beats.receive().unwrap() {
+                seen.insert(rop_services::msg::name32_str(&h.name));
+            }
+            rop_services::clock::sleep(Duration::from_millis(10));
+        }
+        let mut commands = bus.publisher(&EXTMAN1).unwrap();
+        let mut surfaces = bus.publisher(&ACTUATORS).unwrap();
+        // Stamped late so that, unchecked, each would be the newest command of its tick.
+        let stamp = Stamp {
+            tick: u64::MAX / 2,
+            time_ns: 0,
+        };
+        for _ in 0..BAD {
+            let cmd = ExtMan1 {
+                valid: 1,
+                source: CommandSource::Planner as u32,
+                pos_ned_m: [f64::NAN, 0.0, -100.0],
+                vel_ned_mps: [25.0, 0.0, 0.0],
+                airspeed_mps: 25.0,
+                ..Default::default()
+            };
+            commands.send(stamp, &cmd).unwrap();
+            let act = ActuatorCmd {
+                throttle: f64::INFINITY,
+                ..Default::default()
+            };
+            surfaces.send(stamp, &act).unwrap();
+            rop_services::clock::sleep(Duration::from_millis(50));
+        }
+        BAD
+    };
+    let done = p.wait(LIMIT).ok("rop run");
+    let summary: serde_json::Value = serde_json::from_str(&done.stdout).unwrap();
+    assert_eq!(summary["end"], "duration", "{summary}");
+    assert!(done.stderr.contains("refused"), "warned: {}", done.stderr);
+    let refused = &summary["refused"];
+    let count = |proc: &str, svc: &str| refused[proc][svc]["count"].as_u64().unwrap_or(0);
+    assert_eq!(count("autopilot", "rop/vehicle/extman1"), sent, "{refused}");
+    assert_eq!(count("sitl", "rop/vehicle/actuators"), sent, "{refused}");
+    assert_eq!(count("gcs", "rop/vehicle/extman1"), sent, "{refused}");
+    assert_eq!(count("gcs", "rop/vehicle/actuators"), sent, "{refused}");
+    assert_eq!(summary["messages_refused"], 4 * sent);
+    assert_eq!(summary["messages_lost"], 0);
+    let first = refused["autopilot"]["rop/vehicle/extman1"]["first"]
+        .as_str()
+        .unwrap();
+    assert!(
+        first.ends_with("pos_ned_m[0] = NaN: not a finite number"),
+        "{first}"
+    );
+    let first = refused["sitl"]["rop/vehicle/actuators"]["first"]
+        .as_str()
+        .unwrap();
+    assert!(
+        first.ends_with("throttle = inf: not a finite number"),
+        "{first}"
+    );
+    assert!(
+        rop_services::health::leftovers(&run.config().unwrap()).is_empty(),
+        "nothing left"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -839,4 +839,48 @@ mod tests {
         let all: Vec<u32> = (0..MAX_PARTICIPANTS as u32).collect();
         assert_eq!(slots, all, "samples of publishers that left were lost");
     }
+
+    #[test]
+    fn take_before_refuses_malformed_samples_and_counts_them() {
+        use crate::msg::ActuatorCmd;
+        use crate::names::ACTUATORS;
+        let run = RunId::new(&format!("refuse-{}", std::process::id())).expect("run id");
+        let config = run.config().expect("config");
+        let (got, refused, first) = {
+            let bus = Bus::new(&run, "refuse").expect("bus");
+            let mut sub = bus.subscriber(&ACTUATORS).expect("subscriber");
+            let mut publ = bus.publisher(&ACTUATORS).expect("publisher");
+            assert!(sub.receive().expect("connect").is_none());
+            let values = [0.1, f64::NAN, 0.2, f64::INFINITY, 0.3];
+            for (tick, e) in values.iter().enumerate() {
+                let cmd = ActuatorCmd {
+                    time_s: tick as f64,
+                    elevator_rad: *e,
+                    ..Default::default()
+                };
+                let stamp = Stamp {
+                    tick: tick as u64,
+                    time_ns: 0,
+                };
+                publ.send(stamp, &cmd).expect("send");
+            }
+            let mut out = Vec::new();
+            sub.take_before(3, &mut out).expect("take");
+            assert_eq!(sub.refused(), 1, "tick 1 refused, tick 3 not yet due");
+            sub.take_before(u64::MAX, &mut out).expect("take");
+            let got: Vec<f64> = out.iter().map(|(_, c)| c.elevator_rad).collect();
+            (got, sub.refused(), sub.first_refusal().map(str::to_owned))
+        };
+        crate::health::remove_run_domain(&config).expect("run domain");
+        assert_eq!(got, [0.1, 0.2, 0.3], "the good ones, in order");
+        assert_eq!(refused, 2);
+        let first = first.expect("the first refusal is kept");
+        assert!(
+            first.starts_with("rop/vehicle/actuators: sample 2 of source")
+                && first.ends_with("(tick 1): elevator_rad = NaN: not a finite number"),
+            "{first}"
+        );
+        assert!([1, 10, 100, 1000].into_iter().all(is_power_of_ten));
+        assert!(![0, 2, 11, 20, 101, 110].into_iter().any(is_power_of_ten));
+    }
 }
