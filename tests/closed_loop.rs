@@ -1,7 +1,8 @@
 //! The closed loop as its users run it: `rop run` starts every process of the flight
 //! demonstration, and the test checks the mission outcome, determinism across runs (one
-//! with random delays injected into every process), clean shared memory, and that bad
-//! scenarios are refused before any process starts.
+//! with random delays injected into every process), clean shared memory, that bad
+//! scenarios are refused before any process starts, and that malformed samples from a
+//! foreign publisher are refused by name while the aircraft flies on.
 
 // Test helpers fail the test on any surprise: unwrap is the point there.
 #![allow(clippy::unwrap_used)]

@@ -89,7 +89,9 @@ impl Default for PlannedSegment {
 }
 
 impl PlannedSegment {
-    /// The meaningful points (at most [`MAX_TRAJ_POINTS`] even if `n_points` says more).
+    /// The meaningful points. [`Message::check`](super::Message::check) refuses an
+    /// `n_points` above [`MAX_TRAJ_POINTS`]; on a sample that was not checked the slice
+    /// stops at the array's end rather than panicking.
     pub fn points(&self) -> &[TrajPoint] {
         let n = (self.n_points as usize).min(MAX_TRAJ_POINTS);
         &self.points[..n]
