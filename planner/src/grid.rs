@@ -112,6 +112,19 @@ pub enum GridError {
         /// 1-based position in the row.
         column: usize,
     },
+    /// A height (value × `value_unit_m`) no terrain has; its derivatives could overflow.
+    #[error(
+        "data row {row}, value {column}: height {metres:e} m is beyond any terrain (more than {max} m from sea level)",
+        max = MAX_HEIGHT_M
+    )]
+    HeightOutOfRange {
+        /// 1-based data row (the first is the northernmost).
+        row: usize,
+        /// 1-based position in the row.
+        column: usize,
+        /// The height, m.
+        metres: f64,
+    },
     /// The crop leaves fewer than 4 x 4 nodes.
     #[error("the crop leaves {rows} x {cols} nodes; at least 4 x 4 are needed")]
     CropTooSmall {
@@ -124,6 +137,10 @@ pub enum GridError {
     #[error("option {0} is out of range")]
     BadOption(&'static str),
 }
+
+/// The largest height magnitude a grid may hold, m (100 km: above any terrain, and far
+/// from where sums of heights and their differences overflow).
+pub const MAX_HEIGHT_M: f64 = 100_000.0;
 
 /// An ESRI ASCII grid as read: rows north to south, values as in the file.
 #[derive(Clone, Debug, PartialEq)]
@@ -395,7 +412,8 @@ impl GridTerrain {
     /// Builds terrain from a parsed grid: georeference, smooth, differentiate, crop.
     ///
     /// # Errors
-    /// [`GridError::CropTooSmall`] or [`GridError::BadOption`].
+    /// [`GridError::CropTooSmall`], [`GridError::BadOption`] or
+    /// [`GridError::HeightOutOfRange`].
     pub fn new(
         grid: &AsciiGrid,
         geo: GeoReference,
@@ -439,7 +457,15 @@ impl GridTerrain {
         let mut f = vec![0.0; rows * cols];
         for i in 0..rows {
             for j in 0..cols {
-                f[i * cols + j] = grid.at(rows - 1 - i, j) * opt.value_unit_m;
+                let metres = grid.at(rows - 1 - i, j) * opt.value_unit_m;
+                if !(metres.abs() <= MAX_HEIGHT_M) {
+                    return Err(GridError::HeightOutOfRange {
+                        row: rows - i,
+                        column: j + 1,
+                        metres,
+                    });
+                }
+                f[i * cols + j] = metres;
             }
         }
         if opt.smoothing_sigma_m > 0.0 {
@@ -521,8 +547,12 @@ impl GridTerrain {
 
 /// Separable Gaussian smoothing with renormalised weights at the edges.
 fn smooth(f: &[f64], rows: usize, cols: usize, sig_i: f64, sig_j: f64) -> Vec<f64> {
+    // Taps further than the grid is long never meet a node, so the radius stops there:
+    // the same result, and a sigma of many cells (a fine grid) cannot ask for a kernel
+    // larger than memory.
+    let longest = rows.max(cols);
     let kernel = |s: f64| -> Vec<f64> {
-        let r = (3.0 * s).ceil().max(1.0) as usize;
+        let r = ((3.0 * s).ceil().max(1.0) as usize).min(longest);
         (0..=2 * r)
             .map(|k| {
                 let d = k as f64 - r as f64;
@@ -834,5 +864,126 @@ mod tests {
             ),
             Err(GridError::CropTooSmall { .. })
         ));
+    }
+
+    /// Random edits of a small grid (values replaced by extremes, tokens dropped, lines
+    /// broken): no input may panic, and any grid that builds into terrain gives finite
+    /// heights and slopes everywhere.
+    #[test]
+    fn random_edits_are_refused_or_give_finite_terrain() {
+        use rand::{RngExt, SeedableRng};
+        let base = grid_text(5, 6, |r, c| 100.0 + 7.0 * r as f64 + 3.0 * c as f64);
+        let tokens = [
+            "0",
+            "-1",
+            "1e308",
+            "-1e308",
+            "1",
+            "2",
+            "3",
+            "nan",
+            "inf",
+            "1e-300",
+            "1e-9",
+            "-9999",
+            "99999999999999999999",
+            "100001",
+            "\n",
+            "ncols",
+            "cellsize",
+        ];
+        let geos = [
+            GeoReference::Projected {
+                origin_north_m: 0.0,
+                origin_east_m: 0.0,
+            },
+            GeoReference::Geographic {
+                origin_lat_deg: 36.0,
+                origin_lon_deg: -84.0,
+            },
+        ];
+        let opts = [
+            GridOptions::default(),
+            GridOptions {
+                smoothing_sigma_m: 20.0,
+                ..Default::default()
+            },
+            GridOptions {
+                value_unit_m: 1e300,
+                ..Default::default()
+            },
+        ];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let (mut built, mut refused) = (0, 0);
+        for _ in 0..20_000 {
+            let mut t: Vec<String> = base.split(' ').map(str::to_owned).collect();
+            for _ in 0..rng.random_range(1..4) {
+                let i = rng.random_range(0..t.len());
+                let tok = tokens[rng.random_range(0..tokens.len())].replace("\\n", "\n");
+                if rng.random_bool(0.2) {
+                    t.remove(i);
+                } else {
+                    let nl = if t[i].ends_with('\n') { "\n" } else { "" };
+                    t[i] = format!("{tok}{nl}");
+                }
+            }
+            let text = t.join(" ");
+            let Ok(g) = AsciiGrid::parse(&text) else {
+                refused += 1;
+                continue;
+            };
+            for geo in geos {
+                for opt in &opts {
+                    let Ok(ter) = GridTerrain::new(&g, geo, opt) else {
+                        refused += 1;
+                        continue;
+                    };
+                    built += 1;
+                    for (n, e) in [(0.0, 0.0), (50.0, 60.0), (1e9, -1e9)] {
+                        let s = ter.sample(n, e);
+                        let all = [s.f, s.fx, s.fy, s.fxx, s.fxy, s.fyy];
+                        assert!(
+                            all.iter().all(|v| v.is_finite()),
+                            "{s:?} at {n}, {e}:\n{text}"
+                        );
+                    }
+                }
+            }
+        }
+        assert!(
+            built > 1000 && refused > 1000,
+            "{built} built, {refused} refused"
+        );
+        // The extremes are refused by where they are.
+        let t = grid_text(5, 6, |r, c| if (r, c) == (2, 3) { -1e308 } else { 1.0 });
+        let g = AsciiGrid::parse(&t).expect("finite numbers parse");
+        let e = GridTerrain::new(&g, geos[0], &GridOptions::default()).expect_err("refused");
+        assert_eq!(
+            e,
+            GridError::HeightOutOfRange {
+                row: 3,
+                column: 4,
+                metres: -1e308
+            }
+        );
+        assert!(
+            e.to_string()
+                .starts_with("data row 3, value 4: height -1e308 m"),
+            "{e}"
+        );
+        // A smoothing many cells wide (here 2e301 cells) is the plain mean, not a kernel
+        // the size of memory.
+        let t =
+            grid_text(4, 4, |r, c| (r * 4 + c) as f64).replace("cellsize 0.001", "cellsize 1e-300");
+        let g = AsciiGrid::parse(&t).expect("parses");
+        let opt = GridOptions {
+            smoothing_sigma_m: 20.0,
+            ..Default::default()
+        };
+        let ter = GridTerrain::new(&g, geos[0], &opt).expect("builds");
+        for (i, j) in [(0, 0), (1, 2), (3, 3)] {
+            let h = ter.node_height_m(i, j).expect("a node");
+            assert!((h - 7.5).abs() < 1e-9, "node ({i}, {j}): {h}");
+        }
     }
 }
