@@ -74,6 +74,33 @@ pub fn all_finite(field: &str, v: &[f64]) -> Result<(), Defect> {
     }
 }
 
+/// A float or an array of floats that must be finite.
+pub trait Floats {
+    /// [`finite`] or [`all_finite`].
+    fn all_finite(&self, field: &str) -> Result<(), Defect>;
+}
+
+impl Floats for f64 {
+    fn all_finite(&self, field: &str) -> Result<(), Defect> {
+        finite(field, *self)
+    }
+}
+
+impl<const N: usize> Floats for [f64; N] {
+    fn all_finite(&self, field: &str) -> Result<(), Defect> {
+        all_finite(field, self)
+    }
+}
+
+/// `finite_fields!(self; a, b, ...)`: every listed field (a float or an array of floats)
+/// must be finite; a defect is named by the field's own identifier, so names cannot drift.
+macro_rules! finite_fields {
+    ($s:expr; $($f:ident),+ $(,)?) => {
+        $( $crate::msg::check::Floats::all_finite(&$s.$f, stringify!($f))?; )+
+    };
+}
+pub(crate) use finite_fields;
+
 /// `v` is finite, or NaN where the type lets NaN mean "not known"; never infinite.
 pub fn finite_or_unknown(field: &str, v: f64) -> Result<(), Defect> {
     if v.is_finite() || v.is_nan() {

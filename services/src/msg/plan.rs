@@ -185,18 +185,13 @@ impl Default for Mission {
 }
 
 use super::Defect;
-use super::check::{count, finite, finite_or_unknown, flag};
+use super::check::{count, finite, finite_fields, finite_or_unknown, flag};
 
 impl TrajPoint {
     fn check_fields(&self) -> Result<(), Defect> {
-        finite("t_s", self.t_s)?;
-        finite("north_m", self.north_m)?;
-        finite("east_m", self.east_m)?;
-        finite("alt_m", self.alt_m)?;
-        finite("heading_rad", self.heading_rad)?;
-        finite("heading_rate_radps", self.heading_rate_radps)?;
-        finite("speed_mps", self.speed_mps)?;
-        finite("climb_mps", self.climb_mps)
+        finite_fields!(self; t_s, north_m, east_m, alt_m, heading_rad, heading_rate_radps,
+            speed_mps, climb_mps);
+        Ok(())
     }
 }
 
@@ -261,10 +256,8 @@ impl ReplanRequest {
 
 impl Waypoint {
     fn check_fields(&self) -> Result<(), Defect> {
-        finite("north_m", self.north_m)?;
-        finite("east_m", self.east_m)?;
-        finite("agl_m", self.agl_m)?;
-        finite("speed_mps", self.speed_mps)
+        finite_fields!(self; north_m, east_m, agl_m, speed_mps);
+        Ok(())
     }
 }
 

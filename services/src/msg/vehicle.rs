@@ -179,18 +179,12 @@ pub struct ActuatorCmd {
 }
 
 use super::Defect;
-use super::check::{all_finite, finite, finite_or_unknown, flag, known};
+use super::check::{finite, finite_fields, finite_or_unknown, flag, known};
 
 impl ExtMan0 {
     /// Every float finite, `agl_m` finite or NaN (not known).
     pub(crate) fn check_fields(&self) -> Result<(), Defect> {
-        finite("time_s", self.time_s)?;
-        all_finite("pos_ned_m", &self.pos_ned_m)?;
-        all_finite("vel_ned_mps", &self.vel_ned_mps)?;
-        all_finite("euler_rad", &self.euler_rad)?;
-        all_finite("rates_radps", &self.rates_radps)?;
-        finite("airspeed_mps", self.airspeed_mps)?;
-        finite("alt_m", self.alt_m)?;
+        finite_fields!(self; time_s, pos_ned_m, vel_ned_mps, euler_rad, rates_radps, airspeed_mps, alt_m);
         finite_or_unknown("agl_m", self.agl_m)
     }
 }
@@ -202,18 +196,11 @@ impl ExtMan1 {
         flag("valid", self.valid)?;
         known("source", self.source, CommandSource::from_u32(self.source))?;
         finite("time_s", self.time_s)?;
-        if self.valid == 0 {
-            return Ok(());
+        if self.valid == 1 {
+            finite_fields!(self; pos_ned_m, vel_ned_mps, acc_ned_mps2, heading_rad,
+                heading_rate_radps, alt_m, agl_m, airspeed_mps, segment_time_s);
         }
-        all_finite("pos_ned_m", &self.pos_ned_m)?;
-        all_finite("vel_ned_mps", &self.vel_ned_mps)?;
-        all_finite("acc_ned_mps2", &self.acc_ned_mps2)?;
-        finite("heading_rad", self.heading_rad)?;
-        finite("heading_rate_radps", self.heading_rate_radps)?;
-        finite("alt_m", self.alt_m)?;
-        finite("agl_m", self.agl_m)?;
-        finite("airspeed_mps", self.airspeed_mps)?;
-        finite("segment_time_s", self.segment_time_s)
+        Ok(())
     }
 }
 
@@ -221,17 +208,9 @@ impl SensorState {
     /// Every float finite (a sensor that is out keeps a finite value; `dropout_mask` says
     /// which).
     pub(crate) fn check_fields(&self) -> Result<(), Defect> {
-        finite("time_s", self.time_s)?;
-        all_finite("pos_ned_m", &self.pos_ned_m)?;
-        all_finite("vel_ned_mps", &self.vel_ned_mps)?;
-        all_finite("euler_rad", &self.euler_rad)?;
-        all_finite("rates_radps", &self.rates_radps)?;
-        all_finite("accel_body_mps2", &self.accel_body_mps2)?;
-        finite("airspeed_mps", self.airspeed_mps)?;
-        finite("alpha_rad", self.alpha_rad)?;
-        finite("beta_rad", self.beta_rad)?;
-        finite("alt_m", self.alt_m)?;
-        all_finite("true_pos_ned_m", &self.true_pos_ned_m)
+        finite_fields!(self; time_s, pos_ned_m, vel_ned_mps, euler_rad, rates_radps,
+            accel_body_mps2, airspeed_mps, alpha_rad, beta_rad, alt_m, true_pos_ned_m);
+        Ok(())
     }
 }
 
@@ -239,10 +218,7 @@ impl ActuatorCmd {
     /// Every float finite (travel and throttle beyond their limits saturate in the plant,
     /// as real actuators do).
     pub(crate) fn check_fields(&self) -> Result<(), Defect> {
-        finite("time_s", self.time_s)?;
-        finite("elevator_rad", self.elevator_rad)?;
-        finite("aileron_rad", self.aileron_rad)?;
-        finite("rudder_rad", self.rudder_rad)?;
-        finite("throttle", self.throttle)
+        finite_fields!(self; time_s, elevator_rad, aileron_rad, rudder_rad, throttle);
+        Ok(())
     }
 }

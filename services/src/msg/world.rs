@@ -159,16 +159,12 @@ impl Default for AltitudeMap {
 }
 
 use super::Defect;
-use super::check::{all_finite, finite, known};
+use super::check::{all_finite, finite_fields, known};
 
 impl Obstacle {
     fn check_fields(&self) -> Result<(), Defect> {
-        finite("north_m", self.north_m)?;
-        finite("east_m", self.east_m)?;
-        finite("height_m", self.height_m)?;
-        finite("b_m2", self.b_m2)?;
-        finite("vn_mps", self.vn_mps)?;
-        finite("ve_mps", self.ve_mps)
+        finite_fields!(self; north_m, east_m, height_m, b_m2, vn_mps, ve_mps);
+        Ok(())
     }
 }
 
@@ -186,9 +182,8 @@ impl WorldEvent {
 impl AltitudeMapRequest {
     /// Origin and spacing finite (the sizes a map may have are the world database's).
     pub(crate) fn check_fields(&self) -> Result<(), Defect> {
-        finite("north0_m", self.north0_m)?;
-        finite("east0_m", self.east0_m)?;
-        finite("spacing_m", self.spacing_m)
+        finite_fields!(self; north0_m, east0_m, spacing_m);
+        Ok(())
     }
 }
 
@@ -204,9 +199,7 @@ impl AltitudeMap {
                 format_args!("more than the {MAX_MAP_NODES} nodes the message holds"),
             ));
         }
-        finite("north0_m", self.north0_m)?;
-        finite("east0_m", self.east0_m)?;
-        finite("spacing_m", self.spacing_m)?;
+        finite_fields!(self; north0_m, east0_m, spacing_m);
         let n = n as usize;
         all_finite("height_m", &self.height_m[..n])?;
         all_finite("d_north", &self.d_north[..n])?;
