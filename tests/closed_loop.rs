@@ -249,7 +249,6 @@ fn malformed_samples_from_a_foreign_publisher_are_refused_and_the_aircraft_flies
             "run",
             file.to_str().unwrap(),
             "--realtime",
-            "--no-record",
             "--quiet",
             "--out",
             out.to_str().unwrap(),

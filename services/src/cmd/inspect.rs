@@ -91,20 +91,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         writeln!(
             o,
-            "{:<32} {:<24} {:>9} {:>14} {:>14} {:>6}",
-            "CHANNEL", "TYPE", "COUNT", "FIRST_S", "LAST_S", "GAPS"
+            "{:<32} {:<24} {:>9} {:>14} {:>14} {:>6} {:>9}",
+            "CHANNEL", "TYPE", "COUNT", "FIRST_S", "LAST_S", "GAPS", "MALFORMED"
         )?;
         for (name, c) in &a.channels {
             writeln!(
                 o,
-                "{:<32} {:<24} {:>9} {:>14} {:>14} {:>6}",
+                "{:<32} {:<24} {:>9} {:>14} {:>14} {:>6} {:>9}",
                 name,
                 c.type_name,
                 c.messages,
                 span(c.first_ns),
                 span(c.last_ns),
-                c.seq_gaps
+                c.seq_gaps,
+                c.malformed
             )?;
+        }
+        for (name, c) in &a.channels {
+            if let Some(m) = &c.first_malformed {
+                writeln!(o, "malformed {name}: {m}")?;
+            }
         }
     }
     o.flush()?;

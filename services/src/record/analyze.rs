@@ -10,7 +10,7 @@ use std::path::Path;
 use serde::Serialize;
 use sha2::{Digest, Sha256};
 
-use super::codec::decode_message;
+use super::codec::{Codec, decode_message};
 use super::file::{ReadReport, read_bytes};
 use super::recorder::{hash_sample, hex, matches};
 use crate::msg::Header;
@@ -39,6 +39,11 @@ pub struct ChannelStats {
     pub seq_gaps: u64,
     /// Messages whose JSON could not be decoded.
     pub undecodable: u64,
+    /// Messages a live process would refuse ([`crate::msg::Message::check`]: a NaN where
+    /// the type allows none, a count beyond its array, an unknown code).
+    pub malformed: u64,
+    /// The first of them: sequence, source, tick and the defect.
+    pub first_malformed: Option<String>,
     /// SHA-256 of this channel alone (same sample encoding and order as the recording
     /// hash): two recordings of one stream compare equal bit for bit iff these match.
     pub sha256: String,
@@ -129,6 +134,16 @@ pub fn analyze_bytes(bytes: &[u8]) -> (Analysis, ReadReport) {
                     None => seqs.push((h.source, h.seq)),
                 }
                 let topic = &r.channels[m.channel].topic;
+                let check = Codec::by_name(&s.type_name).map(|c| c.check(&raw));
+                if let Some(Err(d)) = check {
+                    s.malformed += 1;
+                    s.first_malformed.get_or_insert_with(|| {
+                        format!(
+                            "sample {} of source {:#018x} (tick {}): {d}",
+                            h.seq, h.source, h.tick
+                        )
+                    });
+                }
                 let global = !matches(ex, topic);
                 hashed.push((h.time_ns, m.channel, h.source, h.seq, h, raw, global));
             }

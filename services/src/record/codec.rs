@@ -107,6 +107,7 @@ pub struct Codec {
     payload_json: fn(&[u8], &mut Vec<u8>) -> Result<(), CodecError>,
     schema: fn() -> Value,
     ros2: fn() -> Result<String, super::ros2::ShapeError>,
+    check: fn(&[u8]) -> Result<(), msg::Defect>,
     pub(crate) live: crate::record::live::LiveOps,
 }
 
@@ -129,9 +130,21 @@ impl TypeVisitor for MakeCodec {
             payload_json: payload_json::<T>,
             schema: schema_of::<T>,
             ros2: ros2_of::<T>,
+            check: check_of::<T>,
             live: crate::record::live::LiveOps::of::<T>(),
         }
     }
+}
+
+fn check_of<T: Message>(raw: &[u8]) -> Result<(), msg::Defect> {
+    if raw.len() != std::mem::size_of::<T>() {
+        return Err(msg::Defect::new(
+            "payload",
+            format_args!("{} bytes", raw.len()),
+            format_args!("{} has {}", T::TYPE_NAME, std::mem::size_of::<T>()),
+        ));
+    }
+    bytemuck::pod_read_unaligned::<T>(raw).check()
 }
 
 impl Codec {
@@ -141,6 +154,12 @@ impl Codec {
             return None;
         }
         msg::visit_type(name, MakeCodec)
+    }
+
+    /// Whether a live process would act on a sample of this type with these payload bytes
+    /// ([`Message::check`]; bytes of the wrong size are a defect too).
+    pub fn check(&self, raw: &[u8]) -> Result<(), msg::Defect> {
+        (self.check)(raw)
     }
 
     /// The JSON schema (draft 2020-12) of a recorded message of this type.
