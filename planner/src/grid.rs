@@ -136,6 +136,9 @@ pub enum GridError {
     /// A processing option is out of range.
     #[error("option {0} is out of range")]
     BadOption(&'static str),
+    /// A grid built in code (not parsed) that no file could give.
+    #[error("malformed grid: {0}")]
+    Malformed(&'static str),
 }
 
 /// The largest height magnitude a grid may hold, m (100 km: above any terrain, and far
@@ -412,13 +415,28 @@ impl GridTerrain {
     /// Builds terrain from a parsed grid: georeference, smooth, differentiate, crop.
     ///
     /// # Errors
-    /// [`GridError::CropTooSmall`], [`GridError::BadOption`] or
-    /// [`GridError::HeightOutOfRange`].
+    /// [`GridError::CropTooSmall`], [`GridError::BadOption`],
+    /// [`GridError::HeightOutOfRange`] or, for a grid not made by [`AsciiGrid::parse`],
+    /// [`GridError::Malformed`].
     pub fn new(
         grid: &AsciiGrid,
         geo: GeoReference,
         opt: &GridOptions,
     ) -> Result<GridTerrain, GridError> {
+        // `parse` gives only grids that pass these; a grid built in code (the planner's
+        // altitude maps) may not.
+        if grid.nrows < 2 || grid.ncols < 2 {
+            return Err(GridError::Malformed("fewer than 2 rows or columns"));
+        }
+        if grid.values.len() != grid.nrows.saturating_mul(grid.ncols) {
+            return Err(GridError::Malformed("not nrows × ncols values"));
+        }
+        if !(grid.cellsize > 0.0 && grid.cellsize.is_finite()) {
+            return Err(GridError::Malformed("cell size not a positive number"));
+        }
+        if !(grid.xll_corner.is_finite() && grid.yll_corner.is_finite()) {
+            return Err(GridError::Malformed("corner not finite"));
+        }
         if !(opt.smoothing_sigma_m >= 0.0 && opt.smoothing_sigma_m.is_finite()) {
             return Err(GridError::BadOption("smoothing_sigma_m"));
         }
@@ -984,6 +1002,58 @@ mod tests {
         for (i, j) in [(0, 0), (1, 2), (3, 3)] {
             let h = ter.node_height_m(i, j).expect("a node");
             assert!((h - 7.5).abs() < 1e-9, "node ({i}, {j}): {h}");
+        }
+    }
+
+    /// Grids built in code (as the planner builds one from an altitude map) that no file
+    /// could give are refused, not a panic.
+    #[test]
+    fn grids_built_in_code_are_checked() {
+        let good = AsciiGrid {
+            ncols: 4,
+            nrows: 4,
+            xll_corner: 0.0,
+            yll_corner: 0.0,
+            cellsize: 30.0,
+            values: vec![1.0; 16],
+        };
+        let geo = GeoReference::Projected {
+            origin_north_m: 0.0,
+            origin_east_m: 0.0,
+        };
+        let opt = GridOptions::default();
+        assert!(GridTerrain::new(&good, geo, &opt).is_ok());
+        let bad = [
+            AsciiGrid {
+                nrows: 0,
+                values: vec![],
+                ..good.clone()
+            },
+            AsciiGrid {
+                ncols: 1,
+                values: vec![1.0; 4],
+                ..good.clone()
+            },
+            AsciiGrid {
+                values: vec![1.0; 15],
+                ..good.clone()
+            },
+            AsciiGrid {
+                cellsize: 0.0,
+                ..good.clone()
+            },
+            AsciiGrid {
+                cellsize: f64::NAN,
+                ..good.clone()
+            },
+            AsciiGrid {
+                xll_corner: f64::INFINITY,
+                ..good.clone()
+            },
+        ];
+        for g in &bad {
+            let e = GridTerrain::new(g, geo, &opt).expect_err("refused");
+            assert!(matches!(e, GridError::Malformed(_)), "{e}");
         }
     }
 }
