@@ -178,6 +178,18 @@ fn bad_scenarios_are_refused_before_any_process_starts() {
     );
     assert_ne!(dem, good);
     refused("dem", &dem, &["DEM", "no-such-dem.asc"]);
+    // 30 km up the airframe cannot fly level: refused by the start's trim, not by the plant
+    // and the autopilot failing once everything runs.
+    refused(
+        "untrimmable",
+        &good.replace("start_agl_m = 60.0", "start_agl_m = 30000.0"),
+        &[
+            "line",
+            "vehicle start",
+            "cannot fly level",
+            "trim did not converge",
+        ],
+    );
 }
 
 #[test]

@@ -493,6 +493,10 @@ pub struct Scenario {
     pub terrain: BaseTerrain,
     /// The timed commands, parsed, in time order.
     pub script: Vec<(f64, Command)>,
+    /// The aircraft trimmed in level flight at the start (airspeed, heading, terrain height
+    /// under the start plus `start_agl_m`): the plant starts there and the autopilot from
+    /// its surfaces. A start the aircraft cannot trim at is refused at load.
+    pub start_trim: rop_sitl::trim::Trim,
 }
 
 /// Where something sits in the text, for messages: the line of the `n`-th occurrence of
@@ -736,6 +740,31 @@ impl Scenario {
                 ),
             ));
         }
+        // The start must be a state the aircraft can fly: trim it here, so that a start too
+        // high (or an airframe too weak) is refused now, not by the plant after every
+        // process has started.
+        let ground = terrain.sample(v.start_north_m, v.start_east_m).f;
+        let start_req = rop_sitl::trim::TrimRequest {
+            airspeed_mps: v.airspeed_mps,
+            altitude_m: ground + v.start_agl_m,
+            climb_rate_mps: 0.0,
+            heading_rad: v.start_heading_deg.to_radians(),
+        };
+        let start_trim = rop_sitl::trim::trim(
+            &rop_sitl::dynamics::Model::new(aircraft_params.clone()),
+            &start_req,
+        )
+        .map_err(|e| {
+            invalid(
+                vline,
+                "vehicle start",
+                format!(
+                    "the aircraft cannot fly level at {} m/s at {} m above sea level \
+                     ({} m over the terrain's {} m): {e}",
+                    v.airspeed_mps, start_req.altitude_m, v.start_agl_m, ground
+                ),
+            )
+        })?;
         // Planner.
         let p = &file.planner;
         let pline = line_of_nth(text, "[planner]", 0);
@@ -858,6 +887,7 @@ impl Scenario {
             aircraft: aircraft_params,
             terrain,
             script,
+            start_trim,
         })
     }
 

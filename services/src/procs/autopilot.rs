@@ -5,12 +5,9 @@
 //! `ExtMan0`. When commands go stale (none for [`STALE_S`]) it holds the current heading,
 //! altitude and the scenario's airspeed.
 
-use anyhow::Context;
 use nalgebra::Vector3;
 use rop_sitl::autopilot::{Autopilot, TrajectoryCommand, VehicleEstimate};
-use rop_sitl::dynamics::Model;
 use rop_sitl::plant::PlantInputs;
-use rop_sitl::trim::{TrimRequest, trim};
 use serde_json::json;
 
 use super::{Ctx, ProcArgs, inputs};
@@ -57,18 +54,7 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
     let mut ctx = Ctx::new("autopilot", args)?;
     let sc = &ctx.scenario;
     let v = &sc.file.vehicle;
-    let model = Model::new(sc.aircraft.clone());
-    let ground = sc.terrain.sample(v.start_north_m, v.start_east_m).f;
-    let tr = trim(
-        &model,
-        &TrimRequest {
-            airspeed_mps: v.airspeed_mps,
-            altitude_m: ground + v.start_agl_m,
-            climb_rate_mps: 0.0,
-            heading_rad: v.start_heading_deg.to_radians(),
-        },
-    )
-    .context("trimming the aircraft at the start")?;
+    let tr = sc.start_trim;
     let trim_inputs = PlantInputs {
         elevator_rad: tr.elevator_rad,
         aileron_rad: 0.0,

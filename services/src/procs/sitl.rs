@@ -12,7 +12,6 @@ use nalgebra::Vector3;
 use rop_sitl::dynamics::Model;
 use rop_sitl::math::quat_to_euler;
 use rop_sitl::plant::{Atmosphere, Plant, PlantInputs};
-use rop_sitl::trim::{TrimRequest, trim};
 use rop_sitl::turbulence::TurbulenceParams;
 use serde_json::json;
 
@@ -28,14 +27,7 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
     let sc = &ctx.scenario;
     let v = &sc.file.vehicle;
     let model = Model::new(sc.aircraft.clone());
-    let ground = sc.terrain.sample(v.start_north_m, v.start_east_m).f;
-    let req = TrimRequest {
-        airspeed_mps: v.airspeed_mps,
-        altitude_m: ground + v.start_agl_m,
-        climb_rate_mps: 0.0,
-        heading_rad: v.start_heading_deg.to_radians(),
-    };
-    let tr = trim(&model, &req).context("trimming the aircraft at the start")?;
+    let tr = sc.start_trim;
     let atmosphere = Atmosphere {
         mean_wind_ned_mps: Vector3::new(v.wind_north_mps, v.wind_east_mps, 0.0),
         turbulence: TurbulenceParams {
