@@ -338,3 +338,62 @@ fn malformed_samples_from_a_foreign_publisher_are_refused_and_the_aircraft_flies
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_second_signal_ends_the_launcher_at_once_and_its_processes_follow() {
+    let out = std::env::temp_dir().join(format!("rop-twice-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    // Real time: left alone, the processes would fly for minutes.
+    let p = spawn(
+        "rop run",
+        &[
+            "run",
+            "--realtime",
+            "--no-record",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    let run = rop_services::bus::RunId::new(&format!("run{}", p.pid())).unwrap();
+    let config = run.config().unwrap();
+    let live = || {
+        rop_services::health::live_node_names(&config)
+            .map(|n| n.len())
+            .unwrap_or(0)
+    };
+    let clock = rop_services::clock::Monotonic::start();
+    while live() < 7 {
+        assert!(clock.elapsed() < Duration::from_secs(60), "never came up");
+        rop_services::clock::sleep(Duration::from_millis(50));
+    }
+    let status = std::process::Command::new("kill")
+        .args(["-TERM", &p.pid().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let status = std::process::Command::new("kill")
+        .args(["-TERM", &p.pid().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let done = p.wait(Duration::from_secs(30));
+    assert_eq!(done.status.code(), Some(130), "{}", done.stderr);
+    // Each process had the launcher as parent and leaves when it is gone.
+    let clock = rop_services::clock::Monotonic::start();
+    while live() > 0 {
+        assert!(
+            clock.elapsed() < Duration::from_secs(30),
+            "processes outlived their launcher: {:?}",
+            rop_services::health::live_node_names(&config)
+        );
+        rop_services::clock::sleep(Duration::from_millis(50));
+    }
+    // The launcher had no time to clean up; `rop clean` does it.
+    spawn("rop clean", &["clean", "--run", run.as_str()])
+        .wait(Duration::from_secs(60))
+        .ok("rop clean");
+    let left = rop_services::health::leftovers(&config);
+    assert!(left.is_empty(), "files left: {left:?}");
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -237,6 +237,9 @@ fn tracking(path: &Path, rows: &[Row]) -> anyhow::Result<()> {
                 let (c, y) = f(r);
                 (a.min(c).min(y), b.max(c).max(y))
             });
+        // No rows (a run shorter than a tick) leave the fold at (inf, -inf): plotters would
+        // look for key points on an infinite axis for ever.
+        let (lo, hi) = if lo <= hi { (lo, hi) } else { (0.0, 1.0) };
         let pad = ((hi - lo) * 0.05).max(1.0);
         let mut chart = ChartBuilder::on(area)
             .margin(10)
@@ -267,4 +270,29 @@ fn tracking(path: &Path, rows: &[Row]) -> anyhow::Result<()> {
     }
     root.present()?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_run_without_rows_still_plots() {
+        // A run shorter than a tick has no history rows; the tracking plot's axes were
+        // infinite then, and plotters looked for their key points for ever.
+        let dir = std::env::temp_dir().join(format!("rop-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("tracking.svg");
+        let (tx, rx) = std::sync::mpsc::channel();
+        let p = path.clone();
+        std::thread::spawn(move || {
+            let _ = tx.send(tracking(&p, &[]).map_err(|e| e.to_string()));
+        });
+        let done = rx
+            .recv_timeout(std::time::Duration::from_secs(60))
+            .expect("plotting an empty run must finish");
+        assert_eq!(done, Ok(()));
+        assert!(std::fs::metadata(&path).expect("written").len() > 0);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

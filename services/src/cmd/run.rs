@@ -14,7 +14,7 @@ use crate::clock::Monotonic;
 use crate::lockstep::WaitMode;
 use crate::mission::Scenario;
 use crate::names::{EXTMAN0, HEARTBEAT};
-use crate::runtime::Shutdown;
+use crate::runtime::{LAUNCHER_PID_ENV, Shutdown};
 
 /// Arguments of `rop run`.
 #[derive(Debug, clap::Args)]
@@ -134,6 +134,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let wall = Monotonic::start();
     let spawn = |name: &'static str, slot: usize| -> anyhow::Result<Proc> {
         let mut c = Command::new(&exe);
+        c.env(LAUNCHER_PID_ENV, std::process::id().to_string());
         c.arg(name)
             .args(["--run", run_id.as_str(), "--slot", &slot.to_string()]);
         c.arg("--out").arg(out);
@@ -173,6 +174,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         // Started with the others: in lockstep it waits for their `Join`s (they create
         // their services first) before it lists the services and joins as the last slot.
         let mut c = Command::new(&exe);
+        c.env(LAUNCHER_PID_ENV, std::process::id().to_string());
         c.args(["record", "--run", run_id.as_str()]);
         if !args.realtime {
             let n = PARTICIPANTS.len().to_string();
