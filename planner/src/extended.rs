@@ -221,8 +221,11 @@ pub enum ExtendedError {
     /// No vehicles, or more than [`MAX_VEHICLES`].
     #[error("between 1 and {MAX_VEHICLES} vehicles, got {0}")]
     VehicleCount(usize),
-    /// An airspeed is not positive and finite.
-    #[error("vehicle {vehicle}: airspeed must be positive and finite, got {value} m/s")]
+    /// An airspeed is not positive or above [`crate::solve::MAX_AIRSPEED_MPS`].
+    #[error(
+        "vehicle {vehicle}: airspeed must be positive and at most {max} m/s, got {value} m/s",
+        max = crate::solve::MAX_AIRSPEED_MPS
+    )]
     Airspeed {
         /// Vehicle index.
         vehicle: usize,
@@ -417,7 +420,7 @@ impl<'a> ExtendedProblem<'a> {
             return Err(ExtendedError::MovingThreat);
         }
         for (i, v) in self.vehicles.iter().enumerate() {
-            if !(v.airspeed_mps > 0.0 && v.airspeed_mps.is_finite()) {
+            if !(v.airspeed_mps > 0.0 && v.airspeed_mps <= crate::solve::MAX_AIRSPEED_MPS) {
                 return Err(ExtendedError::Airspeed {
                     vehicle: i,
                     value: v.airspeed_mps,

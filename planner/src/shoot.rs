@@ -373,7 +373,14 @@ impl<'a> Problem<'a> {
             } else {
                 0.5 * (a + b)
             };
-            let s = s.clamp(a, b);
+            // A NaN range rate (the state overflowed in the step) falls back to bisection:
+            // `a` and `b` stay finite, so the root stays in [0, 1] and `clamp` never sees a
+            // NaN bound (the state's own NaN ends the run as `NonFinite` afterwards).
+            let s = if s.is_finite() {
+                s.clamp(a, b)
+            } else {
+                0.5 * (a + b)
+            };
             let fs = f(s);
             if fs == 0.0 || (b - a) < 1e-13 {
                 a = s;

@@ -50,11 +50,16 @@ impl Default for SearchParams {
     }
 }
 
+/// The fastest airspeed a problem may have, m/s: beyond any aircraft, and far below where
+/// the equations' squares and products of speeds overflow (an airspeed of 1e300 m/s made
+/// NaN of every shot).
+pub const MAX_AIRSPEED_MPS: f64 = 10_000.0;
+
 /// A problem that cannot be solved as posed.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum ProblemError {
-    /// Airspeed must be positive and finite.
-    #[error("airspeed must be positive and finite, got {0} m/s")]
+    /// Airspeed must be positive and at most [`MAX_AIRSPEED_MPS`].
+    #[error("airspeed must be positive and at most {max} m/s, got {0} m/s", max = MAX_AIRSPEED_MPS)]
     Airspeed(f64),
     /// K must lie in [0, 1].
     #[error("weight K must lie in [0, 1], got {0}")]
@@ -293,7 +298,7 @@ fn check_finite(v: f64, name: &'static str) -> Result<(), ProblemError> {
 /// and [`Diagnostics::failure`].
 pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, ProblemError> {
     let cp = &problem.cost;
-    if !(cp.airspeed_mps > 0.0 && cp.airspeed_mps.is_finite()) {
+    if !(cp.airspeed_mps > 0.0 && cp.airspeed_mps <= MAX_AIRSPEED_MPS) {
         return Err(ProblemError::Airspeed(cp.airspeed_mps));
     }
     if !(0.0..=1.0).contains(&cp.k) {

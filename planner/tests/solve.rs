@@ -597,6 +597,15 @@ fn ill_posed_problems_are_refused_and_hopeless_ones_degrade() {
     p.cost.k = 0.5;
     p.cost.airspeed_mps = -1.0;
     assert!(solve(&p, &SearchParams::default()).is_err());
+    // Finite but absurd: every shot's squares of speed overflowed, and the root finder
+    // panicked on the NaN (`rop plan` exited 101).
+    for v in [1e300, 2.0 * rop_planner::solve::MAX_AIRSPEED_MPS] {
+        p.cost.airspeed_mps = v;
+        assert_eq!(
+            solve(&p, &SearchParams::default()).err(),
+            Some(ProblemError::Airspeed(v))
+        );
+    }
     p.cost.airspeed_mps = 30.0;
     p.target = Target::fixed(0.0, 0.0);
     assert!(solve(&p, &SearchParams::default()).is_err());
