@@ -399,6 +399,11 @@ impl<'a> ExtendedProblem<'a> {
                 "penalty scale and clearance must be finite",
             ));
         }
+        if self.clearance_m < 0.0 {
+            return Err(ExtendedError::Invalid(
+                "clearance must be at least 0 m (a negative one is a path below the ground)",
+            ));
+        }
         if !(self.altitude_weight_w >= 0.0 && self.altitude_weight_w.is_finite()) {
             return Err(ExtendedError::Invalid(
                 "altitude weight W must be ≥ 0 and finite",

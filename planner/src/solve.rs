@@ -61,6 +61,9 @@ pub enum ProblemError {
     /// Airspeed must be positive and at most [`MAX_AIRSPEED_MPS`].
     #[error("airspeed must be positive and at most {max} m/s, got {0} m/s", max = MAX_AIRSPEED_MPS)]
     Airspeed(f64),
+    /// The clearance over the terrain must not be negative (a path below the ground).
+    #[error("clearance must be at least 0 m, got {0} m")]
+    Clearance(f64),
     /// K must lie in [0, 1].
     #[error("weight K must lie in [0, 1], got {0}")]
     Weight(f64),
@@ -312,6 +315,9 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
     check_finite(problem.target.speed_mps, "target speed")?;
     check_finite(problem.target.heading_rad, "target heading")?;
     check_finite(problem.clearance_m, "clearance")?;
+    if problem.clearance_m < 0.0 {
+        return Err(ProblemError::Clearance(problem.clearance_m));
+    }
     for (index, t) in problem.threats.iter().enumerate() {
         t.check()
             .map_err(|problem| ProblemError::Threat { index, problem })?;

@@ -657,6 +657,14 @@ fn ill_posed_problems_are_refused_and_hopeless_ones_degrade() {
         solve(&q, &SearchParams::default()).err(),
         Some(ProblemError::NotFinite("clearance"))
     );
+    let q = Problem {
+        clearance_m: -1.0,
+        ..p
+    };
+    assert_eq!(
+        solve(&q, &SearchParams::default()).err(),
+        Some(ProblemError::Clearance(-1.0))
+    );
     // K = 1 over a plane of height zero: A4 − H = 0, every run violates Legendre-Clebsch
     let flat = Flat { height_m: 0.0 };
     let p = problem(Formulation::Simplified, &flat, &[], &wind, 1.0);
