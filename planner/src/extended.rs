@@ -223,7 +223,8 @@ pub enum ExtendedError {
     VehicleCount(usize),
     /// An airspeed is not positive or above [`crate::solve::MAX_AIRSPEED_MPS`].
     #[error(
-        "vehicle {vehicle}: airspeed must be positive and at most {max} m/s, got {value} m/s",
+        "vehicle {vehicle}: airspeed must be positive and at most {max} m/s, got {} m/s",
+        crate::Num(*value),
         max = crate::solve::MAX_AIRSPEED_MPS
     )]
     Airspeed {

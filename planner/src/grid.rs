@@ -114,7 +114,8 @@ pub enum GridError {
     },
     /// A height (value × `value_unit_m`) no terrain has; its derivatives could overflow.
     #[error(
-        "data row {row}, value {column}: height {metres:e} m is beyond any terrain (more than {max} m from sea level)",
+        "data row {row}, value {column}: height {} m is beyond any terrain (more than {max} m from sea level)",
+        crate::Num(*metres),
         max = MAX_HEIGHT_M
     )]
     HeightOutOfRange {

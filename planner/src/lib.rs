@@ -76,6 +76,22 @@ pub mod trajectory;
 pub mod vehicle;
 pub mod world;
 
+/// A number as an error message shows it: plainly in the usual magnitudes, in exponent
+/// form outside them (`1e300`, not three hundred digits).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Num(pub f64);
+
+impl std::fmt::Display for Num {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let a = self.0.abs();
+        if a == 0.0 || !a.is_finite() || (1e-3..1e7).contains(&a) {
+            write!(f, "{}", self.0)
+        } else {
+            write!(f, "{:e}", self.0)
+        }
+    }
+}
+
 pub use airframe::Airframe;
 pub use extended::{
     ExtendedError, ExtendedProblem, ExtendedSearch, ExtendedSolution, Separation, Vehicle,
@@ -88,3 +104,22 @@ pub use terrain::{Flat, Hill, Hills, Terrain, TerrainSample};
 pub use trajectory::{Sample, Trajectory};
 pub use vehicle::Model;
 pub use world::{Target, Threat, Vortex, Wind};
+
+#[cfg(test)]
+mod tests {
+    use super::Num;
+
+    #[test]
+    fn numbers_in_messages_are_short() {
+        let shown: Vec<String> = [30.48, -1.0, 0.0, 1e300, -1e308, 1e-9, 1e6, 1e7, f64::NAN]
+            .iter()
+            .map(|v| Num(*v).to_string())
+            .collect();
+        assert_eq!(
+            shown,
+            [
+                "30.48", "-1", "0", "1e300", "-1e308", "1e-9", "1000000", "1e7", "NaN"
+            ]
+        );
+    }
+}

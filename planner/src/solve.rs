@@ -59,10 +59,14 @@ pub const MAX_AIRSPEED_MPS: f64 = 10_000.0;
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum ProblemError {
     /// Airspeed must be positive and at most [`MAX_AIRSPEED_MPS`].
-    #[error("airspeed must be positive and at most {max} m/s, got {0} m/s", max = MAX_AIRSPEED_MPS)]
+    #[error(
+        "airspeed must be positive and at most {max} m/s, got {} m/s",
+        crate::Num(*.0),
+        max = MAX_AIRSPEED_MPS
+    )]
     Airspeed(f64),
     /// The clearance over the terrain must not be negative (a path below the ground).
-    #[error("clearance must be at least 0 m, got {0} m")]
+    #[error("clearance must be at least 0 m, got {} m", crate::Num(*.0))]
     Clearance(f64),
     /// K must lie in [0, 1].
     #[error("weight K must lie in [0, 1], got {0}")]

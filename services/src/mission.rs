@@ -8,6 +8,7 @@
 
 use std::path::{Path, PathBuf};
 
+use rop_planner::Num;
 use rop_planner::grid::{AsciiGrid, GeoReference, GridOptions, GridTerrain};
 use rop_planner::terrain::{Extent, Hill, Hills, Terrain, TerrainSample};
 use serde::Deserialize;
@@ -637,7 +638,7 @@ impl Scenario {
             return Err(invalid(
                 vline,
                 "vehicle.airspeed_mps",
-                format!("{} is outside 5..200 m/s", v.airspeed_mps),
+                format!("{} is outside 5..200 m/s", Num(v.airspeed_mps)),
             ));
         }
         // Every float of the text is finite here: `first_non_finite` refused it otherwise,
@@ -736,7 +737,8 @@ impl Scenario {
                 "vehicle start",
                 format!(
                     "({}, {}) m is outside the terrain",
-                    v.start_north_m, v.start_east_m
+                    Num(v.start_north_m),
+                    Num(v.start_east_m)
                 ),
             ));
         }
@@ -761,7 +763,10 @@ impl Scenario {
                 format!(
                     "the aircraft cannot fly level at {} m/s at {} m above sea level \
                      ({} m over the terrain's {} m): {e}",
-                    v.airspeed_mps, start_req.altitude_m, v.start_agl_m, ground
+                    Num(v.airspeed_mps),
+                    Num(start_req.altitude_m),
+                    Num(v.start_agl_m),
+                    Num(ground)
                 ),
             )
         })?;
@@ -772,7 +777,7 @@ impl Scenario {
             return Err(invalid(
                 pline,
                 "planner.k",
-                format!("{} is outside [0, 1]", p.k),
+                format!("{} is outside [0, 1]", Num(p.k)),
             ));
         }
         if !(p.latency_s > 0.0 && p.latency_s < 60.0) {
@@ -810,7 +815,11 @@ impl Scenario {
                 return Err(invalid(
                     line,
                     &format!("waypoint {i}"),
-                    format!("({}, {}) m is outside the terrain", w.north_m, w.east_m),
+                    format!(
+                        "({}, {}) m is outside the terrain",
+                        Num(w.north_m),
+                        Num(w.east_m)
+                    ),
                 ));
             }
             if w.agl_m <= 0.0 {
