@@ -90,6 +90,31 @@ fn the_flight_demo_flies_around_the_hill_and_the_popup_deterministically() {
     }
 }
 
+fn sigterm(pid: u32) {
+    let status = std::process::Command::new("kill")
+        .args(["-TERM", &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+}
+
+/// Waits (at most 60 s) until `n` nodes of the run are alive: launcher and processes up.
+fn wait_for_nodes(run: &rop_services::bus::RunId, n: usize) {
+    let config = run.config().unwrap();
+    let clock = rop_services::clock::Monotonic::start();
+    while rop_services::health::live_node_names(&config)
+        .map(|names| names.len())
+        .unwrap_or(0)
+        < n
+    {
+        assert!(
+            clock.elapsed() < Duration::from_secs(60),
+            "the run never came up"
+        );
+        rop_services::clock::sleep(Duration::from_millis(50));
+    }
+}
+
 fn demo_text() -> String {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let text = std::fs::read_to_string(root.join("config/scenarios/flight_demo.toml")).unwrap();
@@ -210,24 +235,9 @@ fn sigterm_to_the_launcher_stops_every_process_and_leaves_nothing() {
         );
         let run = rop_services::bus::RunId::new(&format!("run{}", p.pid())).unwrap();
         // Wait until the processes are up and ticking, then ask the launcher to stop.
-        let clock = rop_services::clock::Monotonic::start();
-        while rop_services::health::live_node_names(&run.config().unwrap())
-            .map(|n| n.len())
-            .unwrap_or(0)
-            < 7
-        {
-            assert!(
-                clock.elapsed() < Duration::from_secs(60),
-                "the run never came up"
-            );
-            rop_services::clock::sleep(Duration::from_millis(50));
-        }
+        wait_for_nodes(&run, 7);
         rop_services::clock::sleep(Duration::from_millis(500 + 300 * round));
-        let status = std::process::Command::new("kill")
-            .args(["-TERM", &p.pid().to_string()])
-            .status()
-            .unwrap();
-        assert!(status.success());
+        sigterm(p.pid());
         let done = p.wait(LIMIT);
         assert!(!done.status.success(), "an interrupted run reports failure");
         assert!(done.stderr.contains("interrupted"), "{}", done.stderr);
@@ -362,21 +372,9 @@ fn a_second_signal_ends_the_launcher_at_once_and_its_processes_follow() {
             .map(|n| n.len())
             .unwrap_or(0)
     };
-    let clock = rop_services::clock::Monotonic::start();
-    while live() < 7 {
-        assert!(clock.elapsed() < Duration::from_secs(60), "never came up");
-        rop_services::clock::sleep(Duration::from_millis(50));
-    }
-    let status = std::process::Command::new("kill")
-        .args(["-TERM", &p.pid().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let status = std::process::Command::new("kill")
-        .args(["-TERM", &p.pid().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
+    wait_for_nodes(&run, 7);
+    sigterm(p.pid());
+    sigterm(p.pid());
     let done = p.wait(Duration::from_secs(30));
     assert_eq!(done.status.code(), Some(130), "{}", done.stderr);
     // Each process had the launcher as parent and leaves when it is gone.
