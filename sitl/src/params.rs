@@ -582,6 +582,15 @@ impl AircraftParams {
         finite("sensors.baro_bias_m", s.baro_bias_m)?;
         positive("sensors.gps_rate_hz", s.gps_rate_hz)?;
         self.autopilot.validate()?;
+        // The control tick is whole plant steps: at 1e-9 Hz one tick was 1e12 of them.
+        let a = self.autopilot.rate_hz;
+        if !(a >= 1.0 && a <= r) {
+            return Err(ParamsError::Invalid {
+                field: "autopilot.rate_hz",
+                value: a,
+                reason: "must be in [1 Hz, simulation.rate_hz]",
+            });
+        }
         Ok(())
     }
 }

@@ -379,6 +379,26 @@ fn bad_aircraft_files_are_refused_with_the_reason() {
     let wrong_type = PIONEER.replace("span_m = 4.316", "span_m = \"wide\"");
     assert!(AircraftParams::from_toml_str(&wrong_type).is_err());
     assert!(AircraftParams::from_toml_str("not toml at all [").is_err());
+    // A control tick is whole plant steps: slower than 1 Hz or faster than the plant is
+    // refused (at 1e-9 Hz a tick was 1e12 plant steps, and the run never ended).
+    for rate in ["1e-9", "0.5", "2000.0"] {
+        let slow = PIONEER.replace(
+            "# Adaptive autopilot (the values are the code defaults; any field may be left out).\n[autopilot]\nrate_hz = 100.0",
+            &format!("[autopilot]\nrate_hz = {rate}"),
+        );
+        assert_ne!(slow, PIONEER);
+        let e = AircraftParams::from_toml_str(&slow).expect_err(rate);
+        assert!(
+            matches!(
+                e,
+                ParamsError::Invalid {
+                    field: "autopilot.rate_hz",
+                    ..
+                }
+            ),
+            "{rate}: {e}"
+        );
+    }
 }
 
 #[test]
