@@ -395,3 +395,47 @@ fn a_second_signal_ends_the_launcher_at_once_and_its_processes_follow() {
     assert!(left.is_empty(), "files left: {left:?}");
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn a_process_that_fails_in_flight_is_named_with_its_error() {
+    // An airframe the file accepts but that cannot fly: a roll inertia of 1e9 kg m².
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = std::env::temp_dir().join(format!("rop-diverge-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let ac = std::fs::read_to_string(root.join("config/aircraft/pioneer_gt.toml")).unwrap();
+    let heavy = ac.replace("ixx_kgm2 = 7.0838", "ixx_kgm2 = 1e9");
+    assert_ne!(heavy, ac);
+    std::fs::write(dir.join("heavy.toml"), heavy).unwrap();
+    let text = demo_text().replace(
+        root.join("config/aircraft/pioneer_gt.toml")
+            .to_str()
+            .unwrap(),
+        dir.join("heavy.toml").to_str().unwrap(),
+    );
+    let file = dir.join("s.toml");
+    std::fs::write(&file, text).unwrap();
+    let out = dir.join("out");
+    let done = spawn(
+        "rop run",
+        &[
+            "run",
+            file.to_str().unwrap(),
+            "--no-record",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    )
+    .wait(LIMIT);
+    assert!(!done.status.success());
+    assert!(
+        done.stderr.contains("sitl exited with")
+            && done
+                .stderr
+                .contains(": the plant state became non-finite at t = ")
+            && done.stderr.contains("sitl.log"),
+        "{}",
+        done.stderr
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -244,12 +244,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             match p.child.try_wait()? {
                 Some(st) if !st.success() => {
                     failure.get_or_insert_with(|| {
-                        format!(
-                            "{} exited with {st} (see {}/{}.log)",
-                            p.name,
-                            logs.display(),
-                            p.name
-                        )
+                        let log = logs.join(format!("{}.log", p.name));
+                        let why = last_error(&log)
+                            .map(|e| format!(": {e}"))
+                            .unwrap_or_default();
+                        format!("{} exited with {st}{why} (see {})", p.name, log.display())
                     });
                 }
                 Some(_) => {}
@@ -334,6 +333,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     println!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())
+}
+
+/// The last error a process printed (its `rop: error: ...` line), for the launcher's own
+/// message: the user sees why without opening the log.
+fn last_error(log: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(log).ok()?;
+    text.lines()
+        .rev()
+        .find_map(|l| {
+            l.split_once("rop: error: ")
+                .map(|(_, e)| e.trim().to_owned())
+        })
+        .filter(|e| !e.is_empty())
 }
 
 fn summarise(
