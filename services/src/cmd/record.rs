@@ -114,6 +114,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .collect();
     let mut rec = Recorder::new(&run, &args.name, opts)
         .with_context(|| format!("starting the recorder of run {run}"))?;
+    if args.slot.is_none() {
+        eprintln!(
+            "rop record: recording run {run} into {}; services are picked up as they appear, \
+             Ctrl-C stops and closes the file",
+            args.out.display()
+        );
+    }
     let result = match args.slot {
         Some(slot) => rec.run_lockstep(
             slot,
