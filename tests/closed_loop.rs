@@ -90,9 +90,21 @@ fn the_flight_demo_flies_around_the_hill_and_the_popup_deterministically() {
     }
 }
 
-fn sigterm(pid: u32) {
+/// Starts `rop run --quiet --out OUT EXTRA...` (OUT emptied first) and waits until the
+/// launcher and its six processes are up; the launcher and its run.
+fn start_run(out: &Path, extra: &[&str]) -> (common::Proc, rop_services::bus::RunId) {
+    let _ = std::fs::remove_dir_all(out);
+    let mut args = vec!["run", "--quiet", "--out", out.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    let p = spawn("rop run", &args);
+    let run = rop_services::bus::RunId::new(&format!("run{}", p.pid())).unwrap();
+    wait_for_nodes(&run, 7);
+    (p, run)
+}
+
+fn signal(pid: u32, sig: &str) {
     let status = std::process::Command::new("kill")
-        .args(["-TERM", &pid.to_string()])
+        .args([sig, &pid.to_string()])
         .status()
         .unwrap();
     assert!(status.success());
@@ -221,23 +233,10 @@ fn bad_scenarios_are_refused_before_any_process_starts() {
 fn sigterm_to_the_launcher_stops_every_process_and_leaves_nothing() {
     for round in 0..2 {
         let out = std::env::temp_dir().join(format!("rop-term-{round}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&out);
-        let p = spawn(
-            "rop run",
-            &[
-                "run",
-                "--quiet",
-                "--jitter",
-                "2000",
-                "--out",
-                out.to_str().unwrap(),
-            ],
-        );
-        let run = rop_services::bus::RunId::new(&format!("run{}", p.pid())).unwrap();
         // Wait until the processes are up and ticking, then ask the launcher to stop.
-        wait_for_nodes(&run, 7);
+        let (p, run) = start_run(&out, &["--jitter", "2000"]);
         rop_services::clock::sleep(Duration::from_millis(500 + 300 * round));
-        sigterm(p.pid());
+        signal(p.pid(), "-TERM");
         let done = p.wait(LIMIT);
         assert!(!done.status.success(), "an interrupted run reports failure");
         assert!(done.stderr.contains("interrupted"), "{}", done.stderr);
@@ -352,29 +351,21 @@ fn malformed_samples_from_a_foreign_publisher_are_refused_and_the_aircraft_flies
 #[test]
 fn a_second_signal_ends_the_launcher_at_once_and_its_processes_follow() {
     let out = std::env::temp_dir().join(format!("rop-twice-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&out);
     // Real time: left alone, the processes would fly for minutes.
-    let p = spawn(
-        "rop run",
-        &[
-            "run",
-            "--realtime",
-            "--no-record",
-            "--quiet",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
-    let run = rop_services::bus::RunId::new(&format!("run{}", p.pid())).unwrap();
+    let (p, run) = start_run(&out, &["--realtime", "--no-record"]);
     let config = run.config().unwrap();
     let live = || {
         rop_services::health::live_node_names(&config)
             .map(|n| n.len())
             .unwrap_or(0)
     };
-    wait_for_nodes(&run, 7);
-    sigterm(p.pid());
-    sigterm(p.pid());
+    // Two signals, both delivered before the launcher runs on: stopped, it gets SIGTERM
+    // and SIGINT (two kinds, so they cannot merge into one), then continues. Sent one after
+    // the other to a running launcher, the first could finish its orderly stop before the
+    // second arrived.
+    for sig in ["-STOP", "-TERM", "-INT", "-CONT"] {
+        signal(p.pid(), sig);
+    }
     let done = p.wait(Duration::from_secs(30));
     assert_eq!(done.status.code(), Some(130), "{}", done.stderr);
     // Each process had the launcher as parent and leaves when it is gone.
