@@ -90,13 +90,18 @@ fn the_flight_demo_flies_around_the_hill_and_the_popup_deterministically() {
     }
 }
 
-/// Starts `rop run --quiet --out OUT EXTRA...` (OUT emptied first) and waits until the
-/// launcher and its six processes are up; the launcher and its run.
-fn start_run(out: &Path, extra: &[&str]) -> (common::Proc, rop_services::bus::RunId) {
+/// Starts `rop run --quiet --out OUT EXTRA...` (OUT emptied first).
+fn spawn_run(out: &Path, extra: &[&str]) -> common::Proc {
     let _ = std::fs::remove_dir_all(out);
     let mut args = vec!["run", "--quiet", "--out", out.to_str().unwrap()];
     args.extend_from_slice(extra);
-    let p = spawn("rop run", &args);
+    spawn("rop run", &args)
+}
+
+/// [`spawn_run`], then waits until the
+/// launcher and its six processes are up; the launcher and its run.
+fn start_run(out: &Path, extra: &[&str]) -> (common::Proc, rop_services::bus::RunId) {
+    let p = spawn_run(out, extra);
     let run = rop_services::bus::RunId::new(&format!("run{}", p.pid())).unwrap();
     wait_for_nodes(&run, 7);
     (p, run)
@@ -264,17 +269,7 @@ fn malformed_samples_from_a_foreign_publisher_are_refused_and_the_aircraft_flies
     let text = demo_text().replace("duration_s = 400.0", "duration_s = 4.0");
     std::fs::write(&file, text).unwrap();
     let out = dir.join("out");
-    let p = spawn(
-        "rop run",
-        &[
-            "run",
-            file.to_str().unwrap(),
-            "--realtime",
-            "--quiet",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    let p = spawn_run(&out, &[file.to_str().unwrap(), "--realtime"]);
     let run = RunId::new(&format!("run{}", p.pid())).unwrap();
     let sent = {
         let bus = Bus::new(&run, "rogue").unwrap();
@@ -406,18 +401,7 @@ fn a_process_that_fails_in_flight_is_named_with_its_error() {
     let file = dir.join("s.toml");
     std::fs::write(&file, text).unwrap();
     let out = dir.join("out");
-    let done = spawn(
-        "rop run",
-        &[
-            "run",
-            file.to_str().unwrap(),
-            "--no-record",
-            "--quiet",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    )
-    .wait(LIMIT);
+    let done = spawn_run(&out, &[file.to_str().unwrap(), "--no-record"]).wait(LIMIT);
     assert!(!done.status.success());
     assert!(
         done.stderr.contains("sitl exited with")

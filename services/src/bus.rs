@@ -570,12 +570,14 @@ pub trait InputStats {
     fn first_refusal(&self) -> Option<&str>;
 }
 
+/// `refused` counts what [`Subscriber::take_before`] dropped; `topic` and `lost` are the
+/// subscriber's own.
 impl<T: Message> InputStats for Subscriber<T> {
     fn topic(&self) -> &'static str {
-        self.topic
+        Subscriber::topic(self)
     }
     fn lost(&self) -> u64 {
-        self.lost
+        Subscriber::lost(self)
     }
     fn refused(&self) -> u64 {
         self.refused
@@ -613,16 +615,6 @@ impl<T: Message> Subscriber<T> {
     /// Samples received so far.
     pub fn received(&self) -> u64 {
         self.received
-    }
-
-    /// Samples [`take_before`](Self::take_before) refused so far.
-    pub fn refused(&self) -> u64 {
-        self.refused
-    }
-
-    /// The first refused sample: which one, and its defect.
-    pub fn first_refusal(&self) -> Option<&str> {
-        self.first_refusal.as_deref()
     }
 
     fn io(&self, op: &'static str, e: impl std::error::Error + Send + Sync + 'static) -> BusError {
@@ -683,8 +675,8 @@ impl<T: Message> Subscriber<T> {
 
     /// [`drain_before`](Self::drain_before), keeping only the samples a process may act
     /// on ([`Message::check`]). A refused sample is as if never received: it is counted
-    /// ([`refused`](Self::refused)), the first is kept as text
-    /// ([`first_refusal`](Self::first_refusal)), and the 1st, 10th, 100th, ... are
+    /// ([`InputStats::refused`]), the first is kept as text
+    /// ([`InputStats::first_refusal`]), and the 1st, 10th, 100th, ... are
     /// logged as warnings. Only what this call appends to `out` is checked.
     pub fn take_before(&mut self, tick: u64, out: &mut Vec<(Header, T)>) -> Result<(), BusError> {
         let start = out.len();

@@ -133,7 +133,6 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
             "updates": updates,
             "stale_ticks": stale_ticks,
             "deadline_misses": ticker.deadline_misses(),
-
             "network": ap.status().weight_norms,
         }),
         &[&sensors, &commands],

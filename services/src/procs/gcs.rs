@@ -323,7 +323,6 @@ pub fn run(args: GcsArgs) -> anyhow::Result<()> {
             "final_miss_m": final_miss,
             "messages_seen": hash.1,
             "history_sha256": digest,
-
             "deadline_misses": ticker.deadline_misses(),
             "commands": issued,
             "plans": plans_json,

@@ -609,7 +609,6 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
             "final_segment": interp.segment,
             "complete": interp.complete(),
             "deadline_misses": ticker.deadline_misses(),
-
         }),
         &[&states, &plans, &cmds, &events],
     )

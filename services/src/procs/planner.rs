@@ -425,7 +425,6 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
         &json!({
             "replans": log,
             "deadline_misses": ticker.deadline_misses(),
-
         }),
         &[&cmds, &events, &states, &maps],
     )

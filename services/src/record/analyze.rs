@@ -86,6 +86,8 @@ type Decoded = (u64, usize, u64, u64, Header, Vec<u8>, bool);
 /// Analyses the bytes of a recording; never fails (damage is reported in the result).
 pub fn analyze_bytes(bytes: &[u8]) -> (Analysis, ReadReport) {
     let mut stats: Vec<ChannelStats> = Vec::new();
+    // The codec of each channel's type (for the malformed count), looked up once.
+    let mut codecs: Vec<Option<Codec>> = Vec::new();
     let mut last_seq: Vec<Vec<(u64, u64)>> = Vec::new();
     let mut hashed: Vec<Decoded> = Vec::new();
     let mut start_ns: Option<u64> = None;
@@ -100,6 +102,7 @@ pub fn analyze_bytes(bytes: &[u8]) -> (Analysis, ReadReport) {
                 message_encoding: c.message_encoding.clone(),
                 ..Default::default()
             });
+            codecs.push(Codec::by_name(c.type_name()));
             last_seq.push(Vec::new());
         }
         let ex = hash_exclude.get_or_insert_with(|| {
@@ -134,7 +137,7 @@ pub fn analyze_bytes(bytes: &[u8]) -> (Analysis, ReadReport) {
                     None => seqs.push((h.source, h.seq)),
                 }
                 let topic = &r.channels[m.channel].topic;
-                let check = Codec::by_name(&s.type_name).map(|c| c.check(&raw));
+                let check = codecs[m.channel].map(|c| c.check(&raw));
                 if let Some(Err(d)) = check {
                     s.malformed += 1;
                     s.first_malformed.get_or_insert_with(|| {
