@@ -12,7 +12,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use common::spawn;
+use common::{demo_text, spawn};
 
 const LIMIT: Duration = Duration::from_secs(240);
 
@@ -130,16 +130,6 @@ fn wait_for_nodes(run: &rop_services::bus::RunId, n: usize) {
         );
         rop_services::clock::sleep(Duration::from_millis(50));
     }
-}
-
-fn demo_text() -> String {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let text = std::fs::read_to_string(root.join("config/scenarios/flight_demo.toml")).unwrap();
-    let aircraft = root.join("config/aircraft/pioneer_gt.toml");
-    text.replace(
-        "\"../aircraft/pioneer_gt.toml\"",
-        &format!("{:?}", aircraft.to_str().unwrap()),
-    )
 }
 
 fn refused(tag: &str, text: &str, expect: &[&str]) {

@@ -41,6 +41,8 @@ pub enum Command {
     Replay(cmd::replay::Args),
     /// Live table of the services of a running system.
     Top(cmd::top::Args),
+    /// Carry chosen services to a peer bridge on another host (UDP), and publish what it sends.
+    Bridge(cmd::bridge::Args),
     /// Print the samples of one service as JSON lines.
     Echo(cmd::echo::Args),
     /// Summarise a recording or export a channel to CSV.
@@ -75,6 +77,7 @@ pub fn main() -> ExitCode {
         Command::Record(a) => cmd::record::run(a),
         Command::Replay(a) => cmd::replay::run(a),
         Command::Top(a) => cmd::top::run(a),
+        Command::Bridge(a) => cmd::bridge::run(a),
         Command::Echo(a) => cmd::echo::run(a),
         Command::Inspect(a) => cmd::inspect::run(a),
         Command::Bench(a) => cmd::bench::run(a),

@@ -193,3 +193,68 @@ pub const CLOCK_ACK: Topic<ClockAck> =
     Topic::new("rop/clock/ack", Qos::fan_in(MAX_PARTICIPANTS, 256));
 /// Heartbeats (every process → supervisors).
 pub const HEARTBEAT: Topic<Heartbeat> = Topic::new("rop/health/heartbeat", Qos::fan_in(32, 64));
+
+/// A service of rop's own, as [`known`] describes it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Known {
+    /// Service name.
+    pub name: &'static str,
+    /// Its message type name ([`Message::TYPE_NAME`]).
+    pub type_name: &'static str,
+    /// Its settings.
+    pub qos: Qos,
+}
+
+const fn known_of<T: Message>(t: Topic<T>) -> Known {
+    Known {
+        name: t.name,
+        type_name: T::TYPE_NAME,
+        qos: t.qos,
+    }
+}
+
+/// Every publish-subscribe service rop's processes open, with its type and settings: what
+/// a process that opens one by name from outside (the bridge) needs to create it exactly as
+/// rop's own processes would.
+pub const KNOWN: [Known; 15] = [
+    known_of(EXTMAN0),
+    known_of(EXTMAN1),
+    known_of(SENSORS),
+    known_of(ACTUATORS),
+    known_of(PLANNED_SEGMENT),
+    known_of(REPLAN),
+    known_of(MISSION),
+    known_of(WORLD_EVENTS),
+    known_of(WORLD_EDITS),
+    known_of(MAP_REQUESTS),
+    known_of(MAP),
+    known_of(GCS_COMMANDS),
+    known_of(CLOCK_TICK),
+    known_of(CLOCK_ACK),
+    known_of(HEARTBEAT),
+];
+
+/// The rop service called `name`, if it is one of [`KNOWN`].
+pub fn known(name: &str) -> Option<Known> {
+    KNOWN.iter().copied().find(|k| k.name == name)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn known_services_are_unique_and_found_by_name() {
+        let mut names: Vec<&str> = KNOWN.iter().map(|k| k.name).collect();
+        names.sort_unstable();
+        names.dedup();
+        assert_eq!(names.len(), KNOWN.len(), "a service listed twice");
+        let k = known(EXTMAN0.name).expect("extman0 is known");
+        assert_eq!((k.type_name, k.qos), (ExtMan0::TYPE_NAME, EXTMAN0.qos));
+        assert_eq!(
+            known(PLANNED_SEGMENT.name).map(|k| k.type_name),
+            Some(PlannedSegment::TYPE_NAME)
+        );
+        assert_eq!(known("rop/vehicle/nothing"), None);
+    }
+}

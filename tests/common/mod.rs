@@ -152,3 +152,16 @@ impl Done {
         self
     }
 }
+
+/// The flight demo's scenario text, with its aircraft file named by absolute path (so a
+/// test can write a variant anywhere).
+pub fn demo_text() -> String {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("config/scenarios/flight_demo.toml"))
+        .expect("the flight demo scenario");
+    let aircraft = root.join("config/aircraft/pioneer_gt.toml");
+    text.replace(
+        "\"../aircraft/pioneer_gt.toml\"",
+        &format!("{:?}", aircraft.to_str().expect("utf8 path")),
+    )
+}

@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod bench_record;
+pub mod bridge;
 pub mod clean;
 pub mod echo;
 pub mod inspect;

@@ -1,0 +1,930 @@
+//! `rop bridge`: carries chosen services of a run to a peer bridge on another host, over
+//! UDP, and publishes what the peer sends that this side accepts.
+//!
+//! The datalink of the report (gcs, onboard1 and onboard2 exchanging `extman0`, replan
+//! commands and the trajectory in `ExtTraj[0..19]` chunks) as a gateway: one bridge per
+//! host, each the other's `--peer`. What goes out (`--send`) is found by name among the
+//! run's services as they appear, received zero-copy and split into datagrams in the wire
+//! form of [`rop_bridge`] (a trajectory sample's unused points are not sent). What comes in
+//! is checked before anything local sees it, in this order, and refused (counted, the
+//! first of each service logged and reported) when:
+//!
+//! 1. the datagram is not from `--peer` (*foreign*) or does not decode (*corrupt*: magic,
+//!    version, CRC-32, every length; the error names the field and its offset);
+//! 2. the service is not accepted by `--receive`, or is host-local (`rop/clock/`: the
+//!    lockstep protocol never crosses hosts);
+//! 3. its type is not a rop message type of this build, is not the type rop gives that
+//!    service, or its size differs;
+//! 4. the sample fails [`crate::msg::Message::check`] (a NaN, a count beyond its array);
+//! 5. its sequence number is not newer than the last published from its source (*stale*:
+//!    UDP may duplicate and reorder; a gap counts as *lost*).
+//!
+//! An accepted sample is published with its header as sent (sequence, tick, time, source),
+//! so local subscribers count the link's losses like any other. Exact `--receive` names of
+//! rop's own services are created at start, so local readers can subscribe before the link
+//! is up. The bridge is not a lockstep participant: it moves samples in wall time (a
+//! real-time run, a HIL rig, a ground station), and what it does is in its report (stdout,
+//! and `--report FILE`).
+
+use std::collections::BTreeMap;
+use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::*;
+use rop_bridge::{Assembled, Assembler, Encoder, Limits, Sample, SampleHeader, WireQos};
+use serde::Serialize;
+
+use crate::bus::{Bus, RunId};
+use crate::clock::Monotonic;
+use crate::msg::Header;
+use crate::names::{self, Qos};
+use crate::record::Codec;
+use crate::record::live::{self, Drain, Pending, RawPublisher, ServiceInfo};
+use crate::record::recorder::matches;
+use crate::record::watch::ServiceWatch;
+use crate::runtime::Shutdown;
+
+/// Services that never cross hosts: the lockstep protocol of one host's run.
+pub const HOST_LOCAL: &str = "rop/clock/";
+
+/// Arguments of `rop bridge`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Run id (the run's namespace on this host).
+    #[arg(long)]
+    pub run: String,
+    /// Local UDP address: datagrams from the peer arrive here and go out from here.
+    #[arg(long)]
+    pub bind: SocketAddr,
+    /// The peer bridge's `--bind` address; datagrams from any other address are refused.
+    #[arg(long)]
+    pub peer: SocketAddr,
+    /// Services sent to the peer (comma separated; a name ending in `/` is a prefix).
+    #[arg(long, value_delimiter = ',')]
+    pub send: Vec<String>,
+    /// Services accepted from the peer and published here (same form). Nothing else is.
+    #[arg(long, value_delimiter = ',')]
+    pub receive: Vec<String>,
+    /// Largest datagram, bytes (256 to 65507; 1200 fits a 1500-byte link MTU).
+    #[arg(long, default_value_t = rop_bridge::DEFAULT_MTU)]
+    pub mtu: usize,
+    /// Look for new services to send this often, s (only when the run's service files
+    /// changed).
+    #[arg(long, default_value_t = 0.2)]
+    pub discover_every_s: f64,
+    /// A sample whose fragments have not all arrived this long after the first is dropped
+    /// (counted as incomplete), s.
+    #[arg(long, default_value_t = 1.0)]
+    pub fragment_timeout_s: f64,
+    /// Stop after this many seconds (default: until SIGINT/SIGTERM).
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+    /// Also write the report (JSON) to this file.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+}
+
+/// Per service, what went out.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct SentService {
+    /// Samples sent.
+    pub samples: u64,
+    /// Datagrams sent.
+    pub datagrams: u64,
+    /// Bytes sent (datagrams, UDP payload).
+    pub bytes: u64,
+}
+
+/// What the sending side did.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Sent {
+    /// Samples sent, all services.
+    pub samples: u64,
+    /// Datagrams sent.
+    pub datagrams: u64,
+    /// Bytes sent.
+    pub bytes: u64,
+    /// Datagrams the socket would not send (e.g. the peer's port unreachable); not retried.
+    pub send_errors: u64,
+    /// The first of them.
+    pub first_send_error: Option<String>,
+    /// Samples found lost on the way from their publishers to the bridge (sequence gaps).
+    pub lost_before_sending: u64,
+    /// Services matched by `--send` that could not be subscribed to, with the reason.
+    pub skipped: BTreeMap<String, String>,
+    /// Per service.
+    pub services: BTreeMap<String, SentService>,
+}
+
+/// Per service, what came in.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ReceivedService {
+    /// Samples published here.
+    pub published: u64,
+    /// Samples refused (steps 2 to 4 of the module docs, or the local publish failed).
+    pub refused: u64,
+    /// The first refusal, with its reason.
+    pub first_refusal: Option<String>,
+    /// Samples missing between two published ones (sequence gaps, per source).
+    pub lost: u64,
+    /// Samples not newer than the last published from their source (dropped).
+    pub stale: u64,
+}
+
+/// What the receiving side did.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Received {
+    /// Datagrams from the peer.
+    pub datagrams: u64,
+    /// Their bytes.
+    pub bytes: u64,
+    /// Datagrams the peer sent that never arrived (gaps in its datagram counter).
+    pub datagrams_lost: u64,
+    /// Datagrams that did not decode, or contradicted earlier fragments of their sample.
+    pub corrupt: u64,
+    /// The first of them: what is wrong and where.
+    pub first_corrupt: Option<String>,
+    /// Datagrams from an address other than `--peer` (refused unread).
+    pub foreign: u64,
+    /// The first such address.
+    pub first_foreign: Option<String>,
+    /// Receive errors reporting the peer unreachable (ICMP), not fatal.
+    pub peer_unreachable: u64,
+    /// Samples dropped with fragments missing (timeout or too many incomplete at once).
+    pub incomplete: u64,
+    /// Datagrams of samples already complete (the link duplicated them), ignored.
+    pub duplicates: u64,
+    /// Samples published here, all services.
+    pub published: u64,
+    /// Samples refused, all services.
+    pub refused: u64,
+    /// Samples lost, all services.
+    pub lost: u64,
+    /// Stale samples, all services.
+    pub stale: u64,
+    /// Per service (including refused ones).
+    pub services: BTreeMap<String, ReceivedService>,
+}
+
+/// The bridge's report.
+#[derive(Clone, Debug, Serialize)]
+pub struct Report {
+    /// Run id.
+    pub run: String,
+    /// Local address.
+    pub bind: String,
+    /// Peer address.
+    pub peer: String,
+    /// Largest datagram.
+    pub mtu: usize,
+    /// Wall time the bridge ran, s.
+    pub wall_s: f64,
+    /// The sending side.
+    pub sent: Sent,
+    /// The receiving side.
+    pub received: Received,
+}
+
+/// When to stop.
+#[derive(Clone)]
+struct Stop {
+    shutdown: Shutdown,
+    clock: Monotonic,
+    duration: Option<Duration>,
+}
+
+impl Stop {
+    fn now(&self) -> bool {
+        self.shutdown.requested() || self.duration.is_some_and(|d| self.clock.elapsed() >= d)
+    }
+}
+
+/// Checks one `--send` / `--receive` list.
+fn check_patterns(flag: &str, patterns: &[String]) -> anyhow::Result<()> {
+    for p in patterns {
+        if p.is_empty() {
+            bail!("{flag}: an empty service name");
+        }
+        // A wider prefix (`rop/`) may include it: those services are skipped.
+        if p.starts_with(HOST_LOCAL) {
+            bail!(
+                "{flag} {p:?}: the lockstep protocol ({HOST_LOCAL}) is one host's own and never \
+                 crosses to another"
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Whether one pattern can match a name the other matches.
+fn overlap(a: &str, b: &str) -> bool {
+    a == b || (a.ends_with('/') && b.starts_with(a)) || (b.ends_with('/') && a.starts_with(b))
+}
+
+/// Checks the arguments before anything is opened.
+fn check_args(args: &Args) -> anyhow::Result<()> {
+    if args.send.is_empty() && args.receive.is_empty() {
+        bail!("nothing to bridge: give --send and/or --receive (service names or prefixes)");
+    }
+    check_patterns("--send", &args.send)?;
+    check_patterns("--receive", &args.receive)?;
+    for s in &args.send {
+        if let Some(r) = args.receive.iter().find(|r| overlap(s, r)) {
+            bail!(
+                "--send {s:?} and --receive {r:?} overlap: a service both sent and received \
+                 would loop between the hosts"
+            );
+        }
+    }
+    if args.bind == args.peer {
+        bail!("--bind and --peer are the same address ({})", args.bind);
+    }
+    if !(args.discover_every_s.is_finite() && args.discover_every_s > 0.0) {
+        bail!(
+            "--discover-every-s {}: must be a positive number of seconds",
+            args.discover_every_s
+        );
+    }
+    if !(args.fragment_timeout_s.is_finite() && args.fragment_timeout_s > 0.0) {
+        bail!(
+            "--fragment-timeout-s {}: must be a positive number of seconds",
+            args.fragment_timeout_s
+        );
+    }
+    if let Some(d) = args.duration_s
+        && !(d.is_finite() && d >= 0.0)
+    {
+        bail!("--duration-s {d}: must be a number of seconds, 0 or more");
+    }
+    Encoder::new(args.mtu).with_context(|| format!("--mtu {}", args.mtu))?;
+    Ok(())
+}
+
+/// Runs `rop bridge`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    check_args(&args)?;
+    let shutdown = Shutdown::install().context("installing signal handlers")?;
+    let run = RunId::new(&args.run)?;
+    let sock = UdpSocket::bind(args.bind)
+        .with_context(|| format!("cannot bind UDP address {}", args.bind))?;
+    let stop = Stop {
+        shutdown,
+        clock: Monotonic::start(),
+        duration: args.duration_s.map(Duration::from_secs_f64),
+    };
+    let rx_bus = Bus::new(&run, &format!("rop-bridge-rx-{}", std::process::id()))?;
+    let mut rx = Receiver::new(&rx_bus, &args)?;
+    eprintln!(
+        "rop bridge: run {run}, {} <-> {}: sending {}, receiving {} (stop with Ctrl-C)",
+        args.bind,
+        args.peer,
+        list(&args.send),
+        list(&args.receive)
+    );
+    let tx = if args.send.is_empty() {
+        None
+    } else {
+        let sock = sock.try_clone().context("cloning the UDP socket")?;
+        let (run, stop, peer) = (run.clone(), stop.clone(), args.peer);
+        let (patterns, mtu) = (args.send.clone(), args.mtu);
+        let every = Duration::from_secs_f64(args.discover_every_s);
+        Some(
+            std::thread::Builder::new()
+                .name("bridge-tx".into())
+                .spawn(move || send_loop(&run, &sock, peer, &patterns, mtu, every, &stop))
+                .context("starting the sending thread")?,
+        )
+    };
+    let rx_result = rx.run(&sock, &stop);
+    // Whatever ended the receiving side ends the sending side too.
+    stop.shutdown.request();
+    let sent = match tx {
+        Some(h) => h
+            .join()
+            .map_err(|_| anyhow::anyhow!("the sending thread panicked"))??,
+        None => Sent::default(),
+    };
+    rx_result?;
+    let report = Report {
+        run: run.as_str().to_owned(),
+        bind: args.bind.to_string(),
+        peer: args.peer.to_string(),
+        mtu: args.mtu,
+        wall_s: stop.clock.elapsed().as_secs_f64(),
+        sent,
+        received: rx.report,
+    };
+    let text = serde_json::to_string_pretty(&report)?;
+    if let Some(path) = &args.report {
+        std::fs::write(path, &text)
+            .with_context(|| format!("writing the report to {}", path.display()))?;
+    }
+    let r = &report.received;
+    eprintln!(
+        "rop bridge: sent {} samples ({} datagrams, {} bytes, {} send errors); received {} \
+         datagrams: published {}, refused {}, lost {}, stale {}, incomplete {}, corrupt {}, \
+         foreign {}",
+        report.sent.samples,
+        report.sent.datagrams,
+        report.sent.bytes,
+        report.sent.send_errors,
+        r.datagrams,
+        r.published,
+        r.refused,
+        r.lost,
+        r.stale,
+        r.incomplete,
+        r.corrupt,
+        r.foreign
+    );
+    println!("{text}");
+    Ok(())
+}
+
+fn list(p: &[String]) -> String {
+    if p.is_empty() {
+        "nothing".into()
+    } else {
+        p.join(",")
+    }
+}
+
+fn wire_qos(q: Qos) -> WireQos {
+    let n = |v: usize| u32::try_from(v).unwrap_or(u32::MAX);
+    WireQos {
+        history: n(q.history),
+        buffer: n(q.buffer),
+        publishers: n(q.publishers),
+        subscribers: n(q.subscribers),
+        nodes: n(q.nodes),
+    }
+}
+
+fn wire_header(h: &Header) -> SampleHeader {
+    SampleHeader {
+        seq: h.seq,
+        tick: h.tick,
+        time_ns: h.time_ns,
+        source: h.source,
+    }
+}
+
+/// One service being sent (read without a listener of its own: the sending loop's
+/// listeners are in a separate list, attached to its WaitSet).
+struct TxChan {
+    info: ServiceInfo,
+    ch: Box<dyn Drain>,
+    /// Last sequence number per source, for gaps before the bridge.
+    last: BTreeMap<u64, u64>,
+}
+
+/// The sending side: discovers, subscribes, forwards every sample as it comes.
+fn send_loop(
+    run: &RunId,
+    sock: &UdpSocket,
+    peer: SocketAddr,
+    patterns: &[String],
+    mtu: usize,
+    discover_every: Duration,
+    stop: &Stop,
+) -> anyhow::Result<Sent> {
+    let bus = Bus::new(run, &format!("rop-bridge-tx-{}", std::process::id()))?;
+    let mut enc = Encoder::new(mtu)?;
+    let mut watch = ServiceWatch::of_run(bus.config());
+    let mut chans: Vec<TxChan> = Vec::new();
+    let mut listeners: Vec<Listener<ipc::Service>> = Vec::new();
+    let mut sent = Sent::default();
+    let mut samples = Pending::default();
+    let mut dgrams: Vec<Vec<u8>> = Vec::new();
+    while !stop.now() {
+        if watch.changed() {
+            watch.mark();
+            for info in live::discover(bus.config())? {
+                let wanted = info.is_rop()
+                    && matches(patterns, &info.name)
+                    && !info.name.starts_with(HOST_LOCAL);
+                if !wanted
+                    || chans.iter().any(|c| c.info.name == info.name)
+                    || sent.skipped.contains_key(&info.name)
+                {
+                    continue;
+                }
+                let opened = live::listener(&bus, &info.name, info.qos)
+                    .and_then(|l| Ok((l, live::subscribe_passive(&bus, &info)?)));
+                match opened {
+                    Ok((l, ch)) => {
+                        tracing::info!("bridge: sending {} ({})", info.name, info.type_name);
+                        listeners.push(l);
+                        chans.push(TxChan {
+                            info,
+                            ch,
+                            last: BTreeMap::new(),
+                        });
+                    }
+                    Err(e) => {
+                        tracing::warn!("bridge: cannot send {}: {e}", info.name);
+                        sent.skipped.insert(info.name.clone(), e.to_string());
+                    }
+                }
+            }
+        }
+        let ws = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| anyhow::anyhow!("creating a WaitSet: {e:?}"))?;
+        let guards = listeners
+            .iter()
+            .map(|l| ws.attach_notification(l))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| anyhow::anyhow!("attaching a listener: {e:?}"))?;
+        let round = Monotonic::start();
+        loop {
+            let left = discover_every.saturating_sub(round.elapsed());
+            if left.is_zero() || stop.now() {
+                break;
+            }
+            let wait = left.min(Duration::from_millis(100));
+            if guards.is_empty() {
+                crate::clock::sleep(wait);
+            } else {
+                ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, wait)
+                    .map_err(|e| anyhow::anyhow!("waiting for samples: {e:?}"))?;
+                // Notifications first: one arriving after the drain wakes the next wait.
+                for l in &listeners {
+                    l.try_wait(|_| {})
+                        .map_err(|e| anyhow::anyhow!("collecting notifications: {e:?}"))?;
+                }
+            }
+            forward_all(
+                &mut chans,
+                &mut enc,
+                sock,
+                peer,
+                &mut samples,
+                &mut dgrams,
+                &mut sent,
+            )?;
+        }
+        drop(guards);
+    }
+    // What arrived before the stop still goes out.
+    forward_all(
+        &mut chans,
+        &mut enc,
+        sock,
+        peer,
+        &mut samples,
+        &mut dgrams,
+        &mut sent,
+    )?;
+    Ok(sent)
+}
+
+/// Drains every channel and sends what it held.
+fn forward_all(
+    chans: &mut [TxChan],
+    enc: &mut Encoder,
+    sock: &UdpSocket,
+    peer: SocketAddr,
+    samples: &mut Pending,
+    dgrams: &mut Vec<Vec<u8>>,
+    sent: &mut Sent,
+) -> anyhow::Result<()> {
+    for (i, c) in chans.iter_mut().enumerate() {
+        samples.clear();
+        c.ch.drain(i, samples, usize::MAX)?;
+        for e in samples.entries() {
+            let h = &e.header;
+            if let Some(last) = c.last.insert(h.source, h.seq)
+                && h.seq > last + 1
+            {
+                sent.lost_before_sending += h.seq - last - 1;
+            }
+            dgrams.clear();
+            let sample = Sample {
+                service: &c.info.name,
+                type_name: &c.info.type_name,
+                qos: wire_qos(c.info.qos),
+                header: wire_header(h),
+                payload: samples.payload(e),
+            };
+            enc.encode(&sample, dgrams)
+                .with_context(|| format!("encoding a sample of {}", c.info.name))?;
+            let per = sent.services.entry(c.info.name.clone()).or_default();
+            per.samples += 1;
+            sent.samples += 1;
+            for d in dgrams.iter() {
+                match sock.send_to(d, peer) {
+                    Ok(n) => {
+                        per.datagrams += 1;
+                        per.bytes += n as u64;
+                        sent.datagrams += 1;
+                        sent.bytes += n as u64;
+                    }
+                    Err(e) => {
+                        sent.send_errors += 1;
+                        if sent.first_send_error.is_none() {
+                            tracing::warn!("bridge: sending to {peer}: {e}");
+                            sent.first_send_error = Some(format!("sending to {peer}: {e}"));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// One service being received.
+#[derive(Default)]
+struct RxChan {
+    publisher: Option<Box<dyn RawPublisher>>,
+    /// Why publishing it here failed (every later sample is refused for it).
+    failed: Option<String>,
+    /// Last published sequence number per source.
+    last: BTreeMap<u64, u64>,
+}
+
+/// The receiving side.
+struct Receiver<'b> {
+    bus: &'b Bus,
+    accept: Vec<String>,
+    peer: SocketAddr,
+    assembler: Assembler,
+    chans: BTreeMap<String, RxChan>,
+    /// The peer's last datagram counter.
+    last_link: Option<u64>,
+    report: Received,
+}
+
+impl<'b> Receiver<'b> {
+    /// Creates the publishers of the exact `--receive` names of rop's own services.
+    fn new(bus: &'b Bus, args: &Args) -> anyhow::Result<Self> {
+        let timeout_ns = (args.fragment_timeout_s * 1e9).min(u64::MAX as f64) as u64;
+        let mut rx = Self {
+            bus,
+            accept: args.receive.clone(),
+            peer: args.peer,
+            assembler: Assembler::new(Limits {
+                timeout_ns,
+                ..Limits::default()
+            }),
+            chans: BTreeMap::new(),
+            last_link: None,
+            report: Received::default(),
+        };
+        for name in args.receive.iter().filter(|n| !n.ends_with('/')) {
+            if let Some(k) = names::known(name) {
+                let qos = existing_qos(bus, name)?.unwrap_or(k.qos);
+                let p = live::publisher(bus, name, k.type_name, qos)
+                    .with_context(|| format!("--receive {name}: cannot publish it here"))?;
+                rx.chans.entry(name.clone()).or_default().publisher = Some(p);
+            }
+        }
+        Ok(rx)
+    }
+
+    fn run(&mut self, sock: &UdpSocket, stop: &Stop) -> anyhow::Result<()> {
+        sock.set_read_timeout(Some(Duration::from_millis(50)))
+            .context("setting the socket's read timeout")?;
+        let mut buf = vec![0u8; 65_536];
+        while !stop.now() {
+            self.report.incomplete += self.assembler.expire(stop.clock.now_ns()) as u64;
+            let (n, from) = match sock.recv_from(&mut buf) {
+                Ok(x) => x,
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock
+                            | std::io::ErrorKind::TimedOut
+                            | std::io::ErrorKind::Interrupted
+                    ) =>
+                {
+                    continue;
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {
+                    self.report.peer_unreachable += 1;
+                    continue;
+                }
+                Err(e) => return Err(e).context("receiving from the UDP socket"),
+            };
+            self.datagram(&buf[..n], from, stop.clock.now_ns())?;
+        }
+        // What is in the socket's queue already arrived: handle it before leaving.
+        sock.set_nonblocking(true)
+            .context("setting the socket non-blocking")?;
+        loop {
+            match sock.recv_from(&mut buf) {
+                Ok((n, from)) => self.datagram(&buf[..n], from, stop.clock.now_ns())?,
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {
+                    self.report.peer_unreachable += 1;
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(_) => break,
+            }
+        }
+        // Samples still waiting for fragments will not get them.
+        self.report.incomplete += self.assembler.pending() as u64;
+        self.report.duplicates = self.assembler.duplicates();
+        Ok(())
+    }
+
+    /// Handles one datagram.
+    fn datagram(&mut self, d: &[u8], from: SocketAddr, now_ns: u64) -> anyhow::Result<()> {
+        let r = &mut self.report;
+        if from != self.peer {
+            r.foreign += 1;
+            if r.first_foreign.is_none() {
+                tracing::warn!("bridge: refused a datagram from {from} (not the peer)");
+                r.first_foreign = Some(from.to_string());
+            }
+            return Ok(());
+        }
+        r.datagrams += 1;
+        r.bytes += d.len() as u64;
+        let frame = match rop_bridge::decode(d) {
+            Ok(f) => f,
+            Err(e) => {
+                self.corrupt(format!("datagram of {} bytes: {e}", d.len()));
+                return Ok(());
+            }
+        };
+        match self.last_link {
+            // A counter that starts again: the peer restarted.
+            Some(last) if frame.link_seq > last => {
+                self.report.datagrams_lost += frame.link_seq - last - 1;
+            }
+            _ => {}
+        }
+        self.last_link = Some(frame.link_seq);
+        let before = self.assembler.dropped();
+        let done = self.assembler.push(&frame, now_ns);
+        // Capacity drops are incomplete samples; a mismatch's drop is the corrupt datagram's.
+        let dropped = self.assembler.dropped() - before;
+        match done {
+            Ok(Some(s)) => {
+                self.report.incomplete += dropped;
+                self.deliver(s)
+            }
+            Ok(None) => {
+                self.report.incomplete += dropped;
+                Ok(())
+            }
+            Err(e) => {
+                self.report.incomplete += dropped.saturating_sub(1);
+                self.corrupt(format!(
+                    "fragment {} of {}: {e}",
+                    frame.index, frame.service
+                ));
+                Ok(())
+            }
+        }
+    }
+
+    fn corrupt(&mut self, what: String) {
+        self.report.corrupt += 1;
+        if self.report.first_corrupt.is_none() {
+            tracing::warn!("bridge: refused a corrupt datagram: {what}");
+            self.report.first_corrupt = Some(what);
+        }
+    }
+
+    /// Checks one complete sample and publishes it.
+    fn deliver(&mut self, s: Assembled) -> anyhow::Result<()> {
+        let verdict = self.admit(&s);
+        let r = &mut self.report;
+        let per = r.services.entry(s.service.clone()).or_default();
+        match verdict {
+            Admit::Publish => {
+                let chan = self.chans.entry(s.service.clone()).or_default();
+                let header = Header {
+                    seq: s.header.seq,
+                    tick: s.header.tick,
+                    time_ns: s.header.time_ns,
+                    source: s.header.source,
+                };
+                let p = chan.publisher.as_mut().context("publisher")?;
+                match p.send(&header, &s.payload) {
+                    Ok(()) => {
+                        if let Some(last) = chan.last.insert(s.header.source, s.header.seq)
+                            && s.header.seq > last + 1
+                        {
+                            per.lost += s.header.seq - last - 1;
+                            r.lost += s.header.seq - last - 1;
+                        }
+                        per.published += 1;
+                        r.published += 1;
+                    }
+                    Err(e) => refuse(r, &s.service, format!("publishing it here failed: {e}")),
+                }
+            }
+            Admit::Stale => {
+                per.stale += 1;
+                r.stale += 1;
+            }
+            Admit::Refuse(why) => refuse(r, &s.service, why),
+        }
+        Ok(())
+    }
+
+    /// What to do with a complete sample (steps 2 to 5 of the module docs); opens the
+    /// service's publisher on its first accepted sample.
+    fn admit(&mut self, s: &Assembled) -> Admit {
+        let name = s.service.as_str();
+        if name.starts_with(HOST_LOCAL) {
+            return Admit::Refuse(format!("{HOST_LOCAL} is host-local"));
+        }
+        if !matches(&self.accept, name) {
+            return Admit::Refuse("not accepted here (--receive)".into());
+        }
+        let Some(codec) = Codec::by_name(&s.type_name) else {
+            return Admit::Refuse(format!(
+                "type {:?} is not a rop message type of this build",
+                s.type_name
+            ));
+        };
+        if let Some(k) = names::known(name)
+            && k.type_name != codec.type_name
+        {
+            return Admit::Refuse(format!(
+                "type {:?}, but {name} carries {:?}",
+                s.type_name, k.type_name
+            ));
+        }
+        if s.payload.len() != codec.size {
+            return Admit::Refuse(format!(
+                "payload of {} bytes, {} has {}",
+                s.payload.len(),
+                codec.type_name,
+                codec.size
+            ));
+        }
+        if let Err(d) = codec.check(&s.payload) {
+            return Admit::Refuse(format!(
+                "seq {} from source {:#x}: {d}",
+                s.header.seq, s.header.source
+            ));
+        }
+        let chan = self.chans.entry(name.to_owned()).or_default();
+        if let Some(why) = &chan.failed {
+            return Admit::Refuse(why.clone());
+        }
+        if let Some(&last) = chan.last.get(&s.header.source)
+            && s.header.seq <= last
+            && s.header.seq != 1
+        {
+            return Admit::Stale;
+        }
+        if s.header.seq == 1 {
+            // A publisher that started again: a new stream from this source.
+            chan.last.remove(&s.header.source);
+        }
+        if chan.publisher.is_none() {
+            let opened = open_publisher(self.bus, name, codec.type_name, s.qos);
+            match opened {
+                Ok(p) => chan.publisher = Some(p),
+                Err(e) => {
+                    let why = format!("cannot publish it here: {e:#}");
+                    tracing::warn!("bridge: {name}: {why}");
+                    chan.failed = Some(why.clone());
+                    return Admit::Refuse(why);
+                }
+            }
+        }
+        Admit::Publish
+    }
+}
+
+enum Admit {
+    Publish,
+    Stale,
+    Refuse(String),
+}
+
+fn refuse(r: &mut Received, service: &str, why: String) {
+    r.refused += 1;
+    let per = r.services.entry(service.to_owned()).or_default();
+    per.refused += 1;
+    if per.first_refusal.is_none() {
+        tracing::warn!("bridge: refused a sample of {service}: {why}");
+        per.first_refusal = Some(why);
+    }
+}
+
+/// The QoS of `name` if the service exists in the run already.
+fn existing_qos(bus: &Bus, name: &str) -> anyhow::Result<Option<Qos>> {
+    Ok(live::discover(bus.config())?
+        .into_iter()
+        .find(|i| i.name == name)
+        .map(|i| i.qos))
+}
+
+/// Opens `name` for publishing: as it exists here, else as rop creates it, else with the
+/// peer's settings (checked).
+fn open_publisher(
+    bus: &Bus,
+    name: &str,
+    type_name: &str,
+    peer: WireQos,
+) -> anyhow::Result<Box<dyn RawPublisher>> {
+    let qos = match existing_qos(bus, name)? {
+        Some(q) => q,
+        None => match names::known(name) {
+            Some(k) => k.qos,
+            None => {
+                let q = Qos {
+                    history: peer.history as usize,
+                    buffer: peer.buffer as usize,
+                    publishers: peer.publishers as usize,
+                    subscribers: peer.subscribers as usize,
+                    nodes: peer.nodes as usize,
+                };
+                let sane = q.buffer >= 1
+                    && q.history <= q.buffer
+                    && (1..=64).contains(&q.publishers)
+                    && (1..=256).contains(&q.subscribers)
+                    && (1..=256).contains(&q.nodes)
+                    && q.buffer <= 4096;
+                if !sane {
+                    bail!("the peer's settings for it are out of range: {q:?}");
+                }
+                q
+            }
+        },
+    };
+    Ok(live::publisher(bus, name, type_name, qos)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(send: &[&str], receive: &[&str]) -> Args {
+        Args {
+            run: "r".into(),
+            bind: "127.0.0.1:7000".parse().unwrap_or_else(|_| unreachable!()),
+            peer: "127.0.0.1:7001".parse().unwrap_or_else(|_| unreachable!()),
+            send: send.iter().map(|s| s.to_string()).collect(),
+            receive: receive.iter().map(|s| s.to_string()).collect(),
+            mtu: rop_bridge::DEFAULT_MTU,
+            discover_every_s: 0.2,
+            fragment_timeout_s: 1.0,
+            duration_s: None,
+            report: None,
+        }
+    }
+
+    fn refused(a: &Args) -> String {
+        match check_args(a) {
+            Ok(()) => String::new(),
+            Err(e) => format!("{e:#}"),
+        }
+    }
+
+    #[test]
+    fn bad_arguments_are_refused_with_the_reason() {
+        assert_eq!(refused(&args(&["rop/vehicle/"], &["rop/gcs/commands"])), "");
+        let cases: [(Args, &str); 7] = [
+            (args(&[], &[]), "nothing to bridge"),
+            (args(&["rop/vehicle/"], &["rop/vehicle/extman1"]), "overlap"),
+            (args(&["rop/"], &["rop/gcs/"]), "overlap"),
+            (args(&["rop/clock/tick"], &[]), "lockstep protocol"),
+            (args(&[], &["rop/clock/"]), "lockstep protocol"),
+            (args(&[""], &[]), "empty service name"),
+            (
+                Args {
+                    mtu: 10,
+                    ..args(&["rop/vehicle/"], &[])
+                },
+                "--mtu 10",
+            ),
+        ];
+        for (a, want) in cases {
+            let got = refused(&a);
+            assert!(got.contains(want), "{:?}/{:?}: {got:?}", a.send, a.receive);
+        }
+        let same = Args {
+            peer: "127.0.0.1:7000".parse().unwrap_or_else(|_| unreachable!()),
+            ..args(&["rop/vehicle/"], &[])
+        };
+        assert!(refused(&same).contains("same address"));
+        let bad_timeout = Args {
+            fragment_timeout_s: f64::NAN,
+            ..args(&["rop/vehicle/"], &[])
+        };
+        assert!(refused(&bad_timeout).contains("--fragment-timeout-s"));
+    }
+
+    #[test]
+    fn overlap_is_symmetric_and_exact() {
+        assert!(overlap("rop/a/", "rop/a/b"));
+        assert!(overlap("rop/a/b", "rop/a/"));
+        assert!(overlap("rop/a/b", "rop/a/b"));
+        assert!(!overlap("rop/a/b", "rop/a/c"));
+        assert!(!overlap("rop/a/", "rop/b/"));
+        assert!(!overlap("rop/a", "rop/a/b"));
+    }
+}

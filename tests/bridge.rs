@@ -1,0 +1,461 @@
+//! Multi-process tests of `rop bridge`: two runs on one machine stand for two hosts, their
+//! bridges talk UDP on loopback. Each test has its own run namespaces and UDP ports, every
+//! child a hard time bound, and shared memory is checked clean at the end.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::net::{SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use common::{Run, demo_text, spawn};
+use rop_bridge::{Encoder, Sample, SampleHeader, WireQos};
+use rop_services::bus::RunId;
+use rop_services::msg::{ExtMan0, ExtMan1, Header, Message, PlannedSegment};
+use rop_services::record::codec::decode_message;
+use rop_services::record::live;
+use rop_services::record::read_file;
+
+const LIMIT: Duration = Duration::from_secs(120);
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("rop-bridge-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("tmp dir");
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf8 path")
+}
+
+/// A UDP port free right now on loopback.
+fn free_addr() -> SocketAddr {
+    let sock = UdpSocket::bind("127.0.0.1:0").expect("bind");
+    sock.local_addr().expect("addr")
+}
+
+fn term(pid: u32) {
+    let ok = std::process::Command::new("kill")
+        .args(["-15", &pid.to_string()])
+        .status()
+        .expect("kill");
+    assert!(ok.success());
+}
+
+/// Waits (at most 60 s) until service `name` of the run has at least `n` nodes attached.
+fn wait_nodes_on(config: &rop_services::iceoryx2::config::Config, name: &str, n: usize) {
+    let clock = rop_services::clock::Monotonic::start();
+    loop {
+        let found = live::discover(config)
+            .ok()
+            .and_then(|l| l.into_iter().find(|i| i.name == name))
+            .map_or(0, |i| i.nodes);
+        if found >= n {
+            return;
+        }
+        assert!(
+            clock.elapsed() < Duration::from_secs(60),
+            "{name} never had {n} nodes (has {found})"
+        );
+        rop_services::clock::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Every sample of a recording, per channel: (header, exact payload bytes).
+fn samples(file: &Path) -> BTreeMap<String, Vec<(Header, Vec<u8>)>> {
+    let mut out: BTreeMap<String, Vec<(Header, Vec<u8>)>> = BTreeMap::new();
+    let report = read_file(file, |r, m| {
+        let c = &r.channels[m.channel];
+        let (h, raw) = decode_message(&c.message_encoding, m.data).expect("decodable");
+        out.entry(c.topic.clone()).or_default().push((h, raw));
+    })
+    .expect("readable recording");
+    assert!(report.complete, "{:?}", report.damage);
+    out
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).expect("report")).expect("json")
+}
+
+#[test]
+fn a_bridge_carries_a_flight_to_another_host_bit_for_bit() {
+    let dir = tmp("flight");
+    let (addr_a, addr_b) = (free_addr(), free_addr());
+    let (a_s, b_s) = (addr_a.to_string(), addr_b.to_string());
+    // Host B: a bridge that accepts three services, and a recorder.
+    let b = Run::new("brflight");
+    let b_report = dir.join("b.json");
+    let b_file = dir.join("b.mcap");
+    let accept = "rop/vehicle/extman0,rop/vehicle/extman1,rop/plan/segment";
+    let bridge_b = spawn(
+        "bridge B",
+        &[
+            "bridge",
+            "--run",
+            &b.id,
+            "--bind",
+            &b_s,
+            "--peer",
+            &a_s,
+            "--receive",
+            accept,
+            "--report",
+            s(&b_report),
+        ],
+    );
+    let config_b = b.config();
+    // The bridge creates the exact names it accepts, so B's readers can subscribe first.
+    for name in accept.split(',') {
+        wait_nodes_on(&config_b, name, 1);
+    }
+    let rec_b = spawn("record B", &["record", "--run", &b.id, "--out", s(&b_file)]);
+    for name in accept.split(',') {
+        wait_nodes_on(&config_b, name, 2);
+    }
+
+    // Host A: a short real-time flight, recorded by `rop run` itself, and its bridge.
+    let scenario = dir.join("short.toml");
+    std::fs::write(
+        &scenario,
+        demo_text().replace("duration_s = 400.0", "duration_s = 4.0"),
+    )
+    .expect("scenario");
+    let out_a = dir.join("a");
+    let flight = spawn(
+        "rop run",
+        &[
+            "run",
+            "--quiet",
+            "--realtime",
+            "--out",
+            s(&out_a),
+            s(&scenario),
+        ],
+    );
+    let run_a = RunId::new(&format!("run{}", flight.pid())).expect("run id");
+    let config_a = run_a.config().expect("config");
+    // The launcher and its six processes up.
+    let clock = rop_services::clock::Monotonic::start();
+    while rop_services::health::live_node_names(&config_a).map_or(0, |n| n.len()) < 7 {
+        assert!(
+            clock.elapsed() < Duration::from_secs(60),
+            "run A never came up"
+        );
+        rop_services::clock::sleep(Duration::from_millis(20));
+    }
+    let a_report = dir.join("a.json");
+    let bridge_a = spawn(
+        "bridge A",
+        &[
+            "bridge",
+            "--run",
+            run_a.as_str(),
+            "--bind",
+            &a_s,
+            "--peer",
+            &b_s,
+            "--send",
+            "rop/vehicle/,rop/plan/segment",
+            "--report",
+            s(&a_report),
+        ],
+    );
+    let done = flight.wait(LIMIT).ok("rop run");
+    let summary: serde_json::Value = serde_json::from_str(&done.stdout).expect("summary");
+    assert_eq!(summary["end"], "duration", "{summary}");
+    // Loopback delivers into B's socket before A's send returns; each side drains what it
+    // holds before it stops.
+    term(bridge_a.pid());
+    bridge_a.wait(LIMIT).ok("bridge A");
+    term(bridge_b.pid());
+    bridge_b.wait(LIMIT).ok("bridge B");
+    term(rec_b.pid());
+    rec_b.wait(LIMIT).ok("record B");
+
+    let sent = json(&a_report);
+    let got = json(&b_report);
+    let recorded_a = samples(&out_a.join("run.mcap"));
+    let recorded_b = samples(&b_file);
+    for name in accept.split(',') {
+        let there = &recorded_a[name];
+        let here = recorded_b.get(name).cloned().unwrap_or_default();
+        let n_sent = sent["sent"]["services"][name]["samples"]
+            .as_u64()
+            .unwrap_or(0);
+        assert_eq!(
+            here.len() as u64,
+            n_sent,
+            "{name}: every sample sent arrived"
+        );
+        assert_eq!(
+            got["received"]["services"][name]["published"], n_sent,
+            "{name}"
+        );
+        if name == "rop/plan/segment" {
+            // History: the bridge gets the newest segment when it subscribes.
+            assert!(!there.is_empty() && !here.is_empty(), "a segment crossed");
+        } else {
+            assert!(here.len() > 100, "{name}: only {} samples", here.len());
+        }
+        // What B got is exactly A's stream from the bridge's first sample on: same headers
+        // (sequence, tick, time, source), same bytes.
+        let first = there
+            .iter()
+            .position(|x| x == &here[0])
+            .unwrap_or_else(|| panic!("{name}: B's first sample is not one of A's"));
+        assert_eq!(&there[first..], &here[..], "{name}");
+    }
+    // The services B does not accept were sent and refused there, by name.
+    for name in ["rop/vehicle/sensors", "rop/vehicle/actuators"] {
+        let n = sent["sent"]["services"][name]["samples"]
+            .as_u64()
+            .unwrap_or(0);
+        assert!(n > 100, "{name} was sent");
+        let r = &got["received"]["services"][name];
+        assert_eq!(r["refused"], n, "{name}: {r}");
+        assert_eq!(r["published"], 0);
+        assert!(
+            r["first_refusal"]
+                .as_str()
+                .unwrap_or("")
+                .contains("not accepted here"),
+            "{r}"
+        );
+        assert!(
+            !recorded_b.contains_key(name),
+            "{name} never reached B's bus"
+        );
+    }
+    let r = &got["received"];
+    for k in [
+        "corrupt",
+        "foreign",
+        "lost",
+        "stale",
+        "incomplete",
+        "duplicates",
+        "datagrams_lost",
+    ] {
+        assert_eq!(r[k], 0, "{k}: {r}");
+    }
+    assert_eq!(sent["sent"]["send_errors"], 0, "{sent}");
+    assert_eq!(
+        r["datagrams"], sent["sent"]["datagrams"],
+        "every datagram arrived"
+    );
+    rop_services::health::remove_run_domain(&config_a).expect("run A is over");
+    assert!(
+        rop_services::health::leftovers(&config_a).is_empty(),
+        "run A left files"
+    );
+    b.assert_clean();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Datagrams of one sample, from `enc`.
+/// Datagrams of one sample, from `enc`, stamped tick `seq` unless `tick` says otherwise.
+fn frames(
+    enc: &mut Encoder,
+    service: &str,
+    type_name: &str,
+    seq: u64,
+    payload: &[u8],
+) -> Vec<Vec<u8>> {
+    frames_at(enc, service, type_name, seq, seq, payload)
+}
+
+fn frames_at(
+    enc: &mut Encoder,
+    service: &str,
+    type_name: &str,
+    seq: u64,
+    tick: u64,
+    payload: &[u8],
+) -> Vec<Vec<u8>> {
+    let mut out = Vec::new();
+    enc.encode(
+        &Sample {
+            service,
+            type_name,
+            qos: WireQos::default(),
+            header: SampleHeader {
+                seq,
+                tick,
+                time_ns: tick * 10_000_000,
+                source: 0xabc,
+            },
+            payload,
+        },
+        &mut out,
+    )
+    .expect("encodable");
+    out
+}
+
+fn state(seq: u64) -> ExtMan0 {
+    ExtMan0 {
+        time_s: seq as f64 * 0.01,
+        pos_ned_m: [seq as f64, 2.0, -100.0],
+        airspeed_mps: 30.0,
+        alt_m: 100.0,
+        agl_m: f64::NAN,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn a_bridge_refuses_what_it_must_not_publish_and_counts_it() {
+    let dir = tmp("refuse");
+    let b = Run::new("brrefuse");
+    let peer = UdpSocket::bind("127.0.0.1:0").expect("peer socket");
+    let foreign = UdpSocket::bind("127.0.0.1:0").expect("foreign socket");
+    let addr_b = free_addr();
+    let report = dir.join("b.json");
+    let file = dir.join("b.mcap");
+    let bridge = spawn(
+        "bridge",
+        &[
+            "bridge",
+            "--run",
+            &b.id,
+            "--bind",
+            &addr_b.to_string(),
+            "--peer",
+            &peer.local_addr().expect("addr").to_string(),
+            "--receive",
+            "rop/vehicle/extman0",
+            "--report",
+            s(&report),
+        ],
+    );
+    let config = b.config();
+    wait_nodes_on(&config, "rop/vehicle/extman0", 1);
+    let rec = spawn("record", &["record", "--run", &b.id, "--out", s(&file)]);
+    wait_nodes_on(&config, "rop/vehicle/extman0", 2);
+
+    let e0 = ExtMan0::TYPE_NAME;
+    let svc = "rop/vehicle/extman0";
+    let bytes = |v: &ExtMan0| bytemuck::bytes_of(v).to_vec();
+    let mut enc = Encoder::new(rop_bridge::DEFAULT_MTU).expect("encoder");
+    let mut other = Encoder::new(rop_bridge::DEFAULT_MTU).expect("encoder");
+    let send = |d: &[u8]| {
+        peer.send_to(d, addr_b).expect("send");
+    };
+    // Corrupt: not datagrams of the wire form, and one with a byte flipped.
+    send(b"hello");
+    send(&[0u8; 40]);
+    let mut flipped = frames(&mut other, svc, e0, 1, &bytes(&state(1))).remove(0);
+    let mid = flipped.len() / 2;
+    flipped[mid] ^= 0x10;
+    send(&flipped);
+    // Foreign: well-formed, from an address that is not the peer.
+    for d in frames(&mut other, svc, e0, 1, &bytes(&state(1))) {
+        foreign.send_to(&d, addr_b).expect("send");
+    }
+    // Refused: a service not accepted, a malformed sample, a wrong type, an unknown type
+    // (each its own sequence number: a sample's datagrams are known by service, source and
+    // sequence number).
+    let e1 = bytemuck::bytes_of(&ExtMan1::default()).to_vec();
+    for d in frames(&mut enc, "rop/vehicle/extman1", ExtMan1::TYPE_NAME, 1, &e1) {
+        send(&d);
+    }
+    let mut bad = state(100);
+    bad.pos_ned_m[0] = f64::NAN;
+    for d in frames(&mut enc, svc, e0, 100, &bytes(&bad)) {
+        send(&d);
+    }
+    for d in frames(&mut enc, svc, ExtMan1::TYPE_NAME, 101, &e1) {
+        send(&d);
+    }
+    for d in frames(&mut enc, svc, "rop.Nope.v1", 102, &bytes(&state(102))) {
+        send(&d);
+    }
+    // Published: seq 1, 2 (its datagram twice: a duplicate), 3; seq 3 again as a new sample
+    // (stale); 6 (4 and 5 lost).
+    for seq in [1, 2, 3] {
+        for d in frames(&mut enc, svc, e0, seq, &bytes(&state(seq))) {
+            send(&d);
+            if seq == 2 {
+                send(&d);
+            }
+        }
+    }
+    for d in frames_at(&mut enc, svc, e0, 3, 50, &bytes(&state(3))) {
+        send(&d);
+    }
+    for d in frames(&mut enc, svc, e0, 6, &bytes(&state(6))) {
+        send(&d);
+    }
+    // Incomplete: a large sample whose last fragment never comes.
+    let mut seg = PlannedSegment::default();
+    bytemuck::bytes_of_mut(&mut seg).fill(7);
+    let mut parts = frames(
+        &mut enc,
+        "rop/plan/segment",
+        PlannedSegment::TYPE_NAME,
+        1,
+        bytemuck::bytes_of(&seg),
+    );
+    assert!(parts.len() > 2);
+    parts.pop();
+    for d in &parts {
+        send(d);
+    }
+    // The sends are in the bridge's socket already (loopback); it reads them all first.
+    term(bridge.pid());
+    bridge.wait(LIMIT).ok("bridge");
+    term(rec.pid());
+    rec.wait(LIMIT).ok("record");
+
+    let r = json(&report)["received"].clone();
+    assert_eq!(r["corrupt"], 3, "{r}");
+    assert!(
+        r["first_corrupt"]
+            .as_str()
+            .unwrap_or("")
+            .contains("datagram of 5 bytes"),
+        "{r}"
+    );
+    assert_eq!(r["foreign"], 1, "{r}");
+    assert_eq!(r["published"], 4, "{r}");
+    assert_eq!(r["stale"], 1, "{r}");
+    assert_eq!(r["duplicates"], 1, "{r}");
+    assert_eq!(r["lost"], 2, "{r}");
+    assert_eq!(r["incomplete"], 1, "{r}");
+    assert_eq!(r["datagrams_lost"], 0, "{r}");
+    assert_eq!(r["refused"], 4, "{r}");
+    let first = |name: &str| {
+        r["services"][name]["first_refusal"]
+            .as_str()
+            .unwrap_or("")
+            .to_owned()
+    };
+    assert!(
+        first("rop/vehicle/extman1").contains("not accepted here"),
+        "{r}"
+    );
+    assert_eq!(r["services"][svc]["refused"], 3, "{r}");
+    assert!(
+        first(svc).ends_with("pos_ned_m[0] = NaN: not a finite number"),
+        "{}",
+        first(svc)
+    );
+    // Only the four good samples reached B's bus, exactly as sent.
+    let got = samples(&file);
+    let mine = &got[svc];
+    let seqs: Vec<u64> = mine.iter().map(|(h, _)| h.seq).collect();
+    assert_eq!(seqs, [1, 2, 3, 6]);
+    for (h, raw) in mine {
+        assert_eq!(raw, &bytes(&state(h.seq)));
+        assert_eq!(
+            (h.tick, h.time_ns, h.source),
+            (h.seq, h.seq * 10_000_000, 0xabc)
+        );
+    }
+    assert_eq!(got.len(), 1, "nothing else was published: {:?}", got.keys());
+    b.assert_clean();
+    let _ = std::fs::remove_dir_all(&dir);
+}
