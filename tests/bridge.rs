@@ -200,13 +200,39 @@ fn a_bridge_carries_a_flight_to_another_host_bit_for_bit() {
         } else {
             assert!(here.len() > 100, "{name}: only {} samples", here.len());
         }
-        // What B got is exactly A's stream from the bridge's first sample on: same headers
-        // (sequence, tick, time, source), same bytes.
+        // What B got is exactly A's stream from the first sample both have on: same headers
+        // (sequence, tick, time, source), same bytes. (A's recorder may start after the
+        // bridge subscribed, and stop before it.)
+        // At the end, the bridge may forward a sample published after A's recorder stopped.
+        let start = there[0].0.seq.max(here[0].0.seq);
+        let end = there[there.len() - 1].0.seq;
+        let after = here.iter().filter(|(h, _)| h.seq > end).count();
+        assert!(
+            after <= 5,
+            "{name}: {after} samples after A's recording ended"
+        );
+        let here: Vec<_> = here
+            .into_iter()
+            .filter(|(h, _)| (start..=end).contains(&h.seq))
+            .collect();
+        assert!(!here.is_empty(), "{name}: the streams do not overlap");
         let first = there
             .iter()
             .position(|x| x == &here[0])
-            .unwrap_or_else(|| panic!("{name}: B's first sample is not one of A's"));
-        assert_eq!(&there[first..], &here[..], "{name}");
+            .unwrap_or_else(|| panic!("{name}: B's sample {} is not A's", here[0].0.seq));
+        let seqs = |v: &[(Header, Vec<u8>)]| v.iter().map(|(h, _)| h.seq).collect::<Vec<_>>();
+        if there[first..] != here[..] {
+            let at = there[first..].iter().zip(&here).position(|(a, b)| a != b);
+            panic!(
+                "{name}: B's samples differ from A's at {at:?} (A has {} from there, B {}); \
+                 A's seqs {:?}, B's {:?}; A's recorder: {}",
+                there.len() - first,
+                here.len(),
+                &seqs(&there[first..])[..20.min(there.len() - first)],
+                &seqs(&here)[..20.min(here.len())],
+                summary["recording"]["summary"]["channels"][name]
+            );
+        }
     }
     // The services B does not accept were sent and refused there, by name.
     for name in ["rop/vehicle/sensors", "rop/vehicle/actuators"] {
@@ -458,4 +484,51 @@ fn a_bridge_refuses_what_it_must_not_publish_and_counts_it() {
     assert_eq!(got.len(), 1, "nothing else was published: {:?}", got.keys());
     b.assert_clean();
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Round trips through two bridges (the bench's bridge case): every probe must come back
+/// within 2 s, so a sample lost or stuck anywhere on the way (a fragment of a 32 KiB
+/// segment, a missed wake-up) fails the bench; both runs are left clean.
+#[test]
+fn round_trips_through_two_bridges_lose_nothing() {
+    let run = Run::new("brbench");
+    let samples = 2000;
+    let out = spawn(
+        "bench",
+        &[
+            "bench",
+            "bus",
+            "--run",
+            &run.id,
+            "--json",
+            "--transport",
+            "bridge",
+            "--transport",
+            "udp",
+            "--mode",
+            "event",
+            "--samples",
+            &samples.to_string(),
+        ],
+    )
+    .wait(LIMIT)
+    .ok("bench bus");
+    let v: serde_json::Value = serde_json::from_str(out.stdout.trim()).expect("one JSON object");
+    assert_eq!(v["extman1"]["bridge"]["event"]["samples"], samples, "{v}");
+    assert_eq!(
+        v["segment"]["bridge"]["event"]["samples"],
+        samples / 4,
+        "{v}"
+    );
+    assert!(
+        v["ratios"]["extman1_event_bridge_over_udp_p50"]
+            .as_f64()
+            .is_some(),
+        "{v}"
+    );
+    run.assert_clean();
+    let far = Run {
+        id: format!("{}-far", run.id),
+    };
+    far.assert_clean();
 }

@@ -123,6 +123,10 @@ pub enum Transport {
     Raw,
     /// The wire frame over a UDP socket on loopback.
     Udp,
+    /// Across two runs through a pair of `rop bridge` processes on loopback (rop's typed
+    /// layer at both ends): ping → bridge → UDP → bridge → echo and back. Not in the
+    /// default set; event mode only (the bridges sleep on events).
+    Bridge,
 }
 
 /// Payloads compared by `bench bus`.
@@ -494,6 +498,7 @@ fn echo<T: Probe>(
     let mut link: Box<dyn Link<T>> = match transport {
         Transport::Typed => Box::new(typed_link::<T>(run, "bench-echo", true, mode)?),
         Transport::Raw => Box::new(raw_link::<T>(run, "bench-echo", true, mode)?),
+        Transport::Bridge => bail!("the bridge's echo side is the typed one, in the far run"),
         Transport::Udp => {
             let l = UdpLink::new(mode)?;
             l.sock.connect(("127.0.0.1", peer_port))?;
@@ -557,7 +562,9 @@ fn in_process_hop_ns<T: Probe>(
             Box::new(raw_link::<T>(run, "bench-main", false, WaitMode::Poll)?),
             Box::new(raw_link::<T>(run, "bench-echo", true, WaitMode::Poll)?),
         ),
-        Transport::Udp => bail!("the in-process hop is measured for iceoryx2 transports only"),
+        Transport::Udp | Transport::Bridge => {
+            bail!("the in-process hop is measured for iceoryx2 transports only")
+        }
     };
     let hop = |a: &mut Box<dyn Link<T>>, b: &mut Box<dyn Link<T>>, i: u64| -> anyhow::Result<()> {
         a.send(&T::with_seq(i))?;
@@ -657,6 +664,7 @@ fn case<T: Probe>(
             let _ = child.wait();
             r
         }
+        Transport::Bridge => bridge_case::<T>(run, payload, mode, samples),
         Transport::Udp => {
             let link = UdpLink::new(mode)?;
             args.extend(["--peer-port".into(), link.port()?.to_string()]);
@@ -679,6 +687,81 @@ fn case<T: Probe>(
     };
     let _ = crate::health::remove_run_domain(&run.config()?);
     result
+}
+
+/// The bridge case: the measuring side in `run`, the echo in a second run, a `rop bridge`
+/// for each, talking UDP on loopback.
+fn bridge_case<T: Probe>(
+    run: &RunId,
+    payload: PayloadKind,
+    mode: WaitMode,
+    samples: usize,
+) -> anyhow::Result<Value> {
+    if mode != WaitMode::Event {
+        bail!("the bridge is measured in event mode only (its processes sleep on events)");
+    }
+    let far = RunId::new(&format!("{}-far", run.as_str()))?;
+    let free = || -> anyhow::Result<String> {
+        let s = UdpSocket::bind("127.0.0.1:0").context("binding a UDP socket on loopback")?;
+        Ok(s.local_addr()?.to_string())
+    };
+    let (near_addr, far_addr) = (free()?, free()?);
+    let (ping, pong) = (ping_topic::<T>().name, pong_topic::<T>().name);
+    let bridge = |run: &RunId, bind: &str, peer: &str, send: &str, receive: &str| {
+        let a: Vec<String> = [
+            "bridge",
+            "--run",
+            run.as_str(),
+            "--bind",
+            bind,
+            "--peer",
+            peer,
+            "--send",
+            send,
+            "--receive",
+            receive,
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        spawn_self(&a)
+    };
+    let mut link = typed_link::<T>(run, "bench-main", false, mode)?;
+    let mut children = vec![
+        bridge(run, &near_addr, &far_addr, ping, pong)?,
+        bridge(&far, &far_addr, &near_addr, pong, ping)?,
+    ];
+    let name = |v: &dyn std::fmt::Debug| format!("{v:?}").to_lowercase();
+    let echo: Vec<String> = [
+        "bench",
+        "echo",
+        "--run",
+        far.as_str(),
+        "--transport",
+        "typed",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain([
+        "--payload".into(),
+        name(&payload),
+        "--mode".into(),
+        name(&mode),
+    ])
+    .collect();
+    children.push(spawn_self(&echo)?);
+    let r = measure(&mut link, samples);
+    drop(link);
+    for c in &mut children[..2] {
+        let _ = Command::new("kill")
+            .args(["-TERM", &c.id().to_string()])
+            .status();
+    }
+    for mut c in children {
+        let _ = c.wait();
+    }
+    let _ = crate::health::remove_run_domain(&far.config()?);
+    r
 }
 
 /// Median of the finite values (a figure a run did not report is NaN); NaN if there are
@@ -732,6 +815,9 @@ fn bench_bus(
             };
             for &transport in transports {
                 for &mode in modes_wanted {
+                    if transport == Transport::Bridge && mode != WaitMode::Event {
+                        continue;
+                    }
                     if !json_out {
                         eprintln!(
                             "round {}/{rounds}: {payload:?} over {transport:?} ({mode:?}) ...",
@@ -772,6 +858,9 @@ fn bench_bus(
         for &transport in transports {
             let mut modes = serde_json::Map::new();
             for &mode in modes_wanted {
+                if transport == Transport::Bridge && mode != WaitMode::Event {
+                    continue;
+                }
                 let case = format!("{pk}/{}/{}", key(&transport), key(&mode));
                 let p50s = field(&case, "p50_ns");
                 modes.insert(
@@ -803,12 +892,15 @@ fn bench_bus(
             if let Some(q) = ratio("udp", "typed", m) {
                 checks.insert(format!("{pk}_{m}_udp_over_typed_p50"), json!(q));
             }
+            if let Some(q) = ratio("bridge", "udp", m) {
+                checks.insert(format!("{pk}_{m}_bridge_over_udp_p50"), json!(q));
+            }
         }
         // The floor: what one hop costs in software alone (median over the rounds' worth of
         // repetitions, measured after the cross-process cases).
         let mut hop = serde_json::Map::new();
         for &transport in transports {
-            if transport == Transport::Udp {
+            if matches!(transport, Transport::Udp | Transport::Bridge) {
                 continue;
             }
             let n = match payload {

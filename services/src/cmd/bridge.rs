@@ -56,12 +56,14 @@ pub struct Args {
     /// Run id (the run's namespace on this host).
     #[arg(long)]
     pub run: String,
-    /// Local UDP address: datagrams from the peer arrive here and go out from here.
+    /// Local UDP address (`IP:PORT`): datagrams from the peer arrive here and go out from
+    /// here.
     #[arg(long)]
     pub bind: SocketAddr,
-    /// The peer bridge's `--bind` address; datagrams from any other address are refused.
+    /// The peer bridge's `--bind` address (`IP:PORT` or `HOST:PORT`, resolved once at
+    /// start); datagrams from any other address are refused.
     #[arg(long)]
-    pub peer: SocketAddr,
+    pub peer: String,
     /// Services sent to the peer (comma separated; a name ending in `/` is a prefix).
     #[arg(long, value_delimiter = ',')]
     pub send: Vec<String>,
@@ -224,8 +226,8 @@ fn overlap(a: &str, b: &str) -> bool {
     a == b || (a.ends_with('/') && b.starts_with(a)) || (b.ends_with('/') && a.starts_with(b))
 }
 
-/// Checks the arguments before anything is opened.
-fn check_args(args: &Args) -> anyhow::Result<()> {
+/// Checks the arguments before anything is opened; returns the peer's address.
+fn check_args(args: &Args) -> anyhow::Result<SocketAddr> {
     if args.send.is_empty() && args.receive.is_empty() {
         bail!("nothing to bridge: give --send and/or --receive (service names or prefixes)");
     }
@@ -239,7 +241,8 @@ fn check_args(args: &Args) -> anyhow::Result<()> {
             );
         }
     }
-    if args.bind == args.peer {
+    let peer = resolve(&args.peer, args.bind)?;
+    if args.bind == peer {
         bail!("--bind and --peer are the same address ({})", args.bind);
     }
     if !(args.discover_every_s.is_finite() && args.discover_every_s > 0.0) {
@@ -260,12 +263,30 @@ fn check_args(args: &Args) -> anyhow::Result<()> {
         bail!("--duration-s {d}: must be a number of seconds, 0 or more");
     }
     Encoder::new(args.mtu).with_context(|| format!("--mtu {}", args.mtu))?;
-    Ok(())
+    Ok(peer)
+}
+
+/// The address of `peer` (`IP:PORT` or `HOST:PORT`) in the family of `bind`.
+fn resolve(peer: &str, bind: SocketAddr) -> anyhow::Result<SocketAddr> {
+    use std::net::ToSocketAddrs;
+    let all: Vec<SocketAddr> = peer
+        .to_socket_addrs()
+        .with_context(|| format!("--peer {peer:?}: not an address (IP:PORT or HOST:PORT)"))?
+        .collect();
+    all.iter()
+        .copied()
+        .find(|a| a.is_ipv4() == bind.is_ipv4())
+        .with_context(|| {
+            format!(
+                "--peer {peer:?}: no {} address (found {all:?}) to reach from --bind {bind}",
+                if bind.is_ipv4() { "IPv4" } else { "IPv6" }
+            )
+        })
 }
 
 /// Runs `rop bridge`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    check_args(&args)?;
+    let peer = check_args(&args)?;
     let shutdown = Shutdown::install().context("installing signal handlers")?;
     let run = RunId::new(&args.run)?;
     let sock = UdpSocket::bind(args.bind)
@@ -276,11 +297,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         duration: args.duration_s.map(Duration::from_secs_f64),
     };
     let rx_bus = Bus::new(&run, &format!("rop-bridge-rx-{}", std::process::id()))?;
-    let mut rx = Receiver::new(&rx_bus, &args)?;
+    let mut rx = Receiver::new(&rx_bus, &args, peer)?;
     eprintln!(
         "rop bridge: run {run}, {} <-> {}: sending {}, receiving {} (stop with Ctrl-C)",
         args.bind,
-        args.peer,
+        peer,
         list(&args.send),
         list(&args.receive)
     );
@@ -288,7 +309,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None
     } else {
         let sock = sock.try_clone().context("cloning the UDP socket")?;
-        let (run, stop, peer) = (run.clone(), stop.clone(), args.peer);
+        let (run, stop) = (run.clone(), stop.clone());
         let (patterns, mtu) = (args.send.clone(), args.mtu);
         let every = Duration::from_secs_f64(args.discover_every_s);
         Some(
@@ -311,7 +332,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let report = Report {
         run: run.as_str().to_owned(),
         bind: args.bind.to_string(),
-        peer: args.peer.to_string(),
+        peer: peer.to_string(),
         mtu: args.mtu,
         wall_s: stop.clock.elapsed().as_secs_f64(),
         sent,
@@ -562,12 +583,12 @@ struct Receiver<'b> {
 
 impl<'b> Receiver<'b> {
     /// Creates the publishers of the exact `--receive` names of rop's own services.
-    fn new(bus: &'b Bus, args: &Args) -> anyhow::Result<Self> {
+    fn new(bus: &'b Bus, args: &Args, peer: SocketAddr) -> anyhow::Result<Self> {
         let timeout_ns = (args.fragment_timeout_s * 1e9).min(u64::MAX as f64) as u64;
         let mut rx = Self {
             bus,
             accept: args.receive.clone(),
-            peer: args.peer,
+            peer,
             assembler: Assembler::new(Limits {
                 timeout_ns,
                 ..Limits::default()
@@ -866,7 +887,7 @@ mod tests {
         Args {
             run: "r".into(),
             bind: "127.0.0.1:7000".parse().unwrap_or_else(|_| unreachable!()),
-            peer: "127.0.0.1:7001".parse().unwrap_or_else(|_| unreachable!()),
+            peer: "127.0.0.1:7001".into(),
             send: send.iter().map(|s| s.to_string()).collect(),
             receive: receive.iter().map(|s| s.to_string()).collect(),
             mtu: rop_bridge::DEFAULT_MTU,
@@ -879,7 +900,7 @@ mod tests {
 
     fn refused(a: &Args) -> String {
         match check_args(a) {
-            Ok(()) => String::new(),
+            Ok(_) => String::new(),
             Err(e) => format!("{e:#}"),
         }
     }
@@ -907,7 +928,7 @@ mod tests {
             assert!(got.contains(want), "{:?}/{:?}: {got:?}", a.send, a.receive);
         }
         let same = Args {
-            peer: "127.0.0.1:7000".parse().unwrap_or_else(|_| unreachable!()),
+            peer: "127.0.0.1:7000".into(),
             ..args(&["rop/vehicle/"], &[])
         };
         assert!(refused(&same).contains("same address"));
@@ -916,6 +937,24 @@ mod tests {
             ..args(&["rop/vehicle/"], &[])
         };
         assert!(refused(&bad_timeout).contains("--fragment-timeout-s"));
+        let not_an_address = Args {
+            peer: "ground station".into(),
+            ..args(&["rop/vehicle/"], &[])
+        };
+        assert!(refused(&not_an_address).contains("not an address"));
+        let other_family = Args {
+            peer: "[::1]:7001".into(),
+            ..args(&["rop/vehicle/"], &[])
+        };
+        assert!(refused(&other_family).contains("no IPv4 address"));
+        let by_name = Args {
+            peer: "localhost:7001".into(),
+            ..args(&["rop/vehicle/"], &[])
+        };
+        assert_eq!(
+            check_args(&by_name).map_err(|e| e.to_string()).ok(),
+            Some("127.0.0.1:7001".parse().unwrap_or_else(|_| unreachable!()))
+        );
     }
 
     #[test]
