@@ -124,18 +124,21 @@ fn a_bridge_carries_a_flight_to_another_host_bit_for_bit() {
     )
     .expect("scenario");
     let out_a = dir.join("a");
+    let a = Run::new("brflighta");
     let flight = spawn(
         "rop run",
         &[
             "run",
             "--quiet",
             "--realtime",
+            "--run",
+            &a.id,
             "--out",
             s(&out_a),
             s(&scenario),
         ],
     );
-    let run_a = RunId::new(&format!("run{}", flight.pid())).expect("run id");
+    let run_a = RunId::new(&a.id).expect("run id");
     let config_a = run_a.config().expect("config");
     // The launcher and its six processes up.
     let clock = rop_services::clock::Monotonic::start();

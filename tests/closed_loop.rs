@@ -404,3 +404,25 @@ fn a_process_that_fails_in_flight_is_named_with_its_error() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `rop run --run ID` refuses an id a live run uses (two runs in one namespace would read
+/// each other's samples), before any process starts.
+#[test]
+fn a_run_id_in_use_is_refused() {
+    use rop_services::bus::{Bus, RunId};
+    let run = common::Run::new("taken");
+    let out = std::env::temp_dir().join(format!("rop-taken-{}", std::process::id()));
+    {
+        let _someone = Bus::new(&RunId::new(&run.id).unwrap(), "someone").unwrap();
+        let done = spawn_run(&out, &["--run", &run.id, "--no-record"]).wait(LIMIT);
+        assert!(!done.status.success());
+        assert!(
+            done.stderr
+                .contains(&format!("--run {}: a run of that id is alive", run.id)),
+            "{}",
+            done.stderr
+        );
+    }
+    run.assert_clean();
+    let _ = std::fs::remove_dir_all(&out);
+}

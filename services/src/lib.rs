@@ -11,7 +11,8 @@
 //! - [`mission`]: closed-loop scenarios and the world model.
 //! - [`procs`]: the processes of a run (sitl, autopilot, interp, planner, wdb, gcs).
 //! - [`report`]: the plots of a run.
-//! - [`wire`]: the type-checked byte frame for transports other than shared memory.
+//! - [`wire`]: the type-checked one-datagram frame of `rop bench bus`'s UDP baseline (the
+//!   datalink's fragmenting wire form is `rop-bridge`'s).
 //! - [`cli`]: the `rop` multi-call binary's command line; [`cmd`] holds one module per subcommand.
 
 pub mod bus;

@@ -1,5 +1,6 @@
-//! The wire frame: a message's bytes with its type name, size and header, for transports
-//! other than shared memory (UDP, the bridge, recordings).
+//! The typed frame: a message's bytes with its type name, size and header in one datagram,
+//! the UDP baseline of `rop bench bus` (the bridge's datalink form, which fragments and
+//! carries any rop type by name, is `rop-bridge`'s).
 //!
 //! Layout (little-endian): magic `b"ROPW"`, frame version `u16`, type-name length `u16`,
 //! payload length `u32`, the type name (UTF-8), the [`Header`] (32 bytes), the payload bytes.

@@ -55,6 +55,11 @@ pub struct Args {
     /// Record (the default; kept for scripts that ask for it).
     #[arg(long, conflicts_with = "no_record", hide = true)]
     pub record: bool,
+    /// Run id: the run's iceoryx2 namespace, which `rop top`, `rop echo`, `rop record` and
+    /// `rop bridge` take as `--run` (default `run<PID>`, printed at start). Refused while a
+    /// run of that id is alive, or has left files (`rop clean --run ID` removes them).
+    #[arg(long)]
+    pub run: Option<String>,
 }
 
 /// The participants, in lockstep slot order (the plant is the clock master).
@@ -124,13 +129,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let _ = std::fs::remove_file(out.join("run.mcap"));
     }
     let _ = std::fs::remove_file(out.join("record.json"));
-    let run_id = RunId::new(&format!("run{}", std::process::id()))?;
-    let exe = std::env::current_exe().context("locating the rop binary")?;
     let mode = if args.realtime {
         "realtime"
     } else {
         "lockstep"
     };
+    let run_id = match &args.run {
+        Some(id) => {
+            let run = RunId::new(id).with_context(|| format!("--run {id:?}"))?;
+            claim(&run)?;
+            run
+        }
+        None => RunId::new(&format!("run{}", std::process::id()))?,
+    };
+    if !args.quiet {
+        eprintln!(
+            "rop run: run id {run_id} ({mode}); e.g. `rop top --run {run_id}` in another terminal"
+        );
+    }
+    let exe = std::env::current_exe().context("locating the rop binary")?;
     let wall = Monotonic::start();
     let spawn = |name: &'static str, slot: usize| -> anyhow::Result<Proc> {
         let mut c = Command::new(&exe);
@@ -332,6 +349,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     println!("{}", serde_json::to_string_pretty(&summary)?);
+    Ok(())
+}
+
+/// Refuses a run id that a live run uses, or whose files a dead one left.
+fn claim(run: &RunId) -> anyhow::Result<()> {
+    let config = run.config()?;
+    let live = crate::health::live_node_names(&config).unwrap_or_default();
+    if !live.is_empty() {
+        bail!(
+            "--run {run}: a run of that id is alive ({} processes, e.g. {:?})",
+            live.len(),
+            live[0]
+        );
+    }
+    let left = crate::health::leftovers(&config);
+    if !left.is_empty() {
+        bail!(
+            "--run {run}: a run of that id left {} files in shared memory (e.g. {}); \
+             `rop clean --run {run}` removes them",
+            left.len(),
+            left[0].display()
+        );
+    }
     Ok(())
 }
 
