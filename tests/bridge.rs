@@ -63,6 +63,24 @@ fn wait_nodes_on(config: &rop_services::iceoryx2::config::Config, name: &str, n:
     }
 }
 
+/// Waits (at most 60 s) until `topic` of the run has at least `n` subscribers (a node may
+/// have opened a service before its subscriber port exists).
+fn wait_subscribers<T: Message>(run: &Run, topic: &rop_services::names::Topic<T>, n: usize) {
+    use rop_services::iceoryx2::prelude::PortFactory;
+    let bus =
+        rop_services::bus::Bus::new(&RunId::new(&run.id).expect("id"), "waiter").expect("bus");
+    let service = bus.pubsub(topic).expect("service");
+    let clock = rop_services::clock::Monotonic::start();
+    while service.dynamic_config().number_of_subscribers() < n {
+        assert!(
+            clock.elapsed() < Duration::from_secs(60),
+            "{} never had {n} subscribers",
+            topic.name
+        );
+        rop_services::clock::sleep(Duration::from_millis(20));
+    }
+}
+
 /// Every sample of a recording, per channel: (header, exact payload bytes).
 fn samples(file: &Path) -> BTreeMap<String, Vec<(Header, Vec<u8>)>> {
     let mut out: BTreeMap<String, Vec<(Header, Vec<u8>)>> = BTreeMap::new();
@@ -112,9 +130,9 @@ fn a_bridge_carries_a_flight_to_another_host_bit_for_bit() {
         wait_nodes_on(&config_b, name, 1);
     }
     let rec_b = spawn("record B", &["record", "--run", &b.id, "--out", s(&b_file)]);
-    for name in accept.split(',') {
-        wait_nodes_on(&config_b, name, 2);
-    }
+    wait_subscribers(&b, &rop_services::names::EXTMAN0, 1);
+    wait_subscribers(&b, &rop_services::names::EXTMAN1, 1);
+    wait_subscribers(&b, &rop_services::names::PLANNED_SEGMENT, 1);
 
     // Host A: a short real-time flight, recorded by `rop run` itself, and its bridge.
     let scenario = dir.join("short.toml");
@@ -363,7 +381,7 @@ fn a_bridge_refuses_what_it_must_not_publish_and_counts_it() {
     let config = b.config();
     wait_nodes_on(&config, "rop/vehicle/extman0", 1);
     let rec = spawn("record", &["record", "--run", &b.id, "--out", s(&file)]);
-    wait_nodes_on(&config, "rop/vehicle/extman0", 2);
+    wait_subscribers(&b, &rop_services::names::EXTMAN0, 1);
 
     let e0 = ExtMan0::TYPE_NAME;
     let svc = "rop/vehicle/extman0";

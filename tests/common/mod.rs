@@ -141,6 +141,24 @@ impl Proc {
     }
 }
 
+/// A test that fails (panics) before it waited for a child must not leave the child
+/// running (a bridge or a recorder runs until told to stop): SIGTERM, up to 5 s for an
+/// orderly exit, then SIGKILL.
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if !matches!(self.child.try_wait(), Ok(None)) {
+            return;
+        }
+        let _ = Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status();
+        if !matches!(self.child.wait_timeout(Duration::from_secs(5)), Ok(Some(_))) {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
 impl Done {
     pub fn ok(self, name: &str) -> Self {
         assert!(

@@ -49,6 +49,13 @@ use crate::runtime::Shutdown;
 
 /// Services that never cross hosts: the lockstep protocol of one host's run.
 pub const HOST_LOCAL: &str = "rop/clock/";
+/// Most services a bridge publishes for its peer (a `--receive` prefix could otherwise let
+/// the peer create services without end).
+pub const MAX_SERVICES: usize = 64;
+/// Most services the report lists by name; the counts of any others go under [`OTHERS`].
+pub const MAX_REPORTED: usize = 256;
+/// The report's entry for services beyond [`MAX_REPORTED`].
+pub const OTHERS: &str = "(other services)";
 
 /// Arguments of `rop bridge`.
 #[derive(Debug, clap::Args)]
@@ -81,6 +88,10 @@ pub struct Args {
     /// (counted as incomplete), s.
     #[arg(long, default_value_t = 1.0)]
     pub fragment_timeout_s: f64,
+    /// Receive buffer of the socket, bytes (a burst of whole segments arrives at once;
+    /// the kernel caps it at `net.core.rmem_max`, and the report says what it granted).
+    #[arg(long, default_value_t = 4 << 20)]
+    pub recv_buffer_bytes: usize,
     /// Stop after this many seconds (default: until SIGINT/SIGTERM).
     #[arg(long)]
     pub duration_s: Option<f64>,
@@ -182,6 +193,9 @@ pub struct Report {
     pub peer: String,
     /// Largest datagram.
     pub mtu: usize,
+    /// The socket's receive buffer as the kernel granted it, bytes (Linux reports twice
+    /// what it counts against the limit).
+    pub recv_buffer_bytes: usize,
     /// Wall time the bridge ran, s.
     pub wall_s: f64,
     /// The sending side.
@@ -291,6 +305,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let run = RunId::new(&args.run)?;
     let sock = UdpSocket::bind(args.bind)
         .with_context(|| format!("cannot bind UDP address {}", args.bind))?;
+    rustix::net::sockopt::set_socket_recv_buffer_size(&sock, args.recv_buffer_bytes)
+        .context("setting the socket's receive buffer")?;
+    let local = sock.local_addr().context("reading the socket's address")?;
+    let granted = rustix::net::sockopt::socket_recv_buffer_size(&sock)
+        .context("reading the socket's receive buffer")?;
+    if granted < args.recv_buffer_bytes {
+        tracing::warn!(
+            "bridge: the kernel granted a receive buffer of {granted} bytes, not {} \
+             (net.core.rmem_max)",
+            args.recv_buffer_bytes
+        );
+    }
     let stop = Stop {
         shutdown,
         clock: Monotonic::start(),
@@ -299,9 +325,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let rx_bus = Bus::new(&run, &format!("rop-bridge-rx-{}", std::process::id()))?;
     let mut rx = Receiver::new(&rx_bus, &args, peer)?;
     eprintln!(
-        "rop bridge: run {run}, {} <-> {}: sending {}, receiving {} (stop with Ctrl-C)",
-        args.bind,
-        peer,
+        "rop bridge: run {run}, {local} <-> {peer}: sending {}, receiving {} (stop with Ctrl-C)",
         list(&args.send),
         list(&args.receive)
     );
@@ -331,9 +355,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     rx_result?;
     let report = Report {
         run: run.as_str().to_owned(),
-        bind: args.bind.to_string(),
+        bind: local.to_string(),
         peer: peer.to_string(),
         mtu: args.mtu,
+        recv_buffer_bytes: granted,
         wall_s: stop.clock.elapsed().as_secs_f64(),
         sent,
         received: rx.report,
@@ -717,7 +742,7 @@ impl<'b> Receiver<'b> {
     fn deliver(&mut self, s: Assembled) -> anyhow::Result<()> {
         let verdict = self.admit(&s);
         let r = &mut self.report;
-        let per = r.services.entry(s.service.clone()).or_default();
+        let per = entry(&mut r.services, &s.service);
         match verdict {
             Admit::Publish => {
                 let chan = self.chans.entry(s.service.clone()).or_default();
@@ -789,6 +814,11 @@ impl<'b> Receiver<'b> {
                 s.header.seq, s.header.source
             ));
         }
+        if !self.chans.contains_key(name) && self.chans.len() >= MAX_SERVICES {
+            return Admit::Refuse(format!(
+                "the bridge publishes at most {MAX_SERVICES} services for its peer"
+            ));
+        }
         let chan = self.chans.entry(name.to_owned()).or_default();
         if let Some(why) = &chan.failed {
             return Admit::Refuse(why.clone());
@@ -827,12 +857,25 @@ enum Admit {
 
 fn refuse(r: &mut Received, service: &str, why: String) {
     r.refused += 1;
-    let per = r.services.entry(service.to_owned()).or_default();
+    let per = entry(&mut r.services, service);
     per.refused += 1;
     if per.first_refusal.is_none() {
         tracing::warn!("bridge: refused a sample of {service}: {why}");
         per.first_refusal = Some(why);
     }
+}
+
+/// The report's entry for `service` (or [`OTHERS`] once [`MAX_REPORTED`] are listed).
+fn entry<'r>(
+    services: &'r mut BTreeMap<String, ReceivedService>,
+    service: &str,
+) -> &'r mut ReceivedService {
+    let key = if services.contains_key(service) || services.len() < MAX_REPORTED {
+        service
+    } else {
+        OTHERS
+    };
+    services.entry(key.to_owned()).or_default()
 }
 
 /// The QoS of `name` if the service exists in the run already.
@@ -893,6 +936,7 @@ mod tests {
             mtu: rop_bridge::DEFAULT_MTU,
             discover_every_s: 0.2,
             fragment_timeout_s: 1.0,
+            recv_buffer_bytes: 1 << 20,
             duration_s: None,
             report: None,
         }
@@ -955,6 +999,18 @@ mod tests {
             check_args(&by_name).map_err(|e| e.to_string()).ok(),
             Some("127.0.0.1:7001".parse().unwrap_or_else(|_| unreachable!()))
         );
+    }
+
+    #[test]
+    fn the_report_lists_a_bounded_number_of_services() {
+        let mut m = BTreeMap::new();
+        for i in 0..MAX_REPORTED + 10 {
+            entry(&mut m, &format!("rop/x/{i}")).refused += 1;
+        }
+        entry(&mut m, "rop/x/0").refused += 1;
+        assert_eq!(m.len(), MAX_REPORTED + 1);
+        assert_eq!(m[OTHERS].refused, 10);
+        assert_eq!(m["rop/x/0"].refused, 2);
     }
 
     #[test]
