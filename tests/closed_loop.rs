@@ -249,8 +249,8 @@ fn sigterm_to_the_launcher_stops_every_process_and_leaves_nothing() {
 #[test]
 fn malformed_samples_from_a_foreign_publisher_are_refused_and_the_aircraft_flies_on() {
     use rop_services::bus::{Bus, RunId, Stamp};
-    use rop_services::msg::{ActuatorCmd, CommandSource, ExtMan1};
-    use rop_services::names::{ACTUATORS, EXTMAN1, HEARTBEAT};
+    use rop_services::msg::{ActuatorCmd, CommandSource, ExtMan1, GcsCommand, GcsCommandKind};
+    use rop_services::names::{ACTUATORS, EXTMAN1, GCS_COMMANDS, HEARTBEAT};
     const BAD: u64 = 20;
     let dir = std::env::temp_dir().join(format!("rop-rogue-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -276,6 +276,18 @@ fn malformed_samples_from_a_foreign_publisher_are_refused_and_the_aircraft_flies
         }
         let mut commands = bus.publisher(&EXTMAN1).unwrap();
         let mut surfaces = bus.publisher(&ACTUATORS).unwrap();
+        // Well-formed, but for a segment the mission does not have: the planner refuses
+        // them by its scenario's range, and says so.
+        let mut replans = bus.publisher(&GCS_COMMANDS).unwrap();
+        for id in 0..3 {
+            let c = GcsCommand {
+                id: 1000 + id,
+                kind: GcsCommandKind::Replan as u32,
+                arg: 99,
+                ..Default::default()
+            };
+            replans.send(Stamp::default(), &c).unwrap();
+        }
         // Stamped late so that, unchecked, each would be the newest command of its tick.
         let stamp = Stamp {
             tick: u64::MAX / 2,
@@ -324,6 +336,14 @@ fn malformed_samples_from_a_foreign_publisher_are_refused_and_the_aircraft_flies
         .unwrap();
     assert!(
         first.ends_with("throttle = inf: not a finite number"),
+        "{first}"
+    );
+    let planner: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("planner.json")).unwrap()).unwrap();
+    assert_eq!(planner["replans_refused"], 3, "{planner}");
+    let first = planner["first_refused_replan"].as_str().unwrap_or("");
+    assert!(
+        first.starts_with("replan 99 ") && first.contains("segments 0.."),
         "{first}"
     );
     assert!(

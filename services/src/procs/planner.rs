@@ -271,6 +271,7 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
     let mut next_id: u64 = 1;
     let mut current_segment: u32 = 0;
     let mut log = Vec::new();
+    let (mut refused_replans, mut first_refused_replan) = (0u64, None::<String>);
     let (mut cs, mut es, mut ss, mut ms) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     while let Some(tick) = ticker.next(&ctx.shutdown)? {
         inputs(&mut states, &tick, realtime, &mut ss)?;
@@ -278,11 +279,23 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
             current_segment = s.maneuver;
         }
         inputs(&mut cmds, &tick, realtime, &mut cs)?;
-        for (_, c) in &cs {
-            if GcsCommandKind::from_u32(c.kind) == Some(GcsCommandKind::Replan)
-                && c.arg < n_segments
-            {
+        for (h, c) in &cs {
+            if GcsCommandKind::from_u32(c.kind) != Some(GcsCommandKind::Replan) {
+                continue;
+            }
+            if c.arg < n_segments {
                 queue.push_back((c.arg, 0));
+            } else {
+                // The range is the scenario's, not the message's: refused here, said.
+                refused_replans += 1;
+                if refused_replans == 1 {
+                    let why = format!(
+                        "replan {} (tick {}): the mission has segments 0..{}",
+                        c.arg, h.tick, n_segments
+                    );
+                    tracing::warn!("planner: refused {why}");
+                    first_refused_replan = Some(why);
+                }
             }
         }
         inputs(&mut events, &tick, realtime, &mut es)?;
@@ -424,6 +437,8 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
     ctx.report(
         &json!({
             "replans": log,
+            "replans_refused": refused_replans,
+            "first_refused_replan": first_refused_replan,
             "deadline_misses": ticker.deadline_misses(),
         }),
         &[&cmds, &events, &states, &maps],
