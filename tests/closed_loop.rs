@@ -284,7 +284,6 @@ fn malformed_samples_from_a_foreign_publisher_are_refused_and_the_aircraft_flies
                 id: 1000 + id,
                 kind: GcsCommandKind::Replan as u32,
                 arg: 99,
-                ..Default::default()
             };
             replans.send(Stamp::default(), &c).unwrap();
         }
