@@ -339,7 +339,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(
             std::thread::Builder::new()
                 .name("bridge-tx".into())
-                .spawn(move || send_loop(&run, &sock, peer, &patterns, mtu, every, &stop))
+                .spawn(move || {
+                    let sent = send_loop(&run, &sock, peer, &patterns, mtu, every, &stop);
+                    // A sending side that failed stops the receiving side too: the error
+                    // is the bridge's.
+                    if sent.is_err() {
+                        stop.shutdown.request();
+                    }
+                    sent
+                })
                 .context("starting the sending thread")?,
         )
     };
@@ -438,13 +446,17 @@ fn send_loop(
     stop: &Stop,
 ) -> anyhow::Result<Sent> {
     let bus = Bus::new(run, &format!("rop-bridge-tx-{}", std::process::id()))?;
-    let mut enc = Encoder::new(mtu)?;
+    let mut fwd = Forwarder {
+        sock,
+        peer,
+        enc: Encoder::new(mtu)?,
+        samples: Pending::default(),
+        dgrams: Vec::new(),
+    };
     let mut watch = ServiceWatch::of_run(bus.config());
     let mut chans: Vec<TxChan> = Vec::new();
     let mut listeners: Vec<Listener<ipc::Service>> = Vec::new();
     let mut sent = Sent::default();
-    let mut samples = Pending::default();
-    let mut dgrams: Vec<Vec<u8>> = Vec::new();
     while !stop.now() {
         if watch.changed() {
             watch.mark();
@@ -504,84 +516,79 @@ fn send_loop(
                         .map_err(|e| anyhow::anyhow!("collecting notifications: {e:?}"))?;
                 }
             }
-            forward_all(
-                &mut chans,
-                &mut enc,
-                sock,
-                peer,
-                &mut samples,
-                &mut dgrams,
-                &mut sent,
-            )?;
+            fwd.forward_all(&mut chans, &mut sent)?;
         }
         drop(guards);
     }
     // What arrived before the stop still goes out.
-    forward_all(
-        &mut chans,
-        &mut enc,
-        sock,
-        peer,
-        &mut samples,
-        &mut dgrams,
-        &mut sent,
-    )?;
+    fwd.forward_all(&mut chans, &mut sent)?;
     Ok(sent)
 }
 
-/// Drains every channel and sends what it held.
-fn forward_all(
-    chans: &mut [TxChan],
-    enc: &mut Encoder,
-    sock: &UdpSocket,
+/// The sending side's encoder and reused buffers.
+struct Forwarder<'s> {
+    sock: &'s UdpSocket,
     peer: SocketAddr,
-    samples: &mut Pending,
-    dgrams: &mut Vec<Vec<u8>>,
-    sent: &mut Sent,
-) -> anyhow::Result<()> {
-    for (i, c) in chans.iter_mut().enumerate() {
-        samples.clear();
-        c.ch.drain(i, samples, usize::MAX)?;
-        for e in samples.entries() {
-            let h = &e.header;
-            if let Some(last) = c.last.insert(h.source, h.seq)
-                && h.seq > last + 1
-            {
-                sent.lost_before_sending += h.seq - last - 1;
-            }
-            dgrams.clear();
-            let sample = Sample {
-                service: &c.info.name,
-                type_name: &c.info.type_name,
-                qos: wire_qos(c.info.qos),
-                header: wire_header(h),
-                payload: samples.payload(e),
-            };
-            enc.encode(&sample, dgrams)
-                .with_context(|| format!("encoding a sample of {}", c.info.name))?;
-            let per = sent.services.entry(c.info.name.clone()).or_default();
-            per.samples += 1;
-            sent.samples += 1;
-            for d in dgrams.iter() {
-                match sock.send_to(d, peer) {
-                    Ok(n) => {
-                        per.datagrams += 1;
-                        per.bytes += n as u64;
-                        sent.datagrams += 1;
-                        sent.bytes += n as u64;
-                    }
-                    Err(e) => {
-                        sent.send_errors += 1;
-                        if sent.first_send_error.is_none() {
-                            tracing::warn!("bridge: sending to {peer}: {e}");
-                            sent.first_send_error = Some(format!("sending to {peer}: {e}"));
+    enc: Encoder,
+    samples: Pending,
+    dgrams: Vec<Vec<u8>>,
+}
+
+impl Forwarder<'_> {
+    /// Drains every channel and sends what it held.
+    fn forward_all(&mut self, chans: &mut [TxChan], sent: &mut Sent) -> anyhow::Result<()> {
+        let Self {
+            sock,
+            peer,
+            enc,
+            samples,
+            dgrams,
+        } = self;
+        let (sock, peer) = (*sock, *peer);
+        for (i, c) in chans.iter_mut().enumerate() {
+            samples.clear();
+            c.ch.drain(i, samples, usize::MAX)?;
+            for e in samples.entries() {
+                let h = &e.header;
+                if let Some(last) = c.last.insert(h.source, h.seq)
+                    && h.seq > last + 1
+                {
+                    sent.lost_before_sending += h.seq - last - 1;
+                }
+                dgrams.clear();
+                let sample = Sample {
+                    service: &c.info.name,
+                    type_name: &c.info.type_name,
+                    qos: wire_qos(c.info.qos),
+                    header: wire_header(h),
+                    payload: samples.payload(e),
+                };
+                enc.encode(&sample, dgrams)
+                    .with_context(|| format!("encoding a sample of {}", c.info.name))?;
+                let per = sent.services.entry(c.info.name.clone()).or_default();
+                per.samples += 1;
+                sent.samples += 1;
+                for d in dgrams.iter() {
+                    match sock.send_to(d, peer) {
+                        Ok(n) => {
+                            per.datagrams += 1;
+                            per.bytes += n as u64;
+                            sent.datagrams += 1;
+                            sent.bytes += n as u64;
+                        }
+                        Err(e) => {
+                            sent.send_errors += 1;
+                            if sent.first_send_error.is_none() {
+                                tracing::warn!("bridge: sending to {peer}: {e}");
+                                sent.first_send_error = Some(format!("sending to {peer}: {e}"));
+                            }
                         }
                     }
                 }
             }
         }
+        Ok(())
     }
-    Ok(())
 }
 
 /// One service being received.
