@@ -81,6 +81,10 @@ fn wait_subscribers<T: Message>(run: &Run, topic: &rop_services::names::Topic<T>
     }
 }
 
+fn refs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
 /// Every sample of a recording, per channel: (header, exact payload bytes).
 fn samples(file: &Path) -> BTreeMap<String, Vec<(Header, Vec<u8>)>> {
     let mut out: BTreeMap<String, Vec<(Header, Vec<u8>)>> = BTreeMap::new();
@@ -552,4 +556,75 @@ fn round_trips_through_two_bridges_lose_nothing() {
         id: format!("{}-far", run.id),
     };
     far.assert_clean();
+}
+
+/// A lockstep run takes samples by the tick in their header: nothing from another host's
+/// clock may enter it. A bridge refuses to start receiving into one, and refuses every
+/// sample once a lockstep clock appears in its run.
+#[test]
+fn a_bridge_publishes_nothing_into_a_lockstep_run() {
+    use rop_services::bus::{Bus, Stamp};
+    use rop_services::names::CLOCK_TICK;
+    let dir = tmp("lockstep");
+    let b = Run::new("brlock");
+    let id = RunId::new(&b.id).expect("id");
+    let peer = UdpSocket::bind("127.0.0.1:0").expect("peer socket");
+    let peer_s = peer.local_addr().expect("addr").to_string();
+    let addr_b = free_addr();
+    let report = dir.join("b.json");
+    let args = |extra: &[&str]| -> Vec<String> {
+        let mut a: Vec<String> = [
+            "bridge",
+            "--run",
+            &b.id,
+            "--bind",
+            &addr_b.to_string(),
+            "--peer",
+            &peer_s,
+            "--receive",
+            "rop/vehicle/extman0",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+    {
+        let bus = Bus::new(&id, "clock").expect("bus");
+        let _clock = bus.publisher(&CLOCK_TICK).expect("clock");
+        let a = args(&["--duration-s", "30"]);
+        let done = spawn("bridge", &refs(&a)).wait(LIMIT);
+        assert!(!done.status.success(), "it must not start");
+        assert!(done.stderr.contains("is in lockstep"), "{}", done.stderr);
+    }
+    let a = args(&["--report", s(&report)]);
+    let bridge = spawn("bridge", &refs(&a));
+    wait_nodes_on(&b.config(), "rop/vehicle/extman0", 1);
+    {
+        let bus = Bus::new(&id, "clock").expect("bus");
+        let mut clock = bus.publisher(&CLOCK_TICK).expect("clock");
+        clock
+            .send(Stamp::default(), &Default::default())
+            .expect("tick");
+        let mut enc = Encoder::new(rop_bridge::DEFAULT_MTU).expect("encoder");
+        for seq in [1, 2] {
+            let v = bytemuck::bytes_of(&state(seq)).to_vec();
+            for d in frames(&mut enc, "rop/vehicle/extman0", ExtMan0::TYPE_NAME, seq, &v) {
+                peer.send_to(&d, addr_b).expect("send");
+            }
+        }
+        term(bridge.pid());
+        bridge.wait(LIMIT).ok("bridge");
+    }
+    let r = json(&report)["received"].clone();
+    assert_eq!(r["published"], 0, "{r}");
+    assert_eq!(r["refused"], 2, "{r}");
+    let first = r["services"]["rop/vehicle/extman0"]["first_refusal"]
+        .as_str()
+        .unwrap_or("")
+        .to_owned();
+    assert!(first.contains("is in lockstep"), "{first}");
+    b.assert_clean();
+    let _ = std::fs::remove_dir_all(&dir);
 }

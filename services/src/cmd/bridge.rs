@@ -610,6 +610,10 @@ struct Receiver<'b> {
     chans: BTreeMap<String, RxChan>,
     /// The peer's last datagram counter.
     last_link: Option<u64>,
+    /// The run's service files, to see a lockstep clock appear.
+    watch: ServiceWatch,
+    /// Why this run takes nothing from the peer (it went lockstep).
+    lockstep: Option<String>,
     report: Received,
 }
 
@@ -627,11 +631,15 @@ impl<'b> Receiver<'b> {
             }),
             chans: BTreeMap::new(),
             last_link: None,
+            watch: ServiceWatch::of_run(bus.config()),
+            lockstep: None,
             report: Received::default(),
         };
         for name in args.receive.iter().filter(|n| !n.ends_with('/')) {
             if let Some(k) = names::known(name) {
-                let qos = existing_qos(bus, name)?.unwrap_or(k.qos);
+                let qos = existing_qos(bus, name)
+                    .with_context(|| format!("--receive {name}"))?
+                    .unwrap_or(k.qos);
                 let p = live::publisher(bus, name, k.type_name, qos)
                     .with_context(|| format!("--receive {name}: cannot publish it here"))?;
                 rx.chans.entry(name.clone()).or_default().publisher = Some(p);
@@ -793,6 +801,26 @@ impl<'b> Receiver<'b> {
         if !matches(&self.accept, name) {
             return Admit::Refuse("not accepted here (--receive)".into());
         }
+        // A lockstep clock may appear at any time (one inotify read when nothing changed).
+        if self.lockstep.is_none() && self.watch.changed() {
+            self.watch.mark();
+            match live::discover(self.bus.config()) {
+                Ok(list) => {
+                    self.lockstep = in_lockstep(self.bus, &list);
+                    if let Some(why) = &self.lockstep {
+                        tracing::warn!("bridge: {why}");
+                    }
+                }
+                // Listed again at the next change; the publisher's own open checks too.
+                Err(e) => {
+                    tracing::warn!("bridge: listing the run's services: {e}");
+                    self.watch.touch();
+                }
+            }
+        }
+        if let Some(why) = &self.lockstep {
+            return Admit::Refuse(why.clone());
+        }
         let Some(codec) = Codec::by_name(&s.type_name) else {
             return Admit::Refuse(format!(
                 "type {:?} is not a rop message type of this build",
@@ -886,11 +914,26 @@ fn entry<'r>(
 }
 
 /// The QoS of `name` if the service exists in the run already.
+/// Refuses to publish into a lockstep run: its processes take a sample by the tick in its
+/// header, and a tick of another host's clock has no place among theirs.
 fn existing_qos(bus: &Bus, name: &str) -> anyhow::Result<Option<Qos>> {
-    Ok(live::discover(bus.config())?
-        .into_iter()
-        .find(|i| i.name == name)
-        .map(|i| i.qos))
+    let services = live::discover(bus.config())?;
+    if let Some(why) = in_lockstep(bus, &services) {
+        bail!(why);
+    }
+    Ok(services.into_iter().find(|i| i.name == name).map(|i| i.qos))
+}
+
+/// Why nothing from the peer may enter the run, if it is in lockstep.
+fn in_lockstep(bus: &Bus, services: &[ServiceInfo]) -> Option<String> {
+    let clock = names::CLOCK_TICK.name;
+    services.iter().any(|i| i.name == clock).then(|| {
+        format!(
+            "run {} is in lockstep ({clock} exists): samples from another host cannot join \
+             its ticks; bridge a real-time run (rop run --realtime), or only --send from this one",
+            bus.run()
+        )
+    })
 }
 
 /// Opens `name` for publishing: as it exists here, else as rop creates it, else with the
