@@ -628,3 +628,194 @@ fn a_bridge_publishes_nothing_into_a_lockstep_run() {
     b.assert_clean();
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A lossy datalink: a relay between the two bridges drops every 29th datagram and
+/// sends every 11th twice. Whatever the losses, what reaches the far bus is exactly the
+/// samples none of whose datagrams was dropped, each bit for bit as published (a sample
+/// missing a fragment is never published, never half-filled), and the far bridge counts
+/// the dropped datagrams.
+#[test]
+fn over_a_lossy_link_only_whole_samples_arrive_bit_for_bit() {
+    use rop_services::bus::{Bus, Stamp};
+    use rop_services::names::{EXTMAN0, PLANNED_SEGMENT};
+    use std::collections::BTreeSet;
+    let dir = tmp("lossy");
+    let (a, b) = (Run::new("brlossya"), Run::new("brlossyb"));
+    let (addr_a, addr_b) = (free_addr(), free_addr());
+    // The relay: A sends to `from_a`; the relay sends on to B from `to_b`.
+    let from_a = UdpSocket::bind("127.0.0.1:0").expect("relay socket");
+    let to_b = UdpSocket::bind("127.0.0.1:0").expect("relay socket");
+    let (relay_in, relay_out) = (
+        from_a.local_addr().expect("addr").to_string(),
+        to_b.local_addr().expect("addr").to_string(),
+    );
+    let report = dir.join("b.json");
+    let file = dir.join("b.mcap");
+    let receive = "rop/vehicle/extman0,rop/plan/segment";
+    let bridge_b = spawn(
+        "bridge B",
+        &[
+            "bridge",
+            "--run",
+            &b.id,
+            "--bind",
+            &addr_b.to_string(),
+            "--peer",
+            &relay_out,
+            "--receive",
+            receive,
+            "--report",
+            s(&report),
+        ],
+    );
+    wait_nodes_on(&b.config(), "rop/plan/segment", 1);
+    let rec = spawn("record B", &["record", "--run", &b.id, "--out", s(&file)]);
+    wait_subscribers(&b, &EXTMAN0, 1);
+    wait_subscribers(&b, &PLANNED_SEGMENT, 1);
+
+    let bus = Bus::new(&RunId::new(&a.id).expect("id"), "source").expect("bus");
+    let mut states = bus.publisher(&EXTMAN0).expect("publisher");
+    let mut segments = bus.publisher(&PLANNED_SEGMENT).expect("publisher");
+    let bridge_a = spawn(
+        "bridge A",
+        &[
+            "bridge",
+            "--run",
+            &a.id,
+            "--bind",
+            &addr_a.to_string(),
+            "--peer",
+            &relay_in,
+            "--send",
+            receive,
+        ],
+    );
+    wait_subscribers(&a, &EXTMAN0, 1);
+    wait_subscribers(&a, &PLANNED_SEGMENT, 1);
+
+    // Relay thread: forwards, drops, duplicates; returns the (service, seq) of every sample
+    // that lost a datagram, and how many datagrams it dropped.
+    from_a
+        .set_read_timeout(Some(Duration::from_millis(500)))
+        .expect("timeout");
+    // Room for every datagram of the test, so the relay's own socket never drops one.
+    rustix::net::sockopt::set_socket_recv_buffer_size(&from_a, 4 << 20).expect("buffer");
+    let relay = std::thread::spawn(move || {
+        let mut buf = vec![0u8; 65_536];
+        let (mut n, mut dropped) = (0u64, 0u64);
+        let mut hit: BTreeSet<(String, u64)> = BTreeSet::new();
+        while let Ok((len, _)) = from_a.recv_from(&mut buf) {
+            n += 1;
+            let d = &buf[..len];
+            if n % 29 == 0 {
+                let f = rop_bridge::decode(d).expect("A sends well-formed datagrams");
+                hit.insert((f.service.to_owned(), f.header.seq));
+                dropped += 1;
+                continue;
+            }
+            to_b.send_to(d, addr_b).expect("relay send");
+            if n % 11 == 0 {
+                to_b.send_to(d, addr_b).expect("relay send");
+            }
+        }
+        (hit, dropped)
+    });
+
+    let mut sent: BTreeMap<(String, u64), Vec<u8>> = BTreeMap::new();
+    for k in 1..=300u64 {
+        let v = state(k);
+        states
+            .send(
+                Stamp {
+                    tick: k,
+                    time_ns: k,
+                },
+                &v,
+            )
+            .expect("send");
+        sent.insert(
+            ("rop/vehicle/extman0".into(), k),
+            bytemuck::bytes_of(&v).to_vec(),
+        );
+        if k % 10 == 0 {
+            let mut seg = PlannedSegment {
+                request_id: k,
+                segment: 1,
+                valid: 1,
+                n_points: 512,
+                cost: 1.0,
+                tf_s: 51.1,
+                ..Default::default()
+            };
+            for (i, p) in seg.points.iter_mut().enumerate() {
+                p.t_s = i as f64 * 0.1;
+                p.north_m = (k * 1000 + i as u64) as f64;
+                p.speed_mps = 30.0;
+            }
+            segments
+                .send(
+                    Stamp {
+                        tick: k,
+                        time_ns: k,
+                    },
+                    &seg,
+                )
+                .expect("send");
+            let seq = k / 10;
+            sent.insert(
+                ("rop/plan/segment".into(), seq),
+                bytemuck::bytes_of(&seg).to_vec(),
+            );
+        }
+        // A pace the bridges keep up with (a segment is 28 datagrams).
+        rop_services::clock::sleep(Duration::from_millis(2));
+    }
+    rop_services::clock::sleep(Duration::from_millis(200));
+    term(bridge_a.pid());
+    bridge_a.wait(LIMIT).ok("bridge A");
+    let (hit, dropped) = relay.join().expect("relay");
+    term(bridge_b.pid());
+    bridge_b.wait(LIMIT).ok("bridge B");
+    term(rec.pid());
+    rec.wait(LIMIT).ok("record B");
+    drop((states, segments, bus));
+
+    assert!(dropped >= 10, "the relay dropped {dropped}");
+    let got = samples(&file);
+    let mut arrived: BTreeSet<(String, u64)> = BTreeSet::new();
+    for (name, list) in &got {
+        for (h, raw) in list {
+            let key = (name.clone(), h.seq);
+            assert_eq!(
+                Some(raw),
+                sent.get(&key),
+                "{name} seq {}: not what was published",
+                h.seq
+            );
+            arrived.insert(key);
+        }
+    }
+    let expected: BTreeSet<(String, u64)> =
+        sent.keys().filter(|k| !hit.contains(*k)).cloned().collect();
+    assert_eq!(
+        arrived, expected,
+        "exactly the samples with no datagram dropped"
+    );
+    let r = json(&report)["received"].clone();
+    assert_eq!(r["corrupt"], 0, "{r}");
+    // A dropped last datagram shows as no gap: at most one fewer.
+    let lost = r["datagrams_lost"].as_u64().unwrap_or(0);
+    assert!(
+        lost == dropped || lost + 1 == dropped,
+        "{lost} of {dropped}: {r}"
+    );
+    assert!(r["duplicates"].as_u64().unwrap_or(0) > 0, "{r}");
+    let incomplete = hit
+        .iter()
+        .filter(|(name, _)| name == "rop/plan/segment")
+        .count() as u64;
+    assert_eq!(r["incomplete"], incomplete, "{r}");
+    a.assert_clean();
+    b.assert_clean();
+    let _ = std::fs::remove_dir_all(&dir);
+}
