@@ -5,7 +5,7 @@
 //! - [`codec`]: a recorded message as CDR (default: header + exact bytes, a ROS 2 message
 //!   Foxglove decodes field by field) or JSON (header, payload, exact bytes), and its schema.
 //! - [`ros2`]: the ROS 2 message definition of each type, checked to be its bytes in CDR.
-//! - [`file`]: the MCAP writer (on the `mcap` crate) and a reader that names the byte offset
+//! - [`file`](mod@file): the MCAP writer (on the `mcap` crate) and a reader that names the byte offset
 //!   of any damage and keeps everything before it.
 //! - [`recorder`]: the [`Recorder`] core (discover, drain, canonical order, SHA-256, write)
 //!   and its lockstep and real-time loops.

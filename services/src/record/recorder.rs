@@ -568,7 +568,7 @@ impl Recorder {
     /// in slots `0..await_slots` have sent `Join`, and joins only then: they create their
     /// services before they join, so nothing is missed at the start (`rop run` starts the
     /// recorder together with the others this way). While they start it already lists and
-    /// subscribes to the services that appear (at most every [`EARLY_LISTING`]); once the
+    /// subscribes to the services that appear (at most every 3 ms); once the
     /// last one joined it lists again only if the run's service files changed since
     /// ([`ServiceWatch`]), so the master does not wait for a listing (~10 ms) and a dozen
     /// subscriptions (~1 ms each) after everybody else is ready.
