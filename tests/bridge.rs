@@ -147,6 +147,11 @@ fn a_bridge_carries_a_flight_to_another_host_bit_for_bit() {
     .expect("scenario");
     let out_a = dir.join("a");
     let a = Run::new("brflighta");
+    // The launcher starts and stops A's bridge with the flight.
+    let (bind, peer) = (
+        format!("--bridge-arg=--bind={a_s}"),
+        format!("--bridge-arg=--peer={b_s}"),
+    );
     let flight = spawn(
         "rop run",
         &[
@@ -158,49 +163,23 @@ fn a_bridge_carries_a_flight_to_another_host_bit_for_bit() {
             "--out",
             s(&out_a),
             s(&scenario),
-        ],
-    );
-    let run_a = RunId::new(&a.id).expect("run id");
-    let config_a = run_a.config().expect("config");
-    // The launcher and its six processes up.
-    let clock = rop_services::clock::Monotonic::start();
-    while rop_services::health::live_node_names(&config_a).map_or(0, |n| n.len()) < 7 {
-        assert!(
-            clock.elapsed() < Duration::from_secs(60),
-            "run A never came up"
-        );
-        rop_services::clock::sleep(Duration::from_millis(20));
-    }
-    let a_report = dir.join("a.json");
-    let bridge_a = spawn(
-        "bridge A",
-        &[
-            "bridge",
-            "--run",
-            run_a.as_str(),
-            "--bind",
-            &a_s,
-            "--peer",
-            &b_s,
-            "--send",
-            "rop/vehicle/,rop/plan/segment",
-            "--report",
-            s(&a_report),
+            &bind,
+            &peer,
+            "--bridge-arg=--send=rop/vehicle/,rop/plan/segment",
         ],
     );
     let done = flight.wait(LIMIT).ok("rop run");
     let summary: serde_json::Value = serde_json::from_str(&done.stdout).expect("summary");
     assert_eq!(summary["end"], "duration", "{summary}");
+    assert!(out_a.join("bridge.json").exists(), "the bridge's report");
     // Loopback delivers into B's socket before A's send returns; each side drains what it
     // holds before it stops.
-    term(bridge_a.pid());
-    bridge_a.wait(LIMIT).ok("bridge A");
     term(bridge_b.pid());
     bridge_b.wait(LIMIT).ok("bridge B");
     term(rec_b.pid());
     rec_b.wait(LIMIT).ok("record B");
 
-    let sent = json(&a_report);
+    let sent = summary["bridge"].clone();
     let got = json(&b_report);
     let recorded_a = samples(&out_a.join("run.mcap"));
     let recorded_b = samples(&b_file);
@@ -297,11 +276,7 @@ fn a_bridge_carries_a_flight_to_another_host_bit_for_bit() {
         r["datagrams"], sent["sent"]["datagrams"],
         "every datagram arrived"
     );
-    rop_services::health::remove_run_domain(&config_a).expect("run A is over");
-    assert!(
-        rop_services::health::leftovers(&config_a).is_empty(),
-        "run A left files"
-    );
+    a.assert_clean();
     b.assert_clean();
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -817,5 +792,46 @@ fn over_a_lossy_link_only_whole_samples_arrive_bit_for_bit() {
     assert_eq!(r["incomplete"], incomplete, "{r}");
     a.assert_clean();
     b.assert_clean();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `rop run --bridge-arg` is checked whole before any process starts.
+#[test]
+fn a_bad_bridge_argument_stops_rop_run_before_anything_starts() {
+    let dir = tmp("badarg");
+    let out = dir.join("out");
+    for (args, want) in [
+        (
+            vec!["--bridge-arg=--bogus"],
+            "unexpected argument '--bogus'",
+        ),
+        (
+            vec![
+                "--bridge-arg=--bind=127.0.0.1:0",
+                "--bridge-arg=--peer=127.0.0.1:9",
+            ],
+            "nothing to bridge",
+        ),
+        (
+            vec![
+                "--bridge-arg=--bind=127.0.0.1:0",
+                "--bridge-arg=--peer=127.0.0.1:9",
+                "--bridge-arg=--send=rop/vehicle/",
+                "--bridge-arg=--receive=rop/vehicle/extman1",
+            ],
+            "overlap",
+        ),
+    ] {
+        let mut a = vec!["run", "--quiet", "--no-record", "--out", s(&out)];
+        a.extend(args);
+        let done = spawn("rop run", &a).wait(LIMIT);
+        assert!(!done.status.success());
+        assert!(
+            done.stderr.contains("--bridge-arg") && done.stderr.contains(want),
+            "{}",
+            done.stderr
+        );
+        assert!(!out.join("logs/sitl.log").exists(), "nothing was started");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -298,6 +298,19 @@ fn resolve(peer: &str, bind: SocketAddr) -> anyhow::Result<SocketAddr> {
         })
 }
 
+/// Checks a `rop bridge` command line (`argv[0]` = `bridge`) as `rop bridge` would, without
+/// opening anything: `rop run --bridge-arg` refuses a bad one before any process starts.
+pub fn check(argv: &[String]) -> anyhow::Result<()> {
+    #[derive(clap::Parser)]
+    struct Line {
+        #[command(flatten)]
+        args: Args,
+    }
+    let line = <Line as clap::Parser>::try_parse_from(argv)
+        .map_err(|e| anyhow::anyhow!("{}", e.render().to_string().trim_end()))?;
+    check_args(&line.args).map(|_| ())
+}
+
 /// Runs `rop bridge`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let peer = check_args(&args)?;

@@ -55,6 +55,12 @@ pub struct Args {
     /// Record (the default; kept for scripts that ask for it).
     #[arg(long, conflicts_with = "no_record", hide = true)]
     pub record: bool,
+    /// Also start `rop bridge` with this argument (repeatable: `--bridge-arg=--peer=HOST:PORT
+    /// --bridge-arg=--bind=IP:PORT --bridge-arg=--send=rop/vehicle/`, and so on); checked
+    /// before any process starts, stopped when the others have ended, its report in
+    /// OUT/bridge.json and under `bridge` in the summary.
+    #[arg(long, value_name = "ARG", allow_hyphen_values = true)]
+    pub bridge_arg: Vec<String>,
     /// Run id: the run's iceoryx2 namespace, which `rop top`, `rop echo`, `rop record` and
     /// `rop bridge` take as `--run` (default `run<PID>`, printed at start). Refused while a
     /// run of that id is alive, or has left files (`rop clean --run ID` removes them).
@@ -142,6 +148,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         None => RunId::new(&format!("run{}", std::process::id()))?,
     };
+    let _ = std::fs::remove_file(out.join("bridge.json"));
+    let bridge: Option<Vec<String>> = if args.bridge_arg.is_empty() {
+        None
+    } else {
+        let mut b: Vec<String> = vec!["bridge".into(), "--run".into(), run_id.as_str().into()];
+        b.extend(args.bridge_arg.iter().cloned());
+        b.push("--report".into());
+        b.push(out.join("bridge.json").display().to_string());
+        super::bridge::check(&b).context("--bridge-arg")?;
+        Some(b)
+    };
     if !args.quiet {
         eprintln!(
             "rop run: run id {run_id} ({mode}); e.g. `rop top --run {run_id}` in another terminal"
@@ -209,6 +226,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             child: c.spawn().context("starting record")?,
         });
     }
+    if let Some(b) = &bridge {
+        let mut c = Command::new(&exe);
+        c.env(LAUNCHER_PID_ENV, std::process::id().to_string());
+        c.args(b);
+        let log = std::fs::File::create(logs.join("bridge.log"))?;
+        c.stdin(Stdio::null()).stdout(log.try_clone()?).stderr(log);
+        procs.push(Proc {
+            name: "bridge",
+            child: c.spawn().context("starting bridge")?,
+        });
+    }
     // Progress from the vehicle state, read passively (no event listener: the autopilot
     // makes no system call for it and the launcher is not woken every tick); the loop
     // sleeps on the heartbeats instead (each process's, every 100 ticks) or 20 ms.
@@ -223,6 +251,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut last_state = None;
     let mut failure: Option<String> = None;
     let mut stopping = false;
+    let mut bridge_stopped = false;
     loop {
         while let Some(s) = states.receive()? {
             last_state = Some(*s.payload());
@@ -275,6 +304,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if all_done || failure.is_some() || shutdown.requested() {
             break;
         }
+        // The bridge runs until told: once every other process has ended, it is.
+        if !bridge_stopped
+            && procs
+                .iter_mut()
+                .all(|p| p.name == "bridge" || !matches!(p.child.try_wait(), Ok(None)))
+        {
+            bridge_stopped = true;
+            for p in procs.iter_mut().filter(|p| p.name == "bridge") {
+                let _ = Command::new("kill")
+                    .args(["-TERM", &p.child.id().to_string()])
+                    .status();
+            }
+        }
         // In real time nothing ticks the others to a stop: once the plant has ended the
         // run, ask every other process to leave (SIGTERM: they write their reports).
         if args.realtime
@@ -284,7 +326,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             })
         {
             stopping = true;
-            for p in procs.iter_mut() {
+            // Not the bridge: it carries what the others publish until they have ended.
+            for p in procs.iter_mut().filter(|p| p.name != "bridge") {
                 if let Ok(None) = p.child.try_wait() {
                     let _ = Command::new("kill")
                         .args(["-TERM", &p.child.id().to_string()])
@@ -334,6 +377,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         summary["record_sha256"] = rec["sha256"].clone();
         summary["messages_recorded"] = rec["messages"].clone();
         summary["recording"] = json!({ "file": out.join("run.mcap"), "summary": rec });
+        std::fs::write(
+            out.join("summary.json"),
+            serde_json::to_vec_pretty(&summary)?,
+        )?;
+    }
+    if bridge.is_some() {
+        let rep = read_json(out, "bridge");
+        if rep.is_null() {
+            bail!(
+                "the bridge did not write its report (see {}/bridge.log)",
+                logs.display()
+            );
+        }
+        summary["bridge"] = rep;
         std::fs::write(
             out.join("summary.json"),
             serde_json::to_vec_pretty(&summary)?,
