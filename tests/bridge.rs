@@ -821,6 +821,14 @@ fn a_bad_bridge_argument_stops_rop_run_before_anything_starts() {
             ],
             "overlap",
         ),
+        (
+            vec![
+                "--bridge-arg=--bind=127.0.0.1:0",
+                "--bridge-arg=--peer=127.0.0.1:9",
+                "--bridge-arg=--receive=rop/gcs/commands",
+            ],
+            "a lockstep run takes nothing from another host",
+        ),
     ] {
         let mut a = vec!["run", "--quiet", "--no-record", "--out", s(&out)];
         a.extend(args);

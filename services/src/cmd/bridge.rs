@@ -300,7 +300,7 @@ fn resolve(peer: &str, bind: SocketAddr) -> anyhow::Result<SocketAddr> {
 
 /// Checks a `rop bridge` command line (`argv[0]` = `bridge`) as `rop bridge` would, without
 /// opening anything: `rop run --bridge-arg` refuses a bad one before any process starts.
-pub fn check(argv: &[String]) -> anyhow::Result<()> {
+pub fn check(argv: &[String]) -> anyhow::Result<Args> {
     #[derive(clap::Parser)]
     struct Line {
         #[command(flatten)]
@@ -308,7 +308,8 @@ pub fn check(argv: &[String]) -> anyhow::Result<()> {
     }
     let line = <Line as clap::Parser>::try_parse_from(argv)
         .map_err(|e| anyhow::anyhow!("{}", e.render().to_string().trim_end()))?;
-    check_args(&line.args).map(|_| ())
+    check_args(&line.args)?;
+    Ok(line.args)
 }
 
 /// Runs `rop bridge`.

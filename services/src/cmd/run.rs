@@ -156,7 +156,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         b.extend(args.bridge_arg.iter().cloned());
         b.push("--report".into());
         b.push(out.join("bridge.json").display().to_string());
-        super::bridge::check(&b).context("--bridge-arg")?;
+        let parsed = super::bridge::check(&b).context("--bridge-arg")?;
+        if !args.realtime && !parsed.receive.is_empty() {
+            bail!(
+                "--bridge-arg=--receive=...: a lockstep run takes nothing from another host \
+                 (its ticks are its own); add --realtime, or only --send"
+            );
+        }
         Some(b)
     };
     if !args.quiet {
