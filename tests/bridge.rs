@@ -742,7 +742,7 @@ fn over_a_lossy_link_only_whole_samples_arrive_bit_for_bit() {
                 bytemuck::bytes_of(&seg).to_vec(),
             );
         }
-        // A pace the bridges keep up with (a segment is 28 datagrams).
+        // A pace the bridges keep up with (a segment is 31 datagrams).
         rop_services::clock::sleep(Duration::from_millis(2));
     }
     rop_services::clock::sleep(Duration::from_millis(200));
