@@ -30,6 +30,13 @@ fn s(p: &Path) -> &str {
     p.to_str().expect("utf8 path")
 }
 
+/// Starts `rop bridge --run RUN --bind BIND --peer PEER` with `more` arguments.
+fn start_bridge(name: &str, run: &str, bind: &str, peer: &str, more: &[&str]) -> common::Proc {
+    let mut a = vec!["bridge", "--run", run, "--bind", bind, "--peer", peer];
+    a.extend_from_slice(more);
+    spawn(name, &a)
+}
+
 /// A UDP port free right now on loopback.
 fn free_addr() -> SocketAddr {
     let sock = UdpSocket::bind("127.0.0.1:0").expect("bind");
@@ -81,10 +88,6 @@ fn wait_subscribers<T: Message>(run: &Run, topic: &rop_services::names::Topic<T>
     }
 }
 
-fn refs(v: &[String]) -> Vec<&str> {
-    v.iter().map(String::as_str).collect()
-}
-
 /// Every sample of a recording, per channel: (header, exact payload bytes).
 fn samples(file: &Path) -> BTreeMap<String, Vec<(Header, Vec<u8>)>> {
     let mut out: BTreeMap<String, Vec<(Header, Vec<u8>)>> = BTreeMap::new();
@@ -112,21 +115,12 @@ fn a_bridge_carries_a_flight_to_another_host_bit_for_bit() {
     let b_report = dir.join("b.json");
     let b_file = dir.join("b.mcap");
     let accept = "rop/vehicle/extman0,rop/vehicle/extman1,rop/plan/segment";
-    let bridge_b = spawn(
+    let bridge_b = start_bridge(
         "bridge B",
-        &[
-            "bridge",
-            "--run",
-            &b.id,
-            "--bind",
-            &b_s,
-            "--peer",
-            &a_s,
-            "--receive",
-            accept,
-            "--report",
-            s(&b_report),
-        ],
+        &b.id,
+        &b_s,
+        &a_s,
+        &["--receive", accept, "--report", s(&b_report)],
     );
     let config_b = b.config();
     // The bridge creates the exact names it accepts, so B's readers can subscribe first.
@@ -341,21 +335,12 @@ fn a_bridge_refuses_what_it_must_not_publish_and_counts_it() {
     let addr_b = free_addr();
     let report = dir.join("b.json");
     let file = dir.join("b.mcap");
-    let bridge = spawn(
+    let bridge = start_bridge(
         "bridge",
-        &[
-            "bridge",
-            "--run",
-            &b.id,
-            "--bind",
-            &addr_b.to_string(),
-            "--peer",
-            &peer.local_addr().expect("addr").to_string(),
-            "--receive",
-            "rop/vehicle/extman0",
-            "--report",
-            s(&report),
-        ],
+        &b.id,
+        &addr_b.to_string(),
+        &peer.local_addr().expect("addr").to_string(),
+        &["--receive", "rop/vehicle/extman0", "--report", s(&report)],
     );
     let config = b.config();
     wait_nodes_on(&config, "rop/vehicle/extman0", 1);
@@ -547,34 +532,20 @@ fn a_bridge_publishes_nothing_into_a_lockstep_run() {
     let peer_s = peer.local_addr().expect("addr").to_string();
     let addr_b = free_addr();
     let report = dir.join("b.json");
-    let args = |extra: &[&str]| -> Vec<String> {
-        let mut a: Vec<String> = [
-            "bridge",
-            "--run",
-            &b.id,
-            "--bind",
-            &addr_b.to_string(),
-            "--peer",
-            &peer_s,
-            "--receive",
-            "rop/vehicle/extman0",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-        a.extend(extra.iter().map(|s| s.to_string()));
-        a
+    let bind = addr_b.to_string();
+    let bridge = |more: &[&str]| {
+        let mut a = vec!["--receive", "rop/vehicle/extman0"];
+        a.extend_from_slice(more);
+        start_bridge("bridge", &b.id, &bind, &peer_s, &a)
     };
     {
         let bus = Bus::new(&id, "clock").expect("bus");
         let _clock = bus.publisher(&CLOCK_TICK).expect("clock");
-        let a = args(&["--duration-s", "30"]);
-        let done = spawn("bridge", &refs(&a)).wait(LIMIT);
+        let done = bridge(&["--duration-s", "30"]).wait(LIMIT);
         assert!(!done.status.success(), "it must not start");
         assert!(done.stderr.contains("is in lockstep"), "{}", done.stderr);
     }
-    let a = args(&["--report", s(&report)]);
-    let bridge = spawn("bridge", &refs(&a));
+    let bridge = bridge(&["--report", s(&report)]);
     wait_nodes_on(&b.config(), "rop/vehicle/extman0", 1);
     {
         let bus = Bus::new(&id, "clock").expect("bus");
@@ -627,21 +598,12 @@ fn over_a_lossy_link_only_whole_samples_arrive_bit_for_bit() {
     let report = dir.join("b.json");
     let file = dir.join("b.mcap");
     let receive = "rop/vehicle/extman0,rop/plan/segment";
-    let bridge_b = spawn(
+    let bridge_b = start_bridge(
         "bridge B",
-        &[
-            "bridge",
-            "--run",
-            &b.id,
-            "--bind",
-            &addr_b.to_string(),
-            "--peer",
-            &relay_out,
-            "--receive",
-            receive,
-            "--report",
-            s(&report),
-        ],
+        &b.id,
+        &addr_b.to_string(),
+        &relay_out,
+        &["--receive", receive, "--report", s(&report)],
     );
     wait_nodes_on(&b.config(), "rop/plan/segment", 1);
     let rec = spawn("record B", &["record", "--run", &b.id, "--out", s(&file)]);
@@ -651,19 +613,12 @@ fn over_a_lossy_link_only_whole_samples_arrive_bit_for_bit() {
     let bus = Bus::new(&RunId::new(&a.id).expect("id"), "source").expect("bus");
     let mut states = bus.publisher(&EXTMAN0).expect("publisher");
     let mut segments = bus.publisher(&PLANNED_SEGMENT).expect("publisher");
-    let bridge_a = spawn(
+    let bridge_a = start_bridge(
         "bridge A",
-        &[
-            "bridge",
-            "--run",
-            &a.id,
-            "--bind",
-            &addr_a.to_string(),
-            "--peer",
-            &relay_in,
-            "--send",
-            receive,
-        ],
+        &a.id,
+        &addr_a.to_string(),
+        &relay_in,
+        &["--send", receive],
     );
     wait_subscribers(&a, &EXTMAN0, 1);
     wait_subscribers(&a, &PLANNED_SEGMENT, 1);
