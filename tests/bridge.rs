@@ -798,3 +798,131 @@ fn a_bad_bridge_argument_stops_rop_run_before_anything_starts() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The report's datalink (its figure 6.4): a `replan 1` typed at a ground station on one
+/// host crosses to the aircraft on another, whose planner replans segment 1, and the
+/// planned segment comes back down to the ground station.
+#[test]
+fn a_replan_typed_on_the_ground_is_planned_aboard_and_its_segment_comes_back() {
+    use std::io::Write;
+    use std::process::Stdio;
+    let dir = tmp("datalink");
+    let (addr_air, addr_ground) = (free_addr(), free_addr());
+    let (air_s, ground_s) = (addr_air.to_string(), addr_ground.to_string());
+    let scenario = dir.join("short.toml");
+    // No timed commands: the only command of the flight is the one typed below.
+    let text = demo_text().replace("duration_s = 400.0", "duration_s = 10.0");
+    let mut kept = Vec::new();
+    for block in text.split("\n\n") {
+        if !block.trim_start().starts_with("[[events]]") {
+            kept.push(block);
+        }
+    }
+    std::fs::write(&scenario, kept.join("\n\n")).expect("scenario");
+    // The ground: its bridge, and a ground station.
+    let ground = Run::new("brground");
+    let down = "rop/vehicle/extman0,rop/plan/segment";
+    let bridge_g = start_bridge(
+        "ground bridge",
+        &ground.id,
+        &ground_s,
+        &air_s,
+        &["--send", "rop/gcs/commands", "--receive", down],
+    );
+    wait_nodes_on(&ground.config(), "rop/plan/segment", 1);
+    let gcs_out = dir.join("ground");
+    std::fs::create_dir_all(&gcs_out).expect("dir");
+    let mut gcs = common::Proc {
+        name: "ground gcs".into(),
+        child: common::rop()
+            .args(["gcs", "--run", &ground.id, "--realtime", "--interactive"])
+            .args(["--scenario", s(&scenario), "--out", s(&gcs_out)])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("ground gcs"),
+    };
+    wait_subscribers(&ground, &rop_services::names::PLANNED_SEGMENT, 1);
+    // The aircraft: a real-time flight, its bridge started with it.
+    let air = Run::new("brair");
+    let out_air = dir.join("air");
+    let (bind, peer) = (
+        format!("--bridge-arg=--bind={air_s}"),
+        format!("--bridge-arg=--peer={ground_s}"),
+    );
+    let flight = spawn(
+        "rop run",
+        &[
+            "run",
+            "--quiet",
+            "--realtime",
+            "--run",
+            &air.id,
+            "--out",
+            s(&out_air),
+            s(&scenario),
+            &bind,
+            &peer,
+            &format!("--bridge-arg=--send={down}"),
+            "--bridge-arg=--receive=rop/gcs/commands",
+        ],
+    );
+    // The aircraft's planner listens for commands once the run is up.
+    let clock = rop_services::clock::Monotonic::start();
+    while rop_services::health::live_node_names(&air.config()).map_or(0, |n| n.len()) < 8 {
+        assert!(
+            clock.elapsed() < Duration::from_secs(60),
+            "the aircraft never came up"
+        );
+        rop_services::clock::sleep(Duration::from_millis(20));
+    }
+    wait_subscribers(&air, &rop_services::names::GCS_COMMANDS, 3);
+    // The ground bridge reads the commands, besides the ground station itself (they have
+    // no history: one typed before the bridge subscribed would be gone).
+    wait_subscribers(&ground, &rop_services::names::GCS_COMMANDS, 2);
+    gcs.child
+        .stdin
+        .as_mut()
+        .expect("stdin")
+        .write_all(b"replan 1\n")
+        .expect("typed");
+    let done = flight.wait(LIMIT).ok("rop run");
+    let summary: serde_json::Value = serde_json::from_str(&done.stdout).expect("summary");
+    term(gcs.pid());
+    gcs.wait(LIMIT).ok("ground gcs");
+    term(bridge_g.pid());
+    bridge_g.wait(LIMIT).ok("ground bridge");
+
+    let planner = json(&out_air.join("planner.json"));
+    let replans = planner["replans"].as_array().cloned().unwrap_or_default();
+    let ours: Vec<_> = replans
+        .iter()
+        .filter(|r| r["segment"] == 1 && r["reason"] == "operator")
+        .collect();
+    let seen = json(&gcs_out.join("gcs.json"));
+    assert_eq!(
+        ours.len(),
+        1,
+        "one operator replan of segment 1: {replans:?}; aircraft bridge {}; ground commands {}",
+        summary["bridge"],
+        seen["commands"]
+    );
+    assert_eq!(ours[0]["valid"], true, "{:?}", ours[0]);
+    assert_eq!(
+        summary["bridge"]["received"]["services"]["rop/gcs/commands"]["published"], 1,
+        "{}",
+        summary["bridge"]
+    );
+    // The ground station saw the segment planned for its command.
+    let plans = seen["plans"].as_array().cloned().unwrap_or_default();
+    assert!(
+        plans
+            .iter()
+            .any(|p| p["segment"] == 1 && p["request_id"] == ours[0]["request_id"]),
+        "the ground got the plan: {plans:?}"
+    );
+    air.assert_clean();
+    ground.assert_clean();
+    let _ = std::fs::remove_dir_all(&dir);
+}

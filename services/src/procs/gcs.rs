@@ -1,5 +1,5 @@
-//! `rop gcs`: the ground station. It issues the scenario's timed commands (or the operator's,
-//! typed on stdin with `--interactive`), watches every service, writes the flight history
+//! `rop gcs`: the ground station. It issues the scenario's timed commands and, with
+//! `--interactive`, the operator's typed on stdin, watches every service, writes the flight history
 //! (`history.csv`), computes the mission metrics and a hash of everything it saw, and says
 //! when the mission is complete.
 
