@@ -53,6 +53,19 @@ impl Run {
     }
 }
 
+/// A test that fails leaves nothing of its run either: its children are stopped first
+/// (they are declared after the run, so dropped before it), then the run's last file goes.
+impl Drop for Run {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            return;
+        }
+        if let Ok(config) = RunId::new(&self.id).and_then(|r| r.config()) {
+            let _ = health::remove_run_domain(&config);
+        }
+    }
+}
+
 /// A child with captured output.
 pub struct Proc {
     pub name: String,
