@@ -9,7 +9,7 @@ use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use common::{Run, demo_text, spawn};
+use common::{Run, demo_text, spawn, term};
 use rop_bridge::{Encoder, Sample, SampleHeader, WireQos};
 use rop_services::bus::RunId;
 use rop_services::msg::{ExtMan0, ExtMan1, Header, Message, PlannedSegment};
@@ -41,14 +41,6 @@ fn start_bridge(name: &str, run: &str, bind: &str, peer: &str, more: &[&str]) ->
 fn free_addr() -> SocketAddr {
     let sock = UdpSocket::bind("127.0.0.1:0").expect("bind");
     sock.local_addr().expect("addr")
-}
-
-fn term(pid: u32) {
-    let ok = std::process::Command::new("kill")
-        .args(["-15", &pid.to_string()])
-        .status()
-        .expect("kill");
-    assert!(ok.success());
 }
 
 /// Waits (at most 60 s) until service `name` of the run has at least `n` nodes attached.

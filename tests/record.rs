@@ -7,7 +7,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use common::{Run, rop, spawn};
+use common::{Run, rop, spawn, term};
 use rop_services::cmd::selftest::pattern;
 use rop_services::msg::{self, ExtMan0, Header, Message, PlannedSegment, TypeVisitor, WorldEvent};
 use rop_services::names::Qos;
@@ -22,14 +22,6 @@ fn tmp(run: &Run) -> PathBuf {
     let d = std::env::temp_dir().join(format!("rop-{}", run.id));
     std::fs::create_dir_all(&d).expect("tmp dir");
     d
-}
-
-fn term(pid: u32) {
-    let ok = std::process::Command::new("kill")
-        .args(["-15", &pid.to_string()])
-        .status()
-        .expect("kill");
-    assert!(ok.success());
 }
 
 fn s(p: &Path) -> &str {

@@ -196,3 +196,12 @@ pub fn demo_text() -> String {
         &format!("{:?}", aircraft.to_str().expect("utf8 path")),
     )
 }
+
+/// Sends SIGTERM to `pid` (an orderly stop: the process writes its report and leaves).
+pub fn term(pid: u32) {
+    let ok = Command::new("kill")
+        .args(["-15", &pid.to_string()])
+        .status()
+        .expect("kill");
+    assert!(ok.success());
+}
