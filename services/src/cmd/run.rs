@@ -311,7 +311,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             break;
         }
         // The bridge runs until told: once every other process has ended, it is.
-        if !bridge_stopped
+        if bridge.is_some()
+            && !bridge_stopped
             && procs
                 .iter_mut()
                 .all(|p| p.name == "bridge" || !matches!(p.child.try_wait(), Ok(None)))
