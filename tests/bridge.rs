@@ -37,6 +37,36 @@ fn start_bridge(name: &str, run: &str, bind: &str, peer: &str, more: &[&str]) ->
     spawn(name, &a)
 }
 
+/// Starts a real-time `rop run` of `scenario` as run `run` into `out`, with a bridge bound to
+/// `bind` that talks to `peer`, and `more` bridge arguments (`--bridge-arg=...`).
+fn fly_bridged(
+    run: &Run,
+    out: &Path,
+    scenario: &Path,
+    bind: &str,
+    peer: &str,
+    more: &[&str],
+) -> common::Proc {
+    let (bind, peer) = (
+        format!("--bridge-arg=--bind={bind}"),
+        format!("--bridge-arg=--peer={peer}"),
+    );
+    let mut a = vec![
+        "run",
+        "--quiet",
+        "--realtime",
+        "--run",
+        &run.id,
+        "--out",
+        s(out),
+        s(scenario),
+        &bind,
+        &peer,
+    ];
+    a.extend_from_slice(more);
+    spawn("rop run", &a)
+}
+
 /// A UDP port free right now on loopback.
 fn free_addr() -> SocketAddr {
     let sock = UdpSocket::bind("127.0.0.1:0").expect("bind");
@@ -134,25 +164,13 @@ fn a_bridge_carries_a_flight_to_another_host_bit_for_bit() {
     let out_a = dir.join("a");
     let a = Run::new("brflighta");
     // The launcher starts and stops A's bridge with the flight.
-    let (bind, peer) = (
-        format!("--bridge-arg=--bind={a_s}"),
-        format!("--bridge-arg=--peer={b_s}"),
-    );
-    let flight = spawn(
-        "rop run",
-        &[
-            "run",
-            "--quiet",
-            "--realtime",
-            "--run",
-            &a.id,
-            "--out",
-            s(&out_a),
-            s(&scenario),
-            &bind,
-            &peer,
-            "--bridge-arg=--send=rop/vehicle/,rop/plan/segment",
-        ],
+    let flight = fly_bridged(
+        &a,
+        &out_a,
+        &scenario,
+        &a_s,
+        &b_s,
+        &["--bridge-arg=--send=rop/vehicle/,rop/plan/segment"],
     );
     let done = flight.wait(LIMIT).ok("rop run");
     let summary: serde_json::Value = serde_json::from_str(&done.stdout).expect("summary");
@@ -839,26 +857,14 @@ fn a_replan_typed_on_the_ground_is_planned_aboard_and_its_segment_comes_back() {
     // The aircraft: a real-time flight, its bridge started with it.
     let air = Run::new("brair");
     let out_air = dir.join("air");
-    let (bind, peer) = (
-        format!("--bridge-arg=--bind={air_s}"),
-        format!("--bridge-arg=--peer={ground_s}"),
-    );
-    let flight = spawn(
-        "rop run",
-        &[
-            "run",
-            "--quiet",
-            "--realtime",
-            "--run",
-            &air.id,
-            "--out",
-            s(&out_air),
-            s(&scenario),
-            &bind,
-            &peer,
-            &format!("--bridge-arg=--send={down}"),
-            "--bridge-arg=--receive=rop/gcs/commands",
-        ],
+    let send = format!("--bridge-arg=--send={down}");
+    let flight = fly_bridged(
+        &air,
+        &out_air,
+        &scenario,
+        &air_s,
+        &ground_s,
+        &[&send, "--bridge-arg=--receive=rop/gcs/commands"],
     );
     // The aircraft's planner listens for commands once the run is up.
     let clock = rop_services::clock::Monotonic::start();
