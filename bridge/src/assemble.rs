@@ -256,11 +256,6 @@ impl Assembler {
         }
     }
 
-    /// Its limits.
-    pub fn limits(&self) -> Limits {
-        self.limits
-    }
-
     /// Takes one fragment; returns the sample when this fragment completes it.
     ///
     /// Errors: [`WireError::Invalid`] if the frame breaks what [`decode`](crate::decode)

@@ -628,6 +628,8 @@ struct Receiver<'b> {
     watch: ServiceWatch,
     /// Why this run takes nothing from the peer (it went lockstep).
     lockstep: Option<String>,
+    /// Partial samples the assembler dropped for a contradicting fragment.
+    mismatches: u64,
     report: Received,
 }
 
@@ -647,6 +649,7 @@ impl<'b> Receiver<'b> {
             last_link: None,
             watch: ServiceWatch::of_run(bus.config()),
             lockstep: None,
+            mismatches: 0,
             report: Received::default(),
         };
         for name in args.receive.iter().filter(|n| !n.ends_with('/')) {
@@ -667,7 +670,7 @@ impl<'b> Receiver<'b> {
             .context("setting the socket's read timeout")?;
         let mut buf = vec![0u8; 65_536];
         while !stop.now() {
-            self.report.incomplete += self.assembler.expire(stop.clock.now_ns()) as u64;
+            self.assembler.expire(stop.clock.now_ns());
             let (n, from) = match sock.recv_from(&mut buf) {
                 Ok(x) => x,
                 Err(e)
@@ -701,8 +704,9 @@ impl<'b> Receiver<'b> {
                 Err(_) => break,
             }
         }
-        // Samples still waiting for fragments will not get them.
-        self.report.incomplete += self.assembler.pending() as u64;
+        // Dropped for a timeout or for room, and those still waiting: they will not complete.
+        self.report.incomplete =
+            self.assembler.dropped() - self.mismatches + self.assembler.pending() as u64;
         self.report.duplicates = self.assembler.duplicates();
         Ok(())
     }
@@ -735,21 +739,15 @@ impl<'b> Receiver<'b> {
             _ => {}
         }
         self.last_link = Some(frame.link_seq);
-        let before = self.assembler.dropped();
-        let done = self.assembler.push(&frame, now_ns);
-        // Capacity drops are incomplete samples; a mismatch's drop is the corrupt datagram's.
-        let dropped = self.assembler.dropped() - before;
-        match done {
-            Ok(Some(s)) => {
-                self.report.incomplete += dropped;
-                self.deliver(s)
-            }
-            Ok(None) => {
-                self.report.incomplete += dropped;
-                Ok(())
-            }
+        match self.assembler.push(&frame, now_ns) {
+            Ok(Some(s)) => self.deliver(s),
+            Ok(None) => Ok(()),
             Err(e) => {
-                self.report.incomplete += dropped.saturating_sub(1);
+                // The partial sample it contradicted is the assembler's drop, and counted
+                // as corrupt here, not as incomplete.
+                if matches!(e, rop_bridge::WireError::Mismatch { .. }) {
+                    self.mismatches += 1;
+                }
                 self.corrupt(format!(
                     "fragment {} of {}: {e}",
                     frame.index, frame.service
