@@ -12,7 +12,8 @@ use std::time::Duration;
 use common::{Run, demo_text, spawn, term};
 use rop_bridge::{Encoder, Sample, SampleHeader, WireQos};
 use rop_services::bus::RunId;
-use rop_services::msg::{ExtMan0, ExtMan1, Header, Message, PlannedSegment};
+use rop_services::msg::{ExtMan0, ExtMan1, Header, LinkStatus, Message, PlannedSegment};
+use rop_services::names::LINK_STATUS;
 use rop_services::record::codec::decode_message;
 use rop_services::record::live;
 use rop_services::record::read_file;
@@ -410,6 +411,10 @@ fn a_bridge_refuses_what_it_must_not_publish_and_counts_it() {
     for d in frames(&mut enc, svc, e0, 6, &bytes(&state(6))) {
         send(&d);
     }
+    // A keepalive of the wrong size: refused as a keepalive, never published.
+    for d in frames(&mut enc, LINK_STATUS.name, LinkStatus::TYPE_NAME, 1, &[1u8; 10]) {
+        send(&d);
+    }
     // Incomplete: a large sample whose last fragment never comes.
     let mut seg = PlannedSegment::default();
     bytemuck::bytes_of_mut(&mut seg).fill(7);
@@ -476,7 +481,26 @@ fn a_bridge_refuses_what_it_must_not_publish_and_counts_it() {
             (h.seq, h.seq * 10_000_000, 0xabc)
         );
     }
-    assert_eq!(got.len(), 1, "nothing else was published: {:?}", got.keys());
+    // Nothing else from the peer; B's own link status, which names the peer.
+    let keys: Vec<&String> = got.keys().collect();
+    assert_eq!(keys, [LINK_STATUS.name, svc], "nothing else was published");
+    for (_, raw) in &got[LINK_STATUS.name] {
+        let v: LinkStatus = bytemuck::pod_read_unaligned(raw);
+        assert_eq!(v.check(), Ok(()));
+        assert_eq!(v.peer(), peer.local_addr().expect("addr"));
+        assert_eq!(v.peer_hears_us, 0, "the crafted peer sent no keepalive: {v:?}");
+    }
+    let link = json(&report)["link"].clone();
+    assert_eq!(link["keepalives_received"], 0, "{link}");
+    assert_eq!(link["keepalives_refused"], 1, "{link}");
+    assert!(
+        link["first_refused_keepalive"]
+            .as_str()
+            .unwrap_or("")
+            .contains("payload of 10 bytes"),
+        "{link}"
+    );
+    assert!(link["first_heard_s"].as_f64().is_some(), "{link}");
     b.assert_clean();
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -723,7 +747,8 @@ fn over_a_lossy_link_only_whole_samples_arrive_bit_for_bit() {
     assert!(dropped >= 10, "the relay dropped {dropped}");
     let got = samples(&file);
     let mut arrived: BTreeSet<(String, u64)> = BTreeSet::new();
-    for (name, list) in &got {
+    // B's own link status is not the peer's data.
+    for (name, list) in got.iter().filter(|(n, _)| *n != LINK_STATUS.name) {
         for (h, raw) in list {
             let key = (name.clone(), h.seq);
             assert_eq!(
@@ -755,6 +780,121 @@ fn over_a_lossy_link_only_whole_samples_arrive_bit_for_bit() {
         .filter(|(name, _)| name == "rop/plan/segment")
         .count() as u64;
     assert_eq!(r["incomplete"], incomplete, "{r}");
+    // A's keepalives crossed the same relay: dropped ones leave no outage at 4 a second
+    // against a 1 s timeout.
+    let link = json(&report)["link"].clone();
+    let lost_keepalives = hit.iter().filter(|(n, _)| n == LINK_STATUS.name).count() as u64;
+    assert!(
+        link["keepalives_received"].as_u64().unwrap_or(0) > lost_keepalives,
+        "{link}"
+    );
+    assert_eq!(link["outages"], 0, "{link}");
+    a.assert_clean();
+    b.assert_clean();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Waits (at most 60 s) until a link status with `up` arrives on `sub`; returns it.
+fn wait_link(sub: &mut rop_services::bus::Subscriber<LinkStatus>, up: u8) -> LinkStatus {
+    let clock = rop_services::clock::Monotonic::start();
+    loop {
+        while let Some(r) = sub.receive().expect("receive") {
+            if r.payload().up == up {
+                return *r.payload();
+            }
+        }
+        assert!(
+            clock.elapsed() < Duration::from_secs(60),
+            "no link status with up = {up} within 60 s"
+        );
+        rop_services::clock::sleep(Duration::from_millis(10));
+    }
+}
+
+/// The link supervision: a peer killed outright (no goodbye, UDP says nothing) is called
+/// lost once the timeout passes, and restored when it comes back; the far side learns from
+/// the keepalives that it is heard. Both show on the bus (`rop/health/link`, recorded) and in
+/// the report.
+#[test]
+fn a_silent_peer_is_called_lost_and_restored_when_it_returns() {
+    let dir = tmp("link");
+    let (a, b) = (Run::new("brlinka"), Run::new("brlinkb"));
+    let (addr_a, addr_b) = (free_addr().to_string(), free_addr().to_string());
+    let (report_a, report_b) = (dir.join("a.json"), dir.join("b.json"));
+    let file = dir.join("a.mcap");
+    // A timeout well above any stall of a loaded CI machine.
+    let timing = ["--keepalive-s", "0.1", "--link-timeout-s", "1.0"];
+    let mut more_a = vec!["--receive", "rop/vehicle/extman0", "--report", s(&report_a)];
+    more_a.extend(timing);
+    let bridge_a = start_bridge("bridge A", &a.id, &addr_a, &addr_b, &more_a);
+    wait_nodes_on(&a.config(), LINK_STATUS.name, 1);
+    let rec = spawn("record A", &["record", "--run", &a.id, "--out", s(&file)]);
+    wait_nodes_on(&a.config(), LINK_STATUS.name, 2);
+    let bus = rop_services::bus::Bus::new(&RunId::new(&a.id).expect("id"), "watcher").expect("bus");
+    let mut sub = bus.subscriber(&LINK_STATUS).expect("subscriber");
+
+    let mut more_b = vec!["--send", "rop/vehicle/extman0"];
+    more_b.extend(timing);
+    let first_b = start_bridge("bridge B", &b.id, &addr_b, &addr_a, &more_b);
+    let up = wait_link(&mut sub, 1);
+    assert_eq!(up.outages, 0, "{up:?}");
+    // B dies without a word.
+    common::signal(first_b.pid(), "-9");
+    first_b.wait(LIMIT);
+    let lost = wait_link(&mut sub, 0);
+    assert_eq!(lost.outages, 1, "{lost:?}");
+    assert!(lost.silent_ns > 1_000_000_000, "{lost:?}");
+    assert_eq!(lost.peer_hears_us, 0, "{lost:?}");
+    // B again, on the same address.
+    let mut more_b2 = more_b.clone();
+    more_b2.extend(["--report", s(&report_b)]);
+    let second_b = start_bridge("bridge B again", &b.id, &addr_b, &addr_a, &more_b2);
+    let back = wait_link(&mut sub, 1);
+    assert_eq!(back.outages, 1, "{back:?}");
+    assert!(back.longest_outage_ns > 1_000_000_000, "{back:?}");
+    // Until B has heard A's keepalives and said so in its own.
+    let clock = rop_services::clock::Monotonic::start();
+    while !sub
+        .receive()
+        .expect("receive")
+        .is_some_and(|r| r.payload().peer_hears_us == 1)
+    {
+        assert!(clock.elapsed() < Duration::from_secs(60), "B never heard A");
+        rop_services::clock::sleep(Duration::from_millis(10));
+    }
+    term(bridge_a.pid());
+    bridge_a.wait(LIMIT).ok("bridge A");
+    term(second_b.pid());
+    second_b.wait(LIMIT).ok("bridge B again");
+    term(rec.pid());
+    rec.wait(LIMIT).ok("record A");
+    drop((sub, bus));
+
+    let link = json(&report_a)["link"].clone();
+    assert_eq!(link["outages"], 1, "{link}");
+    assert_eq!(link["up_at_end"], true, "{link}");
+    assert_eq!(link["peer_hears_us"], true, "{link}");
+    assert!(link["longest_outage_s"].as_f64().unwrap_or(0.0) > 1.0, "{link}");
+    assert!(link["keepalives_received"].as_u64().unwrap_or(0) > 0, "{link}");
+    assert_eq!(link["keepalives_refused"], 0, "{link}");
+    let link_b = json(&report_b)["link"].clone();
+    assert!(link_b["first_heard_s"].as_f64().is_some(), "{link_b}");
+    assert!(
+        link_b["peer_datagrams_received"].as_u64().unwrap_or(0) > 0,
+        "{link_b}"
+    );
+    // The recording holds the changes in order: up, lost (outage 1), up again.
+    let got = samples(&file);
+    let states: Vec<LinkStatus> = got[LINK_STATUS.name]
+        .iter()
+        .map(|(_, raw)| bytemuck::pod_read_unaligned(raw))
+        .collect();
+    let mut ups: Vec<(u8, u64)> = states.iter().map(|v| (v.up, v.outages)).collect();
+    ups.dedup();
+    assert!(
+        ups.ends_with(&[(1, 0), (0, 1), (1, 1)]),
+        "up/outages as recorded: {ups:?}"
+    );
     a.assert_clean();
     b.assert_clean();
     let _ = std::fs::remove_dir_all(&dir);

@@ -12,7 +12,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use common::{demo_text, spawn};
+use common::{demo_text, signal, spawn};
 
 const LIMIT: Duration = Duration::from_secs(240);
 
@@ -105,14 +105,6 @@ fn start_run(out: &Path, extra: &[&str]) -> (common::Proc, rop_services::bus::Ru
     let run = rop_services::bus::RunId::new(&format!("run{}", p.pid())).unwrap();
     wait_for_nodes(&run, 7);
     (p, run)
-}
-
-fn signal(pid: u32, sig: &str) {
-    let status = std::process::Command::new("kill")
-        .args([sig, &pid.to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
 }
 
 /// Waits (at most 60 s) until `n` nodes of the run are alive: launcher and processes up.

@@ -15,6 +15,9 @@
 //! few points), so the payload's trailing zero bytes are not sent: the receiver zero-fills
 //! up to the full length.
 //!
+//! [`LinkMonitor`] tells from the arrival times of the peer's datagrams (data and the
+//! keepalives every bridge sends) whether the link is up, and counts its outages.
+//!
 //! What this crate is not: it does no I/O (no sockets, no threads, no clock: time comes in
 //! as `now_ns` arguments), so the transport, pacing and the bus side belong to its users.
 //! It does not retransmit, acknowledge or reorder across samples: a sample with a lost
@@ -24,9 +27,11 @@
 //! checks no message contents (that is the receiving bus's job).
 
 mod assemble;
+mod link;
 mod wire;
 
 pub use assemble::{Assembled, Assembler, Limits};
+pub use link::{LinkEvent, LinkMonitor, LinkState};
 pub use wire::{
     DEFAULT_MTU, Encoder, Frame, HEADER_LEN, MAGIC, MAX_MTU, MAX_NAME, MAX_PAYLOAD, MIN_MTU,
     Sample, SampleHeader, VERSION, WireError, WireQos, decode,

@@ -9,7 +9,7 @@ use std::marker::PhantomData;
 
 use crate::msg::{
     ActuatorCmd, AltitudeMap, AltitudeMapRequest, ClockAck, ClockTick, ExtMan0, ExtMan1,
-    GcsCommand, Heartbeat, Message, Mission, PlannedSegment, ReplanRequest, SensorState,
+    GcsCommand, Heartbeat, LinkStatus, Message, Mission, PlannedSegment, ReplanRequest, SensorState,
     WorldEvent,
 };
 
@@ -193,6 +193,19 @@ pub const CLOCK_ACK: Topic<ClockAck> =
     Topic::new("rop/clock/ack", Qos::fan_in(MAX_PARTICIPANTS, 256));
 /// Heartbeats (every process → supervisors).
 pub const HEARTBEAT: Topic<Heartbeat> = Topic::new("rop/health/heartbeat", Qos::fan_in(32, 64));
+/// The datalink's state (`rop bridge` → ground station, tools): at the keepalive period and
+/// at every change; a late subscriber gets the last one. Never sent to the peer as data: the
+/// bridge's keepalive carries it.
+pub const LINK_STATUS: Topic<LinkStatus> = Topic::new(
+    "rop/health/link",
+    Qos {
+        history: 1,
+        buffer: 16,
+        publishers: 4,
+        subscribers: 8,
+        nodes: 24,
+    },
+);
 
 /// A service of rop's own, as [`known`] describes it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -216,7 +229,7 @@ const fn known_of<T: Message>(t: Topic<T>) -> Known {
 /// Every publish-subscribe service rop's processes open, with its type and settings: what
 /// a process that opens one by name from outside (the bridge) needs to create it exactly as
 /// rop's own processes would.
-pub const KNOWN: [Known; 15] = [
+pub const KNOWN: [Known; 16] = [
     known_of(EXTMAN0),
     known_of(EXTMAN1),
     known_of(SENSORS),
@@ -232,6 +245,7 @@ pub const KNOWN: [Known; 15] = [
     known_of(CLOCK_TICK),
     known_of(CLOCK_ACK),
     known_of(HEARTBEAT),
+    known_of(LINK_STATUS),
 ];
 
 /// The rop service called `name`, if it is one of [`KNOWN`].

@@ -199,9 +199,14 @@ pub fn demo_text() -> String {
 
 /// Sends SIGTERM to `pid` (an orderly stop: the process writes its report and leaves).
 pub fn term(pid: u32) {
+    signal(pid, "-15");
+}
+
+/// Sends signal `sig` (`-9`, `-INT`, ...) to `pid`.
+pub fn signal(pid: u32, sig: &str) {
     let ok = Command::new("kill")
-        .args(["-15", &pid.to_string()])
+        .args([sig, &pid.to_string()])
         .status()
         .expect("kill");
-    assert!(ok.success());
+    assert!(ok.success(), "kill {sig} {pid}");
 }

@@ -27,20 +27,24 @@
 //! and `--report FILE`).
 
 use std::collections::BTreeMap;
-use std::net::{SocketAddr, UdpSocket};
+use std::net::{IpAddr, SocketAddr, UdpSocket};
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use anyhow::{Context, bail};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
-use rop_bridge::{Assembled, Assembler, Encoder, Limits, Sample, SampleHeader, WireQos};
+use rop_bridge::{
+    Assembled, Assembler, Encoder, LinkEvent, LinkMonitor, Limits, Sample, SampleHeader, WireQos,
+};
 use serde::Serialize;
 
-use crate::bus::{Bus, RunId};
+use crate::bus::{Bus, Publisher, RunId, Stamp};
 use crate::clock::Monotonic;
-use crate::msg::Header;
-use crate::names::{self, Qos};
+use crate::msg::{Header, LinkStatus, Message, source_id};
+use crate::names::{self, LINK_STATUS, Qos};
 use crate::record::Codec;
 use crate::record::live::{self, Drain, Pending, RawPublisher, ServiceInfo};
 use crate::record::recorder::matches;
@@ -92,6 +96,18 @@ pub struct Args {
     /// the kernel caps it at `net.core.rmem_max`, and the report says what it granted).
     #[arg(long, default_value_t = 4 << 20)]
     pub recv_buffer_bytes: usize,
+    /// Send the peer a keepalive (this side's link status) this often, s, so each side
+    /// knows whether the link is up even when no data flows.
+    #[arg(long, default_value_t = 0.25)]
+    pub keepalive_s: f64,
+    /// Call the link lost when nothing valid came from the peer for this long, s (at least
+    /// twice `--keepalive-s`).
+    #[arg(long, default_value_t = 1.0)]
+    pub link_timeout_s: f64,
+    /// Publish no link status (`rop/health/link`) on this host's bus (`rop run` sets it in
+    /// lockstep, where only the run's own clock may stamp samples).
+    #[arg(long)]
+    pub no_status: bool,
     /// Stop after this many seconds (default: until SIGINT/SIGTERM).
     #[arg(long)]
     pub duration_s: Option<f64>,
@@ -116,10 +132,12 @@ pub struct SentService {
 pub struct Sent {
     /// Samples sent, all services.
     pub samples: u64,
-    /// Datagrams sent.
+    /// Datagrams sent (keepalives included).
     pub datagrams: u64,
     /// Bytes sent.
     pub bytes: u64,
+    /// Keepalives sent.
+    pub keepalives: u64,
     /// Datagrams the socket would not send (e.g. the peer's port unreachable); not retried.
     pub send_errors: u64,
     /// The first of them.
@@ -150,7 +168,7 @@ pub struct ReceivedService {
 /// What the receiving side did.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Received {
-    /// Datagrams from the peer.
+    /// Datagrams from the peer (keepalives included).
     pub datagrams: u64,
     /// Their bytes.
     pub bytes: u64,
@@ -202,6 +220,50 @@ pub struct Report {
     pub sent: Sent,
     /// The receiving side.
     pub received: Received,
+    /// The link to the peer.
+    pub link: LinkReport,
+}
+
+/// The link, as the keepalives and the peer's data showed it.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct LinkReport {
+    /// Keepalive period, s.
+    pub keepalive_s: f64,
+    /// Silence after which the link counts as lost, s.
+    pub timeout_s: f64,
+    /// The peer was heard within the timeout when the bridge stopped.
+    pub up_at_end: bool,
+    /// When the peer was first heard, s after the bridge started (`null`: never).
+    pub first_heard_s: Option<f64>,
+    /// Time since the last valid datagram from the peer when the bridge stopped, s
+    /// (`null`: never heard).
+    pub silent_at_end_s: Option<f64>,
+    /// Outages: times the peer went unheard for longer than the timeout.
+    pub outages: u64,
+    /// Longest outage, s (the one still going on at the end included).
+    pub longest_outage_s: f64,
+    /// Keepalives received from the peer.
+    pub keepalives_received: u64,
+    /// Keepalives refused (wrong type or size, or failing the check); the first reason.
+    pub keepalives_refused: u64,
+    /// The first refused keepalive, and why.
+    pub first_refused_keepalive: Option<String>,
+    /// The peer's last keepalive said it heard this side.
+    pub peer_hears_us: bool,
+    /// Datagrams the peer said it received from this side (its last keepalive).
+    pub peer_datagrams_received: u64,
+    /// Datagrams of this side's the peer said it found missing (its last keepalive).
+    pub peer_datagrams_lost: u64,
+    /// Link status samples published on this host's bus (`rop/health/link`).
+    pub status_published: u64,
+}
+
+/// What the two sides of one bridge share: the receiving side's view of the link (the
+/// sending side puts it in every keepalive) and the sending side's datagram count.
+#[derive(Default)]
+struct Shared {
+    view: parking_lot::Mutex<LinkStatus>,
+    sent: AtomicU64,
 }
 
 /// When to stop.
@@ -223,6 +285,12 @@ fn check_patterns(flag: &str, patterns: &[String]) -> anyhow::Result<()> {
     for p in patterns {
         if p.is_empty() {
             bail!("{flag}: an empty service name");
+        }
+        if p == LINK_STATUS.name {
+            bail!(
+                "{flag} {p:?}: the link status is each bridge's own; its keepalive carries it \
+                 to the peer, which reports it (`link` in its report)"
+            );
         }
         // A wider prefix (`rop/`) may include it: those services are skipped.
         if p.starts_with(HOST_LOCAL) {
@@ -269,6 +337,20 @@ fn check_args(args: &Args) -> anyhow::Result<SocketAddr> {
         bail!(
             "--fragment-timeout-s {}: must be a positive number of seconds",
             args.fragment_timeout_s
+        );
+    }
+    if !(args.keepalive_s.is_finite() && args.keepalive_s >= 0.001) {
+        bail!(
+            "--keepalive-s {}: must be a number of seconds, at least 0.001",
+            args.keepalive_s
+        );
+    }
+    if !(args.link_timeout_s.is_finite() && args.link_timeout_s >= 2.0 * args.keepalive_s) {
+        bail!(
+            "--link-timeout-s {}: must be at least twice --keepalive-s ({} s), or one late \
+             keepalive would count as an outage",
+            args.link_timeout_s,
+            args.keepalive_s
         );
     }
     if let Some(d) = args.duration_s
@@ -337,44 +419,44 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         duration: args.duration_s.map(Duration::from_secs_f64),
     };
     let rx_bus = Bus::new(&run, &format!("rop-bridge-rx-{}", std::process::id()))?;
-    let mut rx = Receiver::new(&rx_bus, &args, peer)?;
+    let shared = Arc::new(Shared::default());
+    let mut rx = Receiver::new(&rx_bus, &args, peer, Arc::clone(&shared))?;
     eprintln!(
         "rop bridge: run {run}, {local} <-> {peer}: sending {}, receiving {} (stop with Ctrl-C)",
         list(&args.send),
         list(&args.receive)
     );
-    let tx = if args.send.is_empty() {
-        None
-    } else {
+    // The sending side runs even with nothing to send: it sends the keepalives.
+    let tx = {
         let sock = sock.try_clone().context("cloning the UDP socket")?;
-        let (run, stop) = (run.clone(), stop.clone());
-        let (patterns, mtu) = (args.send.clone(), args.mtu);
-        let every = Duration::from_secs_f64(args.discover_every_s);
-        Some(
-            std::thread::Builder::new()
-                .name("bridge-tx".into())
-                .spawn(move || {
-                    let sent = send_loop(&run, &sock, peer, &patterns, mtu, every, &stop);
-                    // A sending side that failed stops the receiving side too: the error
-                    // is the bridge's.
-                    if sent.is_err() {
-                        stop.shutdown.request();
-                    }
-                    sent
-                })
-                .context("starting the sending thread")?,
-        )
+        let (run, stop, shared) = (run.clone(), stop.clone(), Arc::clone(&shared));
+        let tx = TxArgs {
+            patterns: args.send.clone(),
+            mtu: args.mtu,
+            discover_every: Duration::from_secs_f64(args.discover_every_s),
+            keepalive: Duration::from_secs_f64(args.keepalive_s),
+        };
+        std::thread::Builder::new()
+            .name("bridge-tx".into())
+            .spawn(move || {
+                let sent = send_loop(&run, &sock, peer, &tx, &shared, &stop);
+                // A sending side that failed stops the receiving side too: the error
+                // is the bridge's.
+                if sent.is_err() {
+                    stop.shutdown.request();
+                }
+                sent
+            })
+            .context("starting the sending thread")?
     };
     let rx_result = rx.run(&sock, &stop);
     // Whatever ended the receiving side ends the sending side too.
     stop.shutdown.request();
-    let sent = match tx {
-        Some(h) => h
-            .join()
-            .map_err(|_| anyhow::anyhow!("the sending thread panicked"))??,
-        None => Sent::default(),
-    };
+    let sent = tx
+        .join()
+        .map_err(|_| anyhow::anyhow!("the sending thread panicked"))??;
     rx_result?;
+    let link = rx.link_report(&args, stop.clock.now_ns());
     let report = Report {
         run: run.as_str().to_owned(),
         bind: local.to_string(),
@@ -384,6 +466,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         wall_s: stop.clock.elapsed().as_secs_f64(),
         sent,
         received: rx.report,
+        link,
     };
     let text = serde_json::to_string_pretty(&report)?;
     if let Some(path) = &args.report {
@@ -391,6 +474,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .with_context(|| format!("writing the report to {}", path.display()))?;
     }
     let r = &report.received;
+    let l = &report.link;
+    eprintln!(
+        "rop bridge: link {} at the end, {} outages (longest {:.2} s), {} keepalives received",
+        if l.up_at_end { "up" } else { "down" },
+        l.outages,
+        l.longest_outage_s,
+        l.keepalives_received
+    );
     eprintln!(
         "rop bridge: sent {} samples ({} datagrams, {} bytes, {} send errors); received {} \
          datagrams: published {}, refused {}, lost {}, stale {}, incomplete {}, corrupt {}, \
@@ -449,21 +540,29 @@ struct TxChan {
     last: BTreeMap<u64, u64>,
 }
 
-/// The sending side: discovers, subscribes, forwards every sample as it comes.
+/// What the sending side is told.
+struct TxArgs {
+    patterns: Vec<String>,
+    mtu: usize,
+    discover_every: Duration,
+    keepalive: Duration,
+}
+
+/// The sending side: discovers, subscribes, forwards every sample as it comes, and sends a
+/// keepalive every period.
 fn send_loop(
     run: &RunId,
     sock: &UdpSocket,
     peer: SocketAddr,
-    patterns: &[String],
-    mtu: usize,
-    discover_every: Duration,
+    tx: &TxArgs,
+    shared: &Shared,
     stop: &Stop,
 ) -> anyhow::Result<Sent> {
     let bus = Bus::new(run, &format!("rop-bridge-tx-{}", std::process::id()))?;
     let mut fwd = Forwarder {
         sock,
         peer,
-        enc: Encoder::new(mtu)?,
+        enc: Encoder::new(tx.mtu)?,
         samples: Pending::default(),
         dgrams: Vec::new(),
     };
@@ -471,13 +570,16 @@ fn send_loop(
     let mut chans: Vec<TxChan> = Vec::new();
     let mut listeners: Vec<Listener<ipc::Service>> = Vec::new();
     let mut sent = Sent::default();
+    // The first keepalive at once: the peer learns the link is up without waiting.
+    let mut next_keepalive = Duration::ZERO;
     while !stop.now() {
-        if watch.changed() {
+        if !tx.patterns.is_empty() && watch.changed() {
             watch.mark();
             for info in live::discover(bus.config())? {
                 let wanted = info.is_rop()
-                    && matches(patterns, &info.name)
-                    && !info.name.starts_with(HOST_LOCAL);
+                    && matches(&tx.patterns, &info.name)
+                    && !info.name.starts_with(HOST_LOCAL)
+                    && info.name != LINK_STATUS.name;
                 if !wanted
                     || chans.iter().any(|c| c.info.name == info.name)
                     || sent.skipped.contains_key(&info.name)
@@ -514,11 +616,19 @@ fn send_loop(
             .map_err(|e| anyhow::anyhow!("attaching a listener: {e:?}"))?;
         let round = Monotonic::start();
         loop {
-            let left = discover_every.saturating_sub(round.elapsed());
+            let now = stop.clock.elapsed();
+            if now >= next_keepalive {
+                fwd.keepalive(shared, &mut sent, stop.clock.now_ns())?;
+                // A late round (a stalled machine) sends one, not a burst to catch up.
+                next_keepalive = (next_keepalive + tx.keepalive).max(now);
+            }
+            let left = tx.discover_every.saturating_sub(round.elapsed());
             if left.is_zero() || stop.now() {
                 break;
             }
-            let wait = left.min(Duration::from_millis(100));
+            let wait = left
+                .min(Duration::from_millis(100))
+                .min(next_keepalive.saturating_sub(stop.clock.elapsed()));
             if guards.is_empty() {
                 crate::clock::sleep(wait);
             } else {
@@ -531,6 +641,7 @@ fn send_loop(
                 }
             }
             fwd.forward_all(&mut chans, &mut sent)?;
+            shared.sent.store(sent.datagrams, Ordering::Relaxed);
         }
         drop(guards);
     }
@@ -579,30 +690,67 @@ impl Forwarder<'_> {
                 };
                 enc.encode(&sample, dgrams)
                     .with_context(|| format!("encoding a sample of {}", c.info.name))?;
+                sent.samples += 1;
+                let (d, n) = transmit(sock, peer, dgrams, sent);
                 let per = sent.services.entry(c.info.name.clone()).or_default();
                 per.samples += 1;
-                sent.samples += 1;
-                for d in dgrams.iter() {
-                    match sock.send_to(d, peer) {
-                        Ok(n) => {
-                            per.datagrams += 1;
-                            per.bytes += n as u64;
-                            sent.datagrams += 1;
-                            sent.bytes += n as u64;
-                        }
-                        Err(e) => {
-                            sent.send_errors += 1;
-                            if sent.first_send_error.is_none() {
-                                tracing::warn!("bridge: sending to {peer}: {e}");
-                                sent.first_send_error = Some(format!("sending to {peer}: {e}"));
-                            }
-                        }
-                    }
-                }
+                per.datagrams += d;
+                per.bytes += n;
             }
         }
         Ok(())
     }
+
+    /// Sends the receiving side's view of the link to the peer.
+    fn keepalive(&mut self, shared: &Shared, sent: &mut Sent, now_ns: u64) -> anyhow::Result<()> {
+        let mut status = *shared.view.lock();
+        // This datagram included: the peer compares it with what it counted.
+        status.datagrams_sent = sent.datagrams + 1;
+        sent.keepalives += 1;
+        let sample = Sample {
+            service: LINK_STATUS.name,
+            type_name: LinkStatus::TYPE_NAME,
+            qos: wire_qos(LINK_STATUS.qos),
+            header: SampleHeader {
+                seq: sent.keepalives,
+                tick: 0,
+                time_ns: now_ns,
+                source: source_id("bridge"),
+            },
+            payload: bytemuck::bytes_of(&status),
+        };
+        self.dgrams.clear();
+        self.enc
+            .encode(&sample, &mut self.dgrams)
+            .context("encoding a keepalive")?;
+        transmit(self.sock, self.peer, &self.dgrams, sent);
+        shared.sent.store(sent.datagrams, Ordering::Relaxed);
+        Ok(())
+    }
+}
+
+/// Sends `dgrams` to `peer`, counting them in `sent`; returns the datagrams and bytes that
+/// went out. A datagram the socket refuses is counted and not retried.
+fn transmit(sock: &UdpSocket, peer: SocketAddr, dgrams: &[Vec<u8>], sent: &mut Sent) -> (u64, u64) {
+    let (mut count, mut bytes) = (0, 0);
+    for d in dgrams {
+        match sock.send_to(d, peer) {
+            Ok(n) => {
+                count += 1;
+                bytes += n as u64;
+            }
+            Err(e) => {
+                sent.send_errors += 1;
+                if sent.first_send_error.is_none() {
+                    tracing::warn!("bridge: sending to {peer}: {e}");
+                    sent.first_send_error = Some(format!("sending to {peer}: {e}"));
+                }
+            }
+        }
+    }
+    sent.datagrams += count;
+    sent.bytes += bytes;
+    (count, bytes)
 }
 
 /// One service being received.
@@ -631,12 +779,49 @@ struct Receiver<'b> {
     /// Partial samples the assembler dropped for a contradicting fragment.
     mismatches: u64,
     report: Received,
+    /// Whether the peer is heard.
+    monitor: LinkMonitor,
+    /// The peer's last keepalive.
+    peer_view: Option<LinkStatus>,
+    /// Valid datagrams from the peer.
+    valid: u64,
+    /// The view for the keepalives, and the sending side's count.
+    shared: Arc<Shared>,
+    /// `rop/health/link` here (`None`: `--no-status`, or the run is in lockstep).
+    status: Option<Publisher<LinkStatus>>,
+    /// Link status period, ns, and when the next is due.
+    status_every_ns: u64,
+    next_status_ns: u64,
+    link: LinkReport,
 }
 
 impl<'b> Receiver<'b> {
     /// Creates the publishers of the exact `--receive` names of rop's own services.
-    fn new(bus: &'b Bus, args: &Args, peer: SocketAddr) -> anyhow::Result<Self> {
+    fn new(bus: &'b Bus, args: &Args, peer: SocketAddr, shared: Arc<Shared>) -> anyhow::Result<Self> {
         let timeout_ns = (args.fragment_timeout_s * 1e9).min(u64::MAX as f64) as u64;
+        let link_timeout_ns = (args.link_timeout_s * 1e9).min(u64::MAX as f64) as u64;
+        let status = if args.no_status {
+            None
+        } else if let Some(why) = in_lockstep(bus, &live::discover(bus.config())?) {
+            tracing::info!("bridge: no link status on this bus: {why}");
+            None
+        } else {
+            Some(
+                bus.publisher(&LINK_STATUS)
+                    .with_context(|| format!("publishing {}", LINK_STATUS.name))?,
+            )
+        };
+        let (ip, port) = match peer.ip() {
+            IpAddr::V4(v4) => (v4.to_ipv6_mapped().octets(), peer.port()),
+            IpAddr::V6(v6) => (v6.octets(), peer.port()),
+        };
+        *shared.view.lock() = LinkStatus {
+            silent_ns: u64::MAX,
+            peer_ip: ip,
+            peer_port: port,
+            timeout_ms: u32::try_from(link_timeout_ns / 1_000_000).unwrap_or(u32::MAX),
+            ..LinkStatus::default()
+        };
         let mut rx = Self {
             bus,
             accept: args.receive.clone(),
@@ -651,6 +836,18 @@ impl<'b> Receiver<'b> {
             lockstep: None,
             mismatches: 0,
             report: Received::default(),
+            monitor: LinkMonitor::new(link_timeout_ns),
+            peer_view: None,
+            valid: 0,
+            shared,
+            status,
+            status_every_ns: (args.keepalive_s * 1e9) as u64,
+            next_status_ns: 0,
+            link: LinkReport {
+                keepalive_s: args.keepalive_s,
+                timeout_s: args.link_timeout_s,
+                ..LinkReport::default()
+            },
         };
         for name in args.receive.iter().filter(|n| !n.ends_with('/')) {
             if let Some(k) = names::known(name) {
@@ -671,6 +868,7 @@ impl<'b> Receiver<'b> {
         let mut buf = vec![0u8; 65_536];
         while !stop.now() {
             self.assembler.expire(stop.clock.now_ns());
+            self.supervise(stop.clock.now_ns())?;
             let (n, from) = match sock.recv_from(&mut buf) {
                 Ok(x) => x,
                 Err(e)
@@ -708,7 +906,127 @@ impl<'b> Receiver<'b> {
         self.report.incomplete =
             self.assembler.dropped() - self.mismatches + self.assembler.pending() as u64;
         self.report.duplicates = self.assembler.duplicates();
+        let now = stop.clock.now_ns();
+        if let Some(e) = self.monitor.check(now) {
+            self.on_link(e, now)?;
+        }
         Ok(())
+    }
+
+    /// Calls the link lost once the peer has been silent too long, and publishes the link
+    /// status at its period.
+    fn supervise(&mut self, now_ns: u64) -> anyhow::Result<()> {
+        if let Some(e) = self.monitor.check(now_ns) {
+            self.on_link(e, now_ns)?;
+        } else if now_ns >= self.next_status_ns {
+            self.publish_status(now_ns)?;
+        }
+        Ok(())
+    }
+
+    /// Logs a change of the link and publishes the status at once.
+    fn on_link(&mut self, e: LinkEvent, now_ns: u64) -> anyhow::Result<()> {
+        let peer = self.peer;
+        let s = |ns: u64| ns as f64 * 1e-9;
+        match e {
+            LinkEvent::Up => tracing::info!("bridge: link to {peer} up"),
+            LinkEvent::Lost { silent_ns } => tracing::warn!(
+                "bridge: link to {peer} lost: nothing heard for {:.2} s",
+                s(silent_ns)
+            ),
+            LinkEvent::Restored { outage_ns } => tracing::warn!(
+                "bridge: link to {peer} restored after {:.2} s without a datagram",
+                s(outage_ns)
+            ),
+        }
+        self.publish_status(now_ns)
+    }
+
+    /// The link as this side sees it now.
+    fn view(&self, now_ns: u64) -> LinkStatus {
+        let st = self.monitor.state(now_ns);
+        let peer = self.peer_view.unwrap_or_default();
+        LinkStatus {
+            silent_ns: st.silent_ns,
+            outages: st.outages,
+            longest_outage_ns: st.longest_outage_ns,
+            datagrams_received: self.valid,
+            datagrams_lost: self.report.datagrams_lost,
+            datagrams_sent: self.shared.sent.load(Ordering::Relaxed),
+            peer_datagrams_received: peer.datagrams_received,
+            peer_datagrams_lost: peer.datagrams_lost,
+            up: u8::from(st.up),
+            peer_hears_us: u8::from(st.up && peer.up == 1),
+            ..*self.shared.view.lock()
+        }
+    }
+
+    /// Shares the view with the keepalives and publishes it here.
+    fn publish_status(&mut self, now_ns: u64) -> anyhow::Result<()> {
+        self.next_status_ns = now_ns.saturating_add(self.status_every_ns);
+        let v = self.view(now_ns);
+        *self.shared.view.lock() = v;
+        if let Some(p) = &mut self.status {
+            self.link.status_published += 1;
+            let stamp = Stamp {
+                tick: self.link.status_published,
+                time_ns: now_ns,
+            };
+            p.send(stamp, &v)
+                .with_context(|| format!("publishing {}", LINK_STATUS.name))?;
+        }
+        Ok(())
+    }
+
+    /// The link part of the report.
+    fn link_report(&mut self, args: &Args, now_ns: u64) -> LinkReport {
+        let st = self.monitor.state(now_ns);
+        let s = |ns: u64| ns as f64 * 1e-9;
+        let peer = self.peer_view.unwrap_or_default();
+        LinkReport {
+            keepalive_s: args.keepalive_s,
+            timeout_s: args.link_timeout_s,
+            up_at_end: st.up,
+            first_heard_s: st.first_heard_ns.map(s),
+            silent_at_end_s: st.heard.then(|| s(st.silent_ns)),
+            outages: st.outages,
+            longest_outage_s: s(st.longest_outage_ns),
+            peer_hears_us: st.up && peer.up == 1,
+            peer_datagrams_received: peer.datagrams_received,
+            peer_datagrams_lost: peer.datagrams_lost,
+            ..std::mem::take(&mut self.link)
+        }
+    }
+
+    /// A keepalive from the peer: its view of the link.
+    fn keepalive(&mut self, s: &Assembled) {
+        let why = if s.type_name != LinkStatus::TYPE_NAME {
+            Some(format!("type {:?}, not {}", s.type_name, LinkStatus::TYPE_NAME))
+        } else if s.payload.len() != std::mem::size_of::<LinkStatus>() {
+            Some(format!(
+                "payload of {} bytes, {} has {}",
+                s.payload.len(),
+                LinkStatus::TYPE_NAME,
+                std::mem::size_of::<LinkStatus>()
+            ))
+        } else {
+            let v: LinkStatus = bytemuck::pod_read_unaligned(&s.payload);
+            match v.check() {
+                Ok(()) => {
+                    self.link.keepalives_received += 1;
+                    self.peer_view = Some(v);
+                    None
+                }
+                Err(d) => Some(format!("seq {}: {d}", s.header.seq)),
+            }
+        };
+        if let Some(why) = why {
+            self.link.keepalives_refused += 1;
+            if self.link.first_refused_keepalive.is_none() {
+                tracing::warn!("bridge: refused a keepalive: {why}");
+                self.link.first_refused_keepalive = Some(why);
+            }
+        }
     }
 
     /// Handles one datagram.
@@ -739,6 +1057,10 @@ impl<'b> Receiver<'b> {
             _ => {}
         }
         self.last_link = Some(frame.link_seq);
+        self.valid += 1;
+        if let Some(e) = self.monitor.heard(now_ns) {
+            self.on_link(e, now_ns)?;
+        }
         match self.assembler.push(&frame, now_ns) {
             Ok(Some(s)) => self.deliver(s),
             Ok(None) => Ok(()),
@@ -767,6 +1089,10 @@ impl<'b> Receiver<'b> {
 
     /// Checks one complete sample and publishes it.
     fn deliver(&mut self, s: Assembled) -> anyhow::Result<()> {
+        if s.service == LINK_STATUS.name {
+            self.keepalive(&s);
+            return Ok(());
+        }
         let verdict = self.admit(&s);
         let r = &mut self.report;
         let per = entry(&mut r.services, &s.service);
@@ -999,6 +1325,9 @@ mod tests {
             discover_every_s: 0.2,
             fragment_timeout_s: 1.0,
             recv_buffer_bytes: 1 << 20,
+            keepalive_s: 0.25,
+            link_timeout_s: 1.0,
+            no_status: false,
             duration_s: None,
             report: None,
         }
@@ -1043,6 +1372,20 @@ mod tests {
             ..args(&["rop/vehicle/"], &[])
         };
         assert!(refused(&bad_timeout).contains("--fragment-timeout-s"));
+        let too_short = Args {
+            link_timeout_s: 0.4,
+            ..args(&["rop/vehicle/"], &[])
+        };
+        assert!(refused(&too_short).contains("at least twice --keepalive-s"));
+        let no_keepalive = Args {
+            keepalive_s: 0.0,
+            ..args(&["rop/vehicle/"], &[])
+        };
+        assert!(refused(&no_keepalive).contains("--keepalive-s 0"));
+        for (send, receive) in [(&["rop/health/link"][..], &[][..]), (&[], &["rop/health/link"])] {
+            let own = args(send, receive);
+            assert!(refused(&own).contains("the link status is each bridge's own"));
+        }
         let not_an_address = Args {
             peer: "ground station".into(),
             ..args(&["rop/vehicle/"], &[])

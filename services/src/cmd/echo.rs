@@ -8,6 +8,7 @@ use std::io::Write;
 use std::time::Duration;
 
 use anyhow::{Context, bail};
+use iceoryx2::port::listener::ListenerWaitError;
 
 use crate::bus::{Bus, RunId};
 use crate::clock::Monotonic;
@@ -45,7 +46,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if let Some(i) = found.into_iter().find(|s| s.name == args.service) {
             break i;
         }
-        if clock.elapsed().as_secs_f64() > args.wait_s || shutdown.requested() {
+        if shutdown.requested() {
+            bail!(
+                "interrupted while waiting for service {:?} to appear in run {run}",
+                args.service
+            );
+        }
+        if clock.elapsed().as_secs_f64() > args.wait_s {
             bail!(
                 "service {:?} does not exist in run {} (waited {} s)",
                 args.service,
@@ -83,9 +90,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         out.flush()?;
         if buf.is_empty() {
-            ch.listener()
-                .timed_wait(|_| {}, Duration::from_millis(50))
-                .map_err(|e| anyhow::anyhow!("waiting on {}: {e:?}", info.name))?;
+            match ch.listener().timed_wait(|_| {}, Duration::from_millis(50)) {
+                // SIGINT/SIGTERM: the loop's shutdown check ends it cleanly.
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                Err(e) => bail!("waiting on {}: {e:?}", info.name),
+            }
         }
     }
     Ok(())

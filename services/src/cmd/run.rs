@@ -163,6 +163,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                  (its ticks are its own); add --realtime, or only --send"
             );
         }
+        // Its link status is stamped by the wall clock: no place among a lockstep run's
+        // samples (the bridge would find the clock itself, but maybe only after it began).
+        if !args.realtime && !parsed.no_status {
+            b.push("--no-status".into());
+        }
         Some(b)
     };
     if !args.quiet {

@@ -12,7 +12,7 @@
 //! - [`world`]: world database events
 //! - [`gcs`]: operator commands
 //! - [`clock`]: lockstep ticks and acknowledgements
-//! - [`health`](mod@health): heartbeats
+//! - [`health`](mod@health): heartbeats and the bridge's link status
 
 /// Declares a `#[repr(u32)]` enum carried in a `u32` message field, with `from_u32`.
 macro_rules! wire_enum {
@@ -45,7 +45,7 @@ pub mod world;
 pub use check::Defect;
 pub use clock::{AckKind, ClockAck, ClockTick};
 pub use gcs::{GcsCommand, GcsCommandKind};
-pub use health::Heartbeat;
+pub use health::{Heartbeat, LinkStatus};
 pub use plan::{Mission, PlannedSegment, ReplanRequest, TrajPoint, Waypoint};
 pub use vehicle::{ActuatorCmd, CommandSource, ExtMan0, ExtMan1, SensorState};
 pub use world::{AltitudeMap, AltitudeMapRequest, Obstacle, WorldEvent, WorldEventKind};
@@ -98,6 +98,7 @@ impl_message! {
     ClockTick => "rop.ClockTick.v1",
     ClockAck => "rop.ClockAck.v1",
     Heartbeat => "rop.Heartbeat.v1",
+    LinkStatus => "rop.LinkStatus.v1",
     Header => "rop.Header.v1",
 }
 
@@ -133,7 +134,8 @@ pub fn visit_type<V: TypeVisitor>(name: &str, v: V) -> Option<V::Out> {
         GcsCommand,
         ClockTick,
         ClockAck,
-        Heartbeat
+        Heartbeat,
+        LinkStatus
     );
     None
 }
@@ -233,6 +235,7 @@ mod tests {
         check::<ClockTick>();
         check::<ClockAck>();
         check::<Heartbeat>();
+        check::<LinkStatus>();
         check::<Header>();
     }
 
