@@ -412,7 +412,13 @@ fn a_bridge_refuses_what_it_must_not_publish_and_counts_it() {
         send(&d);
     }
     // A keepalive of the wrong size: refused as a keepalive, never published.
-    for d in frames(&mut enc, LINK_STATUS.name, LinkStatus::TYPE_NAME, 1, &[1u8; 10]) {
+    for d in frames(
+        &mut enc,
+        LINK_STATUS.name,
+        LinkStatus::TYPE_NAME,
+        1,
+        &[1u8; 10],
+    ) {
         send(&d);
     }
     // Incomplete: a large sample whose last fragment never comes.
@@ -488,7 +494,10 @@ fn a_bridge_refuses_what_it_must_not_publish_and_counts_it() {
         let v: LinkStatus = bytemuck::pod_read_unaligned(raw);
         assert_eq!(v.check(), Ok(()));
         assert_eq!(v.peer(), peer.local_addr().expect("addr"));
-        assert_eq!(v.peer_hears_us, 0, "the crafted peer sent no keepalive: {v:?}");
+        assert_eq!(
+            v.peer_hears_us, 0,
+            "the crafted peer sent no keepalive: {v:?}"
+        );
     }
     let link = json(&report)["link"].clone();
     assert_eq!(link["keepalives_received"], 0, "{link}");
@@ -794,18 +803,23 @@ fn over_a_lossy_link_only_whole_samples_arrive_bit_for_bit() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Waits (at most 60 s) until a link status with `up` arrives on `sub`; returns it.
-fn wait_link(sub: &mut rop_services::bus::Subscriber<LinkStatus>, up: u8) -> LinkStatus {
+/// Waits (at most 60 s) until a link status that `what` describes arrives on `sub`;
+/// returns it.
+fn wait_link(
+    sub: &mut rop_services::bus::Subscriber<LinkStatus>,
+    what: &str,
+    want: impl Fn(&LinkStatus) -> bool,
+) -> LinkStatus {
     let clock = rop_services::clock::Monotonic::start();
     loop {
         while let Some(r) = sub.receive().expect("receive") {
-            if r.payload().up == up {
+            if want(r.payload()) {
                 return *r.payload();
             }
         }
         assert!(
             clock.elapsed() < Duration::from_secs(60),
-            "no link status with up = {up} within 60 s"
+            "no link status {what} within 60 s"
         );
         rop_services::clock::sleep(Duration::from_millis(10));
     }
@@ -836,12 +850,12 @@ fn a_silent_peer_is_called_lost_and_restored_when_it_returns() {
     let mut more_b = vec!["--send", "rop/vehicle/extman0"];
     more_b.extend(timing);
     let first_b = start_bridge("bridge B", &b.id, &addr_b, &addr_a, &more_b);
-    let up = wait_link(&mut sub, 1);
+    let up = wait_link(&mut sub, "up", |v| v.up == 1);
     assert_eq!(up.outages, 0, "{up:?}");
     // B dies without a word.
     common::signal(first_b.pid(), "-9");
     first_b.wait(LIMIT);
-    let lost = wait_link(&mut sub, 0);
+    let lost = wait_link(&mut sub, "down", |v| v.up == 0);
     assert_eq!(lost.outages, 1, "{lost:?}");
     assert!(lost.silent_ns > 1_000_000_000, "{lost:?}");
     assert_eq!(lost.peer_hears_us, 0, "{lost:?}");
@@ -849,19 +863,13 @@ fn a_silent_peer_is_called_lost_and_restored_when_it_returns() {
     let mut more_b2 = more_b.clone();
     more_b2.extend(["--report", s(&report_b)]);
     let second_b = start_bridge("bridge B again", &b.id, &addr_b, &addr_a, &more_b2);
-    let back = wait_link(&mut sub, 1);
+    let back = wait_link(&mut sub, "up again", |v| v.up == 1);
     assert_eq!(back.outages, 1, "{back:?}");
     assert!(back.longest_outage_ns > 1_000_000_000, "{back:?}");
     // Until B has heard A's keepalives and said so in its own.
-    let clock = rop_services::clock::Monotonic::start();
-    while !sub
-        .receive()
-        .expect("receive")
-        .is_some_and(|r| r.payload().peer_hears_us == 1)
-    {
-        assert!(clock.elapsed() < Duration::from_secs(60), "B never heard A");
-        rop_services::clock::sleep(Duration::from_millis(10));
-    }
+    wait_link(&mut sub, "saying the peer hears us", |v| {
+        v.peer_hears_us == 1
+    });
     term(bridge_a.pid());
     bridge_a.wait(LIMIT).ok("bridge A");
     term(second_b.pid());
@@ -874,8 +882,14 @@ fn a_silent_peer_is_called_lost_and_restored_when_it_returns() {
     assert_eq!(link["outages"], 1, "{link}");
     assert_eq!(link["up_at_end"], true, "{link}");
     assert_eq!(link["peer_hears_us"], true, "{link}");
-    assert!(link["longest_outage_s"].as_f64().unwrap_or(0.0) > 1.0, "{link}");
-    assert!(link["keepalives_received"].as_u64().unwrap_or(0) > 0, "{link}");
+    assert!(
+        link["longest_outage_s"].as_f64().unwrap_or(0.0) > 1.0,
+        "{link}"
+    );
+    assert!(
+        link["keepalives_received"].as_u64().unwrap_or(0) > 0,
+        "{link}"
+    );
     assert_eq!(link["keepalives_refused"], 0, "{link}");
     let link_b = json(&report_b)["link"].clone();
     assert!(link_b["first_heard_s"].as_f64().is_some(), "{link_b}");
@@ -1060,6 +1074,11 @@ fn a_replan_typed_on_the_ground_is_planned_aboard_and_its_segment_comes_back() {
             .any(|p| p["segment"] == 1 && p["request_id"] == ours[0]["request_id"]),
         "the ground got the plan: {plans:?}"
     );
+    // And watched the datalink: up, with the aircraft's bridge hearing the ground's.
+    let link = &seen["link"];
+    assert!(link["changes"].as_u64().unwrap_or(0) >= 1, "{link}");
+    assert_eq!(link["last"]["up"], 1, "{link}");
+    assert_eq!(link["last"]["peer_hears_us"], 1, "{link}");
     air.assert_clean();
     ground.assert_clean();
     let _ = std::fs::remove_dir_all(&dir);

@@ -105,9 +105,7 @@ impl LinkMonitor {
 
     /// The state at `now_ns` (call [`check`](Self::check) first for an up-to-date `up`).
     pub fn state(&self, now_ns: u64) -> LinkState {
-        let silent_ns = self
-            .last_ns
-            .map_or(u64::MAX, |l| now_ns.saturating_sub(l));
+        let silent_ns = self.last_ns.map_or(u64::MAX, |l| now_ns.saturating_sub(l));
         let current_outage = if self.up || self.last_ns.is_none() {
             0
         } else {
@@ -141,7 +139,10 @@ mod tests {
         assert_eq!(m.check(10_000 * MS), None);
         let s = m.state(10_000 * MS);
         assert!(!s.up && !s.heard);
-        assert_eq!((s.silent_ns, s.outages, s.first_heard_ns), (u64::MAX, 0, None));
+        assert_eq!(
+            (s.silent_ns, s.outages, s.first_heard_ns),
+            (u64::MAX, 0, None)
+        );
     }
 
     #[test]
@@ -173,7 +174,12 @@ mod tests {
         let s = m.state(400 * MS);
         assert!(s.up);
         assert_eq!(
-            (s.outages, s.longest_outage_ns, s.silent_ns, s.first_heard_ns),
+            (
+                s.outages,
+                s.longest_outage_ns,
+                s.silent_ns,
+                s.first_heard_ns
+            ),
             (1, 300 * MS, 0, Some(5 * MS))
         );
     }

@@ -9,8 +9,8 @@ use std::marker::PhantomData;
 
 use crate::msg::{
     ActuatorCmd, AltitudeMap, AltitudeMapRequest, ClockAck, ClockTick, ExtMan0, ExtMan1,
-    GcsCommand, Heartbeat, LinkStatus, Message, Mission, PlannedSegment, ReplanRequest, SensorState,
-    WorldEvent,
+    GcsCommand, Heartbeat, LinkStatus, Message, Mission, PlannedSegment, ReplanRequest,
+    SensorState, WorldEvent,
 };
 
 /// Quality of service of one publish-subscribe service.

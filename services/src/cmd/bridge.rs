@@ -37,7 +37,7 @@ use anyhow::{Context, bail};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 use rop_bridge::{
-    Assembled, Assembler, Encoder, LinkEvent, LinkMonitor, Limits, Sample, SampleHeader, WireQos,
+    Assembled, Assembler, Encoder, Limits, LinkEvent, LinkMonitor, Sample, SampleHeader, WireQos,
 };
 use serde::Serialize;
 
@@ -797,7 +797,12 @@ struct Receiver<'b> {
 
 impl<'b> Receiver<'b> {
     /// Creates the publishers of the exact `--receive` names of rop's own services.
-    fn new(bus: &'b Bus, args: &Args, peer: SocketAddr, shared: Arc<Shared>) -> anyhow::Result<Self> {
+    fn new(
+        bus: &'b Bus,
+        args: &Args,
+        peer: SocketAddr,
+        shared: Arc<Shared>,
+    ) -> anyhow::Result<Self> {
         let timeout_ns = (args.fragment_timeout_s * 1e9).min(u64::MAX as f64) as u64;
         let link_timeout_ns = (args.link_timeout_s * 1e9).min(u64::MAX as f64) as u64;
         let status = if args.no_status {
@@ -1001,7 +1006,11 @@ impl<'b> Receiver<'b> {
     /// A keepalive from the peer: its view of the link.
     fn keepalive(&mut self, s: &Assembled) {
         let why = if s.type_name != LinkStatus::TYPE_NAME {
-            Some(format!("type {:?}, not {}", s.type_name, LinkStatus::TYPE_NAME))
+            Some(format!(
+                "type {:?}, not {}",
+                s.type_name,
+                LinkStatus::TYPE_NAME
+            ))
         } else if s.payload.len() != std::mem::size_of::<LinkStatus>() {
             Some(format!(
                 "payload of {} bytes, {} has {}",
@@ -1382,7 +1391,10 @@ mod tests {
             ..args(&["rop/vehicle/"], &[])
         };
         assert!(refused(&no_keepalive).contains("--keepalive-s 0"));
-        for (send, receive) in [(&["rop/health/link"][..], &[][..]), (&[], &["rop/health/link"])] {
+        for (send, receive) in [
+            (&["rop/health/link"][..], &[][..]),
+            (&[], &["rop/health/link"]),
+        ] {
             let own = args(send, receive);
             assert!(refused(&own).contains("the link status is each bridge's own"));
         }

@@ -1,7 +1,9 @@
 //! `rop gcs`: the ground station. It issues the scenario's timed commands and, with
 //! `--interactive`, the operator's typed on stdin, watches every service, writes the flight history
 //! (`history.csv`), computes the mission metrics and a hash of everything it saw, and says
-//! when the mission is complete.
+//! when the mission is complete. In real time it also watches the datalink
+//! (`rop/health/link`, from `rop bridge`): a link lost or restored is logged, `status`
+//! shows it, and the report keeps the last state and how often it changed.
 
 use std::io::BufRead;
 
@@ -12,11 +14,12 @@ use super::{Ctx, ProcArgs, inputs};
 use crate::bus::Subscriber;
 use crate::mission::{Command, core_radius_m, parse_command};
 use crate::msg::{
-    CommandSource, ExtMan0, ExtMan1, GcsCommand, GcsCommandKind, Header, Message, Obstacle,
-    PlannedSegment, WorldEvent, WorldEventKind,
+    CommandSource, ExtMan0, ExtMan1, GcsCommand, GcsCommandKind, Header, LinkStatus, Message,
+    Obstacle, PlannedSegment, WorldEvent, WorldEventKind,
 };
 use crate::names::{
-    ACTUATORS, EXTMAN0, EXTMAN1, GCS_COMMANDS, PLANNED_SEGMENT, SENSORS, WORLD_EDITS, WORLD_EVENTS,
+    ACTUATORS, EXTMAN0, EXTMAN1, GCS_COMMANDS, LINK_STATUS, PLANNED_SEGMENT, SENSORS, WORLD_EDITS,
+    WORLD_EVENTS,
 };
 
 /// Arguments of `rop gcs`.
@@ -85,6 +88,14 @@ pub fn run(args: GcsArgs) -> anyhow::Result<()> {
     let mut s_sens = ctx.bus.subscriber(&SENSORS)?;
     let mut s_act = ctx.bus.subscriber(&ACTUATORS)?;
     let realtime = ctx.args.realtime;
+    // The datalink's state exists in real time only (a bridge publishes none in lockstep).
+    let mut s_link = if realtime {
+        Some(ctx.bus.subscriber(&LINK_STATUS)?)
+    } else {
+        None
+    };
+    let mut link: Option<LinkStatus> = None;
+    let mut link_changes = 0u64;
     let sc = &ctx.scenario;
     let n_segments = sc.segments() as u32;
     let last_wp = sc.segment_end(sc.segments() - 1);
@@ -205,6 +216,26 @@ pub fn run(args: GcsArgs) -> anyhow::Result<()> {
                 issued.push(json!({"t_s": tick.time_s(), "command": "mission complete"}));
             }
         }
+        if let Some(sub) = &mut s_link {
+            while let Some(r) = sub.receive()? {
+                let v = *r.payload();
+                if link.map(|l| l.up) != Some(v.up) {
+                    link_changes += 1;
+                    let peer = v.peer();
+                    if v.up == 1 {
+                        tracing::info!("datalink to {peer} up");
+                    } else if v.silent_ns == u64::MAX {
+                        tracing::warn!("datalink to {peer}: nothing heard from it yet");
+                    } else {
+                        tracing::warn!(
+                            "datalink to {peer} lost: nothing heard for {:.1} s",
+                            v.silent_ns as f64 * 1e-9
+                        );
+                    }
+                }
+                link = Some(v);
+            }
+        }
         // Commands due now: the script's, then the operator's.
         let mut due: Vec<(String, Command)> = Vec::new();
         while let Some((t, _)) = script.peek() {
@@ -221,12 +252,18 @@ pub fn run(args: GcsArgs) -> anyhow::Result<()> {
                     "" => {}
                     "help" => eprintln!("{HELP}"),
                     "status" => eprintln!(
-                        "t={:.1}s segment={} plans={} obstacles={:?} pos={:?}",
+                        "t={:.1}s segment={} plans={} obstacles={:?} pos={:?} datalink={}",
                         tick.time_s(),
                         last_state.map(|s| s.maneuver).unwrap_or(0),
                         plans.len(),
                         obstacles.keys().collect::<Vec<_>>(),
-                        last_state.map(|s| s.pos_ned_m)
+                        last_state.map(|s| s.pos_ned_m),
+                        link.map_or("none".into(), |l| format!(
+                            "{} (outages {}, peer hears us: {})",
+                            if l.up == 1 { "up" } else { "down" },
+                            l.outages,
+                            l.peer_hears_us == 1
+                        ))
                     ),
                     l => match parse_command(l) {
                         Ok(c) => due.push(("operator".into(), c)),
@@ -327,6 +364,7 @@ pub fn run(args: GcsArgs) -> anyhow::Result<()> {
             "commands": issued,
             "plans": plans_json,
             "obstacles": seen_obstacles.values().collect::<Vec<_>>(),
+            "link": {"changes": link_changes, "last": link},
         }),
         &[
             &s_e0, &s_e1, &s_seg, &s_ev, &s_cmd, &s_edit, &s_sens, &s_act,
