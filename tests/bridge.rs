@@ -891,6 +891,15 @@ fn a_silent_peer_is_called_lost_and_restored_when_it_returns() {
         "{link}"
     );
     assert_eq!(link["keepalives_refused"], 0, "{link}");
+    // Round trips of the keepalives (A's out, B's echo back), on loopback well under 1 s.
+    assert!(link["round_trips"].as_u64().unwrap_or(0) > 0, "{link}");
+    let rtt = |k: &str| link[k].as_f64().unwrap_or(f64::NAN);
+    assert!(
+        0.0 < rtt("rtt_min_ms")
+            && rtt("rtt_min_ms") <= rtt("rtt_max_ms")
+            && rtt("rtt_max_ms") < 1000.0,
+        "{link}"
+    );
     let link_b = json(&report_b)["link"].clone();
     assert!(link_b["first_heard_s"].as_f64().is_some(), "{link_b}");
     assert!(
@@ -909,6 +918,8 @@ fn a_silent_peer_is_called_lost_and_restored_when_it_returns() {
         ups.ends_with(&[(1, 0), (0, 1), (1, 1)]),
         "up/outages as recorded: {ups:?}"
     );
+    let last = states.last().expect("a status");
+    assert!(last.rtt_ns < 1_000_000_000, "{last:?}");
     a.assert_clean();
     b.assert_clean();
     let _ = std::fs::remove_dir_all(&dir);

@@ -254,6 +254,14 @@ pub struct LinkReport {
     pub peer_datagrams_received: u64,
     /// Datagrams of this side's the peer said it found missing (its last keepalive).
     pub peer_datagrams_lost: u64,
+    /// Round trips of the keepalives measured (a keepalive out, the peer's echo of it back).
+    pub round_trips: u64,
+    /// Their shortest, last and longest, ms (`null`: none measured).
+    pub rtt_min_ms: Option<f64>,
+    /// The last.
+    pub rtt_last_ms: Option<f64>,
+    /// The longest.
+    pub rtt_max_ms: Option<f64>,
     /// Link status samples published on this host's bus (`rop/health/link`).
     pub status_published: u64,
 }
@@ -263,6 +271,9 @@ pub struct LinkReport {
 #[derive(Default)]
 struct Shared {
     view: parking_lot::Mutex<LinkStatus>,
+    /// The peer's last keepalive: its send time (the peer's clock) and when it arrived
+    /// (ours), for the echo in the next keepalive.
+    echo: parking_lot::Mutex<Option<(u64, u64)>>,
     sent: AtomicU64,
 }
 
@@ -706,6 +717,12 @@ impl Forwarder<'_> {
         let mut status = *shared.view.lock();
         // This datagram included: the peer compares it with what it counted.
         status.datagrams_sent = sent.datagrams + 1;
+        status.echo_ns = shared
+            .echo
+            .lock()
+            .map_or(u64::MAX, |(peer_ns, arrived_ns)| {
+                peer_ns.saturating_add(now_ns.saturating_sub(arrived_ns))
+            });
         sent.keepalives += 1;
         let sample = Sample {
             service: LINK_STATUS.name,
@@ -783,6 +800,8 @@ struct Receiver<'b> {
     monitor: LinkMonitor,
     /// The peer's last keepalive.
     peer_view: Option<LinkStatus>,
+    /// Keepalive round trips: count, shortest, last, longest (ns).
+    rtt: Option<(u64, u64, u64, u64)>,
     /// Valid datagrams from the peer.
     valid: u64,
     /// The view for the keepalives, and the sending side's count.
@@ -822,6 +841,8 @@ impl<'b> Receiver<'b> {
         };
         *shared.view.lock() = LinkStatus {
             silent_ns: u64::MAX,
+            echo_ns: u64::MAX,
+            rtt_ns: u64::MAX,
             peer_ip: ip,
             peer_port: port,
             timeout_ms: u32::try_from(link_timeout_ns / 1_000_000).unwrap_or(u32::MAX),
@@ -843,6 +864,7 @@ impl<'b> Receiver<'b> {
             report: Received::default(),
             monitor: LinkMonitor::new(link_timeout_ns),
             peer_view: None,
+            rtt: None,
             valid: 0,
             shared,
             status,
@@ -868,7 +890,10 @@ impl<'b> Receiver<'b> {
     }
 
     fn run(&mut self, sock: &UdpSocket, stop: &Stop) -> anyhow::Result<()> {
-        sock.set_read_timeout(Some(Duration::from_millis(50)))
+        // Woken at least twice a status period, to publish it on time.
+        let timeout = Duration::from_nanos(self.status_every_ns / 2)
+            .clamp(Duration::from_millis(1), Duration::from_millis(50));
+        sock.set_read_timeout(Some(timeout))
             .context("setting the socket's read timeout")?;
         let mut buf = vec![0u8; 65_536];
         while !stop.now() {
@@ -923,8 +948,11 @@ impl<'b> Receiver<'b> {
     fn supervise(&mut self, now_ns: u64) -> anyhow::Result<()> {
         if let Some(e) = self.monitor.check(now_ns) {
             self.on_link(e, now_ns)?;
-        } else if now_ns >= self.next_status_ns {
+        }
+        if now_ns >= self.next_status_ns {
             self.publish_status(now_ns)?;
+            // On the period's grid; a late round (a stalled machine) does not catch up.
+            self.next_status_ns = (self.next_status_ns + self.status_every_ns).max(now_ns);
         }
         Ok(())
     }
@@ -960,6 +988,7 @@ impl<'b> Receiver<'b> {
             datagrams_sent: self.shared.sent.load(Ordering::Relaxed),
             peer_datagrams_received: peer.datagrams_received,
             peer_datagrams_lost: peer.datagrams_lost,
+            rtt_ns: self.rtt.map_or(u64::MAX, |(_, _, last, _)| last),
             up: u8::from(st.up),
             peer_hears_us: u8::from(st.up && peer.up == 1),
             ..*self.shared.view.lock()
@@ -968,7 +997,6 @@ impl<'b> Receiver<'b> {
 
     /// Shares the view with the keepalives and publishes it here.
     fn publish_status(&mut self, now_ns: u64) -> anyhow::Result<()> {
-        self.next_status_ns = now_ns.saturating_add(self.status_every_ns);
         let v = self.view(now_ns);
         *self.shared.view.lock() = v;
         if let Some(p) = &mut self.status {
@@ -999,12 +1027,17 @@ impl<'b> Receiver<'b> {
             peer_hears_us: st.up && peer.up == 1,
             peer_datagrams_received: peer.datagrams_received,
             peer_datagrams_lost: peer.datagrams_lost,
+            round_trips: self.rtt.map_or(0, |r| r.0),
+            rtt_min_ms: self.rtt.map(|r| r.1 as f64 * 1e-6),
+            rtt_last_ms: self.rtt.map(|r| r.2 as f64 * 1e-6),
+            rtt_max_ms: self.rtt.map(|r| r.3 as f64 * 1e-6),
             ..std::mem::take(&mut self.link)
         }
     }
 
-    /// A keepalive from the peer: its view of the link.
-    fn keepalive(&mut self, s: &Assembled) {
+    /// A keepalive from the peer, arrived at `now_ns`: its view of the link, and the echo
+    /// of this side's last keepalive (a round trip).
+    fn keepalive(&mut self, s: &Assembled, now_ns: u64) {
         let why = if s.type_name != LinkStatus::TYPE_NAME {
             Some(format!(
                 "type {:?}, not {}",
@@ -1024,6 +1057,12 @@ impl<'b> Receiver<'b> {
                 Ok(()) => {
                     self.link.keepalives_received += 1;
                     self.peer_view = Some(v);
+                    *self.shared.echo.lock() = Some((s.header.time_ns, now_ns));
+                    if v.echo_ns != u64::MAX && v.echo_ns <= now_ns {
+                        let rtt = now_ns - v.echo_ns;
+                        let (n, lo, _, hi) = self.rtt.unwrap_or((0, u64::MAX, 0, 0));
+                        self.rtt = Some((n + 1, lo.min(rtt), rtt, hi.max(rtt)));
+                    }
                     None
                 }
                 Err(d) => Some(format!("seq {}: {d}", s.header.seq)),
@@ -1071,7 +1110,7 @@ impl<'b> Receiver<'b> {
             self.on_link(e, now_ns)?;
         }
         match self.assembler.push(&frame, now_ns) {
-            Ok(Some(s)) => self.deliver(s),
+            Ok(Some(s)) => self.deliver(s, now_ns),
             Ok(None) => Ok(()),
             Err(e) => {
                 // The partial sample it contradicted is the assembler's drop, and counted
@@ -1097,9 +1136,9 @@ impl<'b> Receiver<'b> {
     }
 
     /// Checks one complete sample and publishes it.
-    fn deliver(&mut self, s: Assembled) -> anyhow::Result<()> {
+    fn deliver(&mut self, s: Assembled, now_ns: u64) -> anyhow::Result<()> {
         if s.service == LINK_STATUS.name {
-            self.keepalive(&s);
+            self.keepalive(&s, now_ns);
             return Ok(());
         }
         let verdict = self.admit(&s);

@@ -78,6 +78,12 @@ pub struct LinkStatus {
     pub peer_datagrams_received: u64,
     /// The peer's `datagrams_lost` (of this side's datagrams), as its last keepalive said.
     pub peer_datagrams_lost: u64,
+    /// In a keepalive: the send time of the peer's last keepalive, on the peer's clock,
+    /// advanced by how long this side held it, so the peer gets the round trip by
+    /// subtracting it from its arrival time (`u64::MAX`: none heard yet).
+    pub echo_ns: u64,
+    /// Last round-trip time of a keepalive, ns (`u64::MAX`: not measured yet).
+    pub rtt_ns: u64,
     /// The peer's IP address: IPv6, or IPv4 mapped (`::ffff:a.b.c.d`).
     pub peer_ip: [u8; 16],
     /// The link timeout, ms.
