@@ -588,14 +588,34 @@ fn a_bridge_publishes_nothing_into_a_lockstep_run() {
         assert!(!done.status.success(), "it must not start");
         assert!(done.stderr.contains("is in lockstep"), "{}", done.stderr);
     }
-    let bridge = bridge(&["--report", s(&report)]);
+    let bridge = bridge(&["--report", s(&report), "--keepalive-s", "0.05"]);
     wait_nodes_on(&b.config(), "rop/vehicle/extman0", 1);
     {
+        let watcher = Bus::new(&id, "watcher").expect("bus");
+        let mut status = watcher.subscriber(&LINK_STATUS).expect("link status");
+        wait_link(&mut status, "before the clock", |_| true);
         let bus = Bus::new(&id, "clock").expect("bus");
         let mut clock = bus.publisher(&CLOCK_TICK).expect("clock");
         clock
             .send(Stamp::default(), &Default::default())
             .expect("tick");
+        // The link status stops too: none after a second for the bridge to see the clock
+        // (20 status periods).
+        let drain = |sub: &mut rop_services::bus::Subscriber<LinkStatus>| {
+            let mut n = 0;
+            while sub.receive().expect("receive").is_some() {
+                n += 1;
+            }
+            n
+        };
+        rop_services::clock::sleep(Duration::from_secs(1));
+        drain(&mut status);
+        rop_services::clock::sleep(Duration::from_secs(1));
+        assert_eq!(
+            drain(&mut status),
+            0,
+            "link status published into a lockstep run"
+        );
         let mut enc = Encoder::new(rop_bridge::DEFAULT_MTU).expect("encoder");
         for seq in [1, 2] {
             let v = bytemuck::bytes_of(&state(seq)).to_vec();

@@ -999,6 +999,11 @@ impl<'b> Receiver<'b> {
     fn publish_status(&mut self, now_ns: u64) -> anyhow::Result<()> {
         let v = self.view(now_ns);
         *self.shared.view.lock() = v;
+        // A wall-clock stamp has no place in a lockstep run, should one begin here.
+        if self.status.is_some() && self.lockstep_now().is_some() {
+            tracing::warn!("bridge: no more link status on this bus: the run went lockstep");
+            self.status = None;
+        }
         if let Some(p) = &mut self.status {
             self.link.status_published += 1;
             let stamp = Stamp {
@@ -1177,17 +1182,9 @@ impl<'b> Receiver<'b> {
         Ok(())
     }
 
-    /// What to do with a complete sample (steps 2 to 5 of the module docs); opens the
-    /// service's publisher on its first accepted sample.
-    fn admit(&mut self, s: &Assembled) -> Admit {
-        let name = s.service.as_str();
-        if name.starts_with(HOST_LOCAL) {
-            return Admit::Refuse(format!("{HOST_LOCAL} is host-local"));
-        }
-        if !matches(&self.accept, name) {
-            return Admit::Refuse("not accepted here (--receive)".into());
-        }
-        // A lockstep clock may appear at any time (one inotify read when nothing changed).
+    /// Why nothing may be published here, if the run is in lockstep. A lockstep clock may
+    /// appear at any time: one inotify read when nothing changed.
+    fn lockstep_now(&mut self) -> Option<&str> {
         if self.lockstep.is_none() && self.watch.changed() {
             self.watch.mark();
             match live::discover(self.bus.config()) {
@@ -1204,8 +1201,21 @@ impl<'b> Receiver<'b> {
                 }
             }
         }
-        if let Some(why) = &self.lockstep {
-            return Admit::Refuse(why.clone());
+        self.lockstep.as_deref()
+    }
+
+    /// What to do with a complete sample (steps 2 to 5 of the module docs); opens the
+    /// service's publisher on its first accepted sample.
+    fn admit(&mut self, s: &Assembled) -> Admit {
+        let name = s.service.as_str();
+        if name.starts_with(HOST_LOCAL) {
+            return Admit::Refuse(format!("{HOST_LOCAL} is host-local"));
+        }
+        if !matches(&self.accept, name) {
+            return Admit::Refuse("not accepted here (--receive)".into());
+        }
+        if let Some(why) = self.lockstep_now() {
+            return Admit::Refuse(why.to_owned());
         }
         let Some(codec) = Codec::by_name(&s.type_name) else {
             return Admit::Refuse(format!(
