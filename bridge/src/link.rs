@@ -201,6 +201,58 @@ mod tests {
     }
 
     #[test]
+    fn outages_are_the_gaps_longer_than_the_timeout_however_often_it_is_checked() {
+        use rand::{RngExt, SeedableRng};
+        let timeout = 100 * MS;
+        for seed in 0..200u64 {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let mut m = LinkMonitor::new(timeout);
+            let (mut t, mut last): (u64, Option<u64>) = (0, None);
+            let (mut gaps, mut longest, mut lost_events) = (0u64, 0u64, 0u64);
+            for _ in 0..300 {
+                // Mostly short steps, sometimes a silence past the timeout.
+                t += if rng.random_bool(0.1) {
+                    rng.random_range(timeout..5 * timeout)
+                } else {
+                    rng.random_range(0..timeout / 2)
+                };
+                if rng.random_bool(0.6) {
+                    let e = m.heard(t);
+                    match last {
+                        None => assert_eq!(e, Some(LinkEvent::Up), "seed {seed}"),
+                        Some(l) if t - l > timeout => {
+                            gaps += 1;
+                            longest = longest.max(t - l);
+                            assert_eq!(
+                                e,
+                                Some(LinkEvent::Restored { outage_ns: t - l }),
+                                "seed {seed}"
+                            );
+                        }
+                        Some(_) => assert_eq!(e, None, "seed {seed}"),
+                    }
+                    last = Some(t);
+                } else if let Some(LinkEvent::Lost { silent_ns }) = m.check(t) {
+                    lost_events += 1;
+                    assert!(silent_ns > timeout, "seed {seed}");
+                }
+                let st = m.state(t);
+                let silent = last.map(|l| t - l);
+                assert_eq!(st.heard, last.is_some(), "seed {seed}");
+                // Up unless a check has seen the silence (a check may not have come yet).
+                if silent.is_some_and(|s| s <= timeout) {
+                    assert!(st.up, "seed {seed}");
+                }
+                let ongoing = u64::from(!st.up && st.heard);
+                assert_eq!(st.outages, gaps + ongoing, "seed {seed} at {t}");
+                assert!(lost_events <= st.outages, "seed {seed}");
+                let current = if st.up { 0 } else { silent.unwrap_or(0) };
+                assert_eq!(st.longest_outage_ns, longest.max(current), "seed {seed}");
+            }
+        }
+    }
+
+    #[test]
     fn a_clock_going_back_is_taken_as_the_last_time() {
         let mut m = LinkMonitor::new(100 * MS);
         m.heard(1_000 * MS);
