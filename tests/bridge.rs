@@ -823,6 +823,102 @@ fn over_a_lossy_link_only_whole_samples_arrive_bit_for_bit() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `--rate`: a 100 Hz stream sent at 10 Hz of its own time arrives as every tenth sample,
+/// bit for bit, tick and time as published, numbered 1, 2, 3, ... (so the far side counts
+/// no loss), while a service without a rate goes whole; the sender counts what it left out.
+#[test]
+fn a_rate_limited_service_arrives_decimated_and_numbered_anew() {
+    use rop_services::bus::{Bus, Stamp};
+    use rop_services::names::{EXTMAN0, EXTMAN1};
+    let dir = tmp("rate");
+    let (a, b) = (Run::new("brratea"), Run::new("brrateb"));
+    let (addr_a, addr_b) = (free_addr().to_string(), free_addr().to_string());
+    let (report_a, report_b) = (dir.join("a.json"), dir.join("b.json"));
+    let file = dir.join("b.mcap");
+    let services = "rop/vehicle/extman0,rop/vehicle/extman1";
+    let bridge_b = start_bridge(
+        "bridge B",
+        &b.id,
+        &addr_b,
+        &addr_a,
+        &["--receive", services, "--report", s(&report_b)],
+    );
+    wait_nodes_on(&b.config(), EXTMAN0.name, 1);
+    let rec = spawn("record B", &["record", "--run", &b.id, "--out", s(&file)]);
+    wait_subscribers(&b, &EXTMAN0, 1);
+    wait_subscribers(&b, &EXTMAN1, 1);
+    let bus = Bus::new(&RunId::new(&a.id).expect("id"), "source").expect("bus");
+    let mut states = bus.publisher(&EXTMAN0).expect("publisher");
+    let mut commands = bus.publisher(&EXTMAN1).expect("publisher");
+    let bridge_a = start_bridge(
+        "bridge A",
+        &a.id,
+        &addr_a,
+        &addr_b,
+        &[
+            "--send",
+            services,
+            "--rate",
+            "rop/vehicle/extman0=10",
+            "--report",
+            s(&report_a),
+        ],
+    );
+    wait_subscribers(&a, &EXTMAN0, 1);
+    wait_subscribers(&a, &EXTMAN1, 1);
+    for k in 1..=300u64 {
+        let stamp = Stamp {
+            tick: k,
+            time_ns: k * 10_000_000,
+        };
+        states.send(stamp, &state(k)).expect("send");
+        let c = ExtMan1 {
+            time_s: k as f64 * 0.01,
+            ..Default::default()
+        };
+        commands.send(stamp, &c).expect("send");
+        rop_services::clock::sleep(Duration::from_millis(1));
+    }
+    rop_services::clock::sleep(Duration::from_millis(300));
+    term(bridge_a.pid());
+    bridge_a.wait(LIMIT).ok("bridge A");
+    term(bridge_b.pid());
+    bridge_b.wait(LIMIT).ok("bridge B");
+    term(rec.pid());
+    rec.wait(LIMIT).ok("record B");
+    drop((states, commands, bus));
+
+    let got = samples(&file);
+    let e0 = &got[EXTMAN0.name];
+    assert_eq!(e0.len(), 30, "every tenth of 300");
+    for (i, (h, raw)) in e0.iter().enumerate() {
+        let k = 10 * i as u64 + 1;
+        assert_eq!(
+            (h.seq, h.tick, h.time_ns),
+            (i as u64 + 1, k, k * 10_000_000),
+            "sample {i}"
+        );
+        assert_eq!(raw, &bytemuck::bytes_of(&state(k)).to_vec(), "sample {i}");
+    }
+    let e1 = &got[EXTMAN1.name];
+    let seqs: Vec<u64> = e1.iter().map(|(h, _)| h.seq).collect();
+    assert_eq!(seqs, (1..=300).collect::<Vec<_>>(), "no rate: all of them");
+    let sent = json(&report_a)["sent"].clone();
+    assert_eq!(sent["services"][EXTMAN0.name]["samples"], 30, "{sent}");
+    assert_eq!(sent["services"][EXTMAN0.name]["decimated"], 270, "{sent}");
+    assert_eq!(sent["services"][EXTMAN1.name]["decimated"], 0, "{sent}");
+    assert_eq!(sent["decimated"], 270, "{sent}");
+    let r = json(&report_b)["received"].clone();
+    assert_eq!(
+        (r["lost"].clone(), r["published"].clone()),
+        (0.into(), 330.into()),
+        "{r}"
+    );
+    a.assert_clean();
+    b.assert_clean();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Waits (at most 60 s) until a link status that `what` describes arrives on `sub`;
 /// returns it.
 fn wait_link(

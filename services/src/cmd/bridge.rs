@@ -81,6 +81,13 @@ pub struct Args {
     /// Services accepted from the peer and published here (same form). Nothing else is.
     #[arg(long, value_delimiter = ',')]
     pub receive: Vec<String>,
+    /// Send at most this many samples a second of a service (`NAME=HZ`, comma separated or
+    /// repeated; a name ending in `/` is a prefix of `--send`'s services), counted in the
+    /// samples' own time (`time_ns`: simulated time from a lockstep run), per source. The
+    /// samples kept are numbered anew (1, 2, 3, ...), so the far side's sequence gaps are the
+    /// link's losses alone; their tick and time stay as published.
+    #[arg(long, value_delimiter = ',')]
+    pub rate: Vec<String>,
     /// Largest datagram, bytes (256 to 65507; 1200 fits a 1500-byte link MTU).
     #[arg(long, default_value_t = rop_bridge::DEFAULT_MTU)]
     pub mtu: usize,
@@ -121,6 +128,8 @@ pub struct Args {
 pub struct SentService {
     /// Samples sent.
     pub samples: u64,
+    /// Samples not sent, by `--rate`.
+    pub decimated: u64,
     /// Datagrams sent.
     pub datagrams: u64,
     /// Bytes sent (datagrams, UDP payload).
@@ -132,6 +141,8 @@ pub struct SentService {
 pub struct Sent {
     /// Samples sent, all services.
     pub samples: u64,
+    /// Samples not sent, by `--rate`, all services.
+    pub decimated: u64,
     /// Datagrams sent (keepalives included).
     pub datagrams: u64,
     /// Bytes sent.
@@ -319,6 +330,71 @@ fn overlap(a: &str, b: &str) -> bool {
     a == b || (a.ends_with('/') && b.starts_with(a)) || (b.ends_with('/') && a.starts_with(b))
 }
 
+/// The `--rate` entries: (name or prefix, least time between two samples kept, ns).
+fn rates(args: &Args) -> anyhow::Result<Vec<(String, u64)>> {
+    args.rate
+        .iter()
+        .map(|r| {
+            let (name, hz) = r
+                .rsplit_once('=')
+                .with_context(|| format!("--rate {r:?}: not NAME=HZ"))?;
+            if name.is_empty() {
+                bail!("--rate {r:?}: an empty service name");
+            }
+            if !args.send.iter().any(|s| overlap(s, name)) {
+                bail!("--rate {r:?}: {name:?} is not among what --send sends");
+            }
+            let hz: f64 = hz
+                .parse()
+                .ok()
+                .filter(|h: &f64| h.is_finite() && *h > 0.0 && *h <= 1e6)
+                .with_context(|| {
+                    format!("--rate {r:?}: {hz:?} is not a rate in Hz (above 0, at most 1e6)")
+                })?;
+            Ok((name.to_owned(), (1e9 / hz).round() as u64))
+        })
+        .collect()
+}
+
+/// Keeps at most one sample per period of the samples' own time, per source, on the
+/// period's grid (30 Hz from a 100 Hz stream keeps 30 a second, not 25), and numbers the
+/// kept ones anew per source.
+#[derive(Clone, Debug)]
+struct Decimator {
+    period_ns: u64,
+    /// Per source: when the next sample is due, and how many were kept.
+    sources: BTreeMap<u64, (u64, u64)>,
+}
+
+impl Decimator {
+    fn new(period_ns: u64) -> Self {
+        Self {
+            period_ns: period_ns.max(1),
+            sources: BTreeMap::new(),
+        }
+    }
+
+    /// The sequence number to send a sample of `source` at `time_ns` with, or `None` to
+    /// skip it. A publisher that started again (`seq` 1, or time going back) starts anew.
+    fn keep(&mut self, source: u64, seq: u64, time_ns: u64) -> Option<u64> {
+        let p = self.period_ns;
+        let (due, kept) = self.sources.entry(source).or_insert((time_ns, 0));
+        if seq == 1 || time_ns + p < *due {
+            *due = time_ns;
+        }
+        if time_ns < *due {
+            return None;
+        }
+        *due = due.saturating_add(p);
+        if *due <= time_ns {
+            // A silence longer than a period: the grid starts again here.
+            *due = time_ns.saturating_add(p);
+        }
+        *kept += 1;
+        Some(*kept)
+    }
+}
+
 /// Checks the arguments before anything is opened; returns the peer's address.
 fn check_args(args: &Args) -> anyhow::Result<SocketAddr> {
     if args.send.is_empty() && args.receive.is_empty() {
@@ -370,6 +446,7 @@ fn check_args(args: &Args) -> anyhow::Result<SocketAddr> {
         bail!("--duration-s {d}: must be a number of seconds, 0 or more");
     }
     Encoder::new(args.mtu).with_context(|| format!("--mtu {}", args.mtu))?;
+    rates(args)?;
     Ok(peer)
 }
 
@@ -443,6 +520,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let (run, stop, shared) = (run.clone(), stop.clone(), Arc::clone(&shared));
         let tx = TxArgs {
             patterns: args.send.clone(),
+            rates: rates(&args)?,
             mtu: args.mtu,
             discover_every: Duration::from_secs_f64(args.discover_every_s),
             keepalive: Duration::from_secs_f64(args.keepalive_s),
@@ -549,11 +627,14 @@ struct TxChan {
     ch: Box<dyn Drain>,
     /// Last sequence number per source, for gaps before the bridge.
     last: BTreeMap<u64, u64>,
+    /// `--rate`, if one matches.
+    rate: Option<Decimator>,
 }
 
 /// What the sending side is told.
 struct TxArgs {
     patterns: Vec<String>,
+    rates: Vec<(String, u64)>,
     mtu: usize,
     discover_every: Duration,
     keepalive: Duration,
@@ -603,10 +684,16 @@ fn send_loop(
                     Ok((l, ch)) => {
                         tracing::info!("bridge: sending {} ({})", info.name, info.type_name);
                         listeners.push(l);
+                        let rate = tx
+                            .rates
+                            .iter()
+                            .find(|(p, _)| matches(std::slice::from_ref(p), &info.name))
+                            .map(|(_, ns)| Decimator::new(*ns));
                         chans.push(TxChan {
                             info,
                             ch,
                             last: BTreeMap::new(),
+                            rate,
                         });
                     }
                     Err(e) => {
@@ -691,12 +778,26 @@ impl Forwarder<'_> {
                 {
                     sent.lost_before_sending += h.seq - last - 1;
                 }
+                let mut header = wire_header(h);
+                if let Some(r) = &mut c.rate {
+                    match r.keep(h.source, h.seq, h.time_ns) {
+                        Some(seq) => header.seq = seq,
+                        None => {
+                            sent.decimated += 1;
+                            sent.services
+                                .entry(c.info.name.clone())
+                                .or_default()
+                                .decimated += 1;
+                            continue;
+                        }
+                    }
+                }
                 dgrams.clear();
                 let sample = Sample {
                     service: &c.info.name,
                     type_name: &c.info.type_name,
                     qos: wire_qos(c.info.qos),
-                    header: wire_header(h),
+                    header,
                     payload: samples.payload(e),
                 };
                 enc.encode(&sample, dgrams)
@@ -1383,6 +1484,7 @@ mod tests {
             discover_every_s: 0.2,
             fragment_timeout_s: 1.0,
             recv_buffer_bytes: 1 << 20,
+            rate: Vec::new(),
             keepalive_s: 0.25,
             link_timeout_s: 1.0,
             no_status: false,
@@ -1447,6 +1549,33 @@ mod tests {
             let own = args(send, receive);
             assert!(refused(&own).contains("the link status is each bridge's own"));
         }
+        for (rate, want) in [
+            ("rop/vehicle/extman0", "not NAME=HZ"),
+            ("=5", "an empty service name"),
+            ("rop/gcs/commands=5", "not among what --send sends"),
+            ("rop/vehicle/extman0=0", "is not a rate in Hz"),
+            ("rop/vehicle/extman0=fast", "is not a rate in Hz"),
+            ("rop/vehicle/extman0=inf", "is not a rate in Hz"),
+        ] {
+            let a = Args {
+                rate: vec![rate.into()],
+                ..args(&["rop/vehicle/"], &[])
+            };
+            let got = refused(&a);
+            assert!(got.contains(want), "--rate {rate}: {got:?}");
+        }
+        let ok = Args {
+            rate: vec!["rop/vehicle/extman0=2.5".into(), "rop/vehicle/=50".into()],
+            ..args(&["rop/vehicle/"], &[])
+        };
+        assert_eq!(refused(&ok), "");
+        assert_eq!(
+            rates(&ok).ok(),
+            Some(vec![
+                ("rop/vehicle/extman0".into(), 400_000_000),
+                ("rop/vehicle/".into(), 20_000_000)
+            ])
+        );
         let not_an_address = Args {
             peer: "ground station".into(),
             ..args(&["rop/vehicle/"], &[])
@@ -1477,6 +1606,33 @@ mod tests {
         assert_eq!(m.len(), MAX_REPORTED + 1);
         assert_eq!(m[OTHERS].refused, 10);
         assert_eq!(m["rop/x/0"].refused, 2);
+    }
+
+    #[test]
+    fn a_rate_keeps_samples_on_its_grid_per_source_and_numbers_them_anew() {
+        const MS: u64 = 1_000_000;
+        // 30 Hz from 100 Hz: 30 of every 100, not 25 (a period from the last kept).
+        let mut d = Decimator::new(1_000_000_000 / 30);
+        let kept: Vec<u64> = (1..=100u64)
+            .filter_map(|k| d.keep(7, k, k * 10 * MS))
+            .collect();
+        assert_eq!(kept, (1..=30).collect::<Vec<_>>());
+        // Another source has its own grid and numbers.
+        assert_eq!(d.keep(8, 1, 500 * MS), Some(1));
+        assert_eq!(d.keep(8, 2, 510 * MS), None);
+        // 10 Hz: exactly every tenth, the first one kept.
+        let mut d = Decimator::new(100 * MS);
+        let times: Vec<u64> = (1..=50u64)
+            .filter(|k| d.keep(1, *k, k * 10 * MS).is_some())
+            .collect();
+        assert_eq!(times, [1, 11, 21, 31, 41]);
+        // A silence: the grid starts again at the next sample.
+        assert_eq!(d.keep(1, 51, 5_000 * MS), Some(6));
+        assert_eq!(d.keep(1, 52, 5_050 * MS), None);
+        assert_eq!(d.keep(1, 53, 5_100 * MS), Some(7));
+        // A publisher that started again (time back to the start) is kept at once.
+        assert_eq!(d.keep(1, 1, 10 * MS), Some(8));
+        assert_eq!(d.keep(1, 2, 20 * MS), None);
     }
 
     #[test]
