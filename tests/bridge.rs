@@ -986,6 +986,31 @@ fn a_silent_peer_is_called_lost_and_restored_when_it_returns() {
     wait_link(&mut sub, "saying the peer hears us", |v| {
         v.peer_hears_us == 1
     });
+    // `rop top` shows the datalink too.
+    let top = spawn(
+        "top",
+        &[
+            "top",
+            "--run",
+            &a.id,
+            "--once",
+            "--json",
+            "--interval-s",
+            "0.6",
+        ],
+    )
+    .wait(LIMIT)
+    .ok("top");
+    let shown: serde_json::Value = serde_json::from_str(top.stdout.trim()).expect("top's JSON");
+    assert_eq!(
+        (
+            shown["link"]["up"].clone(),
+            shown["link"]["outages"].clone()
+        ),
+        (1.into(), 1.into()),
+        "{}",
+        shown["link"]
+    );
     term(bridge_a.pid());
     bridge_a.wait(LIMIT).ok("bridge A");
     term(second_b.pid());

@@ -6,6 +6,8 @@
 //! call for it) `rop top` opens on every rop service it discovers and drains every 5 ms;
 //! it lists the services again only when the run's service files changed.
 //! `--once --json` samples for one interval and prints one JSON document, for scripts.
+//! When the run has a datalink (`rop bridge` publishes `rop/health/link`), a line under
+//! the table (and `link` in the JSON) shows its last state.
 
 use std::io::Write;
 use std::time::Duration;
@@ -16,6 +18,8 @@ use serde::Serialize;
 use crate::bus::{Bus, RunId};
 use crate::clock::Monotonic;
 use crate::health;
+use crate::msg::LinkStatus;
+use crate::names::LINK_STATUS;
 use crate::record::live::{self, Drain, Pending, ServiceInfo};
 use crate::record::watch::ServiceWatch;
 use crate::runtime::Shutdown;
@@ -81,6 +85,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let interval = Duration::from_secs_f64(args.interval_s.max(0.01));
     let mut watches: Vec<Watch> = Vec::new();
     let mut buf = Pending::default();
+    let mut link: Option<LinkStatus> = None;
     let mut changes = Changes {
         watch: ServiceWatch::of_run(bus.config()),
         failed: std::collections::BTreeMap::new(),
@@ -104,6 +109,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 ch.drain(0, &mut buf, usize::MAX)?;
                 for s in buf.entries() {
                     let h = s.header;
+                    if w.info.name == LINK_STATUS.name
+                        && w.info.type_name == <LinkStatus as crate::msg::Message>::TYPE_NAME
+                    {
+                        let raw = buf.payload(s);
+                        if raw.len() == std::mem::size_of::<LinkStatus>() {
+                            link = Some(bytemuck::pod_read_unaligned(raw));
+                        }
+                    }
                     w.samples += 1;
                     w.window += 1;
                     w.last_at = Some(clock.elapsed());
@@ -141,7 +154,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             })
             .collect();
         let nodes = health::live_node_names(bus.config())?;
-        print(&args, &run, &rows, &nodes)?;
+        print(&args, &run, &rows, &nodes, link.as_ref())?;
         if args.once || shutdown.requested() {
             return Ok(());
         }
@@ -203,10 +216,43 @@ fn refresh(bus: &Bus, watches: &mut Vec<Watch>, changes: &mut Changes) -> anyhow
     Ok(())
 }
 
-fn print(args: &Args, run: &RunId, rows: &[Row], nodes: &[String]) -> anyhow::Result<()> {
+/// One line on the datalink's last state.
+fn link_line(l: &LinkStatus) -> String {
+    let s = |ns: u64| ns as f64 * 1e-9;
+    let silent = if l.silent_ns == u64::MAX {
+        "never heard".to_owned()
+    } else {
+        format!("last heard {:.2} s ago", s(l.silent_ns))
+    };
+    let rtt = if l.rtt_ns == u64::MAX {
+        "-".to_owned()
+    } else {
+        format!("{:.2} ms", l.rtt_ns as f64 * 1e-6)
+    };
+    format!(
+        "datalink to {}: {}, {silent}, rtt {rtt}, outages {} (longest {:.2} s), peer hears us: {}, \
+         datagrams in {} (missing {}), out {}",
+        l.peer(),
+        if l.up == 1 { "up" } else { "DOWN" },
+        l.outages,
+        s(l.longest_outage_ns),
+        if l.peer_hears_us == 1 { "yes" } else { "no" },
+        l.datagrams_received,
+        l.datagrams_lost,
+        l.datagrams_sent
+    )
+}
+
+fn print(
+    args: &Args,
+    run: &RunId,
+    rows: &[Row],
+    nodes: &[String],
+    link: Option<&LinkStatus>,
+) -> anyhow::Result<()> {
     let mut out = std::io::stdout().lock();
     if args.json {
-        let v = serde_json::json!({"run": run.as_str(), "nodes": nodes, "services": rows});
+        let v = serde_json::json!({"run": run.as_str(), "nodes": nodes, "services": rows, "link": link});
         writeln!(out, "{v}")?;
         return Ok(());
     }
@@ -233,6 +279,9 @@ fn print(args: &Args, run: &RunId, rows: &[Row], nodes: &[String]) -> anyhow::Re
             "{:<32} {:<24} {:>4} {:>4} {:>10.1} {:>10} {:>9} {:>8}",
             r.service, r.type_name, r.publishers, r.subscribers, r.rate_hz, r.samples, age, r.lost
         )?;
+    }
+    if let Some(l) = link {
+        writeln!(out, "{}", link_line(l))?;
     }
     out.flush()?;
     Ok(())
