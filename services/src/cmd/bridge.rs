@@ -25,6 +25,14 @@
 //! is up. The bridge is not a lockstep participant: it moves samples in wall time (a
 //! real-time run, a HIL rig, a ground station), and what it does is in its report (stdout,
 //! and `--report FILE`).
+//!
+//! The link itself is supervised: the sending thread sends the peer a keepalive every
+//! `--keepalive-s` (this side's [`LinkStatus`] as a sample of [`LINK_STATUS`], so the peer
+//! learns whether it is heard, and the echo of the peer's last keepalive, for the round
+//! trip); the receiving side's [`LinkMonitor`] calls the link lost after
+//! `--link-timeout-s` without a valid datagram and restored at the next, logs both, and
+//! publishes the status on this host's bus (not in lockstep). `--rate` thins a service
+//! for a narrow link and numbers the samples kept anew.
 
 use std::collections::BTreeMap;
 use std::net::{IpAddr, SocketAddr, UdpSocket};
@@ -379,7 +387,7 @@ impl Decimator {
     fn keep(&mut self, source: u64, seq: u64, time_ns: u64) -> Option<u64> {
         let p = self.period_ns;
         let (due, kept) = self.sources.entry(source).or_insert((time_ns, 0));
-        if seq == 1 || time_ns + p < *due {
+        if seq == 1 || time_ns.saturating_add(p) < *due {
             *due = time_ns;
         }
         if time_ns < *due {
