@@ -666,7 +666,16 @@ fn over_a_lossy_link_only_whole_samples_arrive_bit_for_bit() {
         &b.id,
         &addr_b.to_string(),
         &relay_out,
-        &["--receive", receive, "--report", s(&report)],
+        // A timeout the relay's 0.5 s of silence at the end (and a loaded machine) stay
+        // well under; a dropped keepalive leaves a gap of 0.5 s.
+        &[
+            "--receive",
+            receive,
+            "--report",
+            s(&report),
+            "--link-timeout-s",
+            "3",
+        ],
     );
     wait_nodes_on(&b.config(), "rop/plan/segment", 1);
     let rec = spawn("record B", &["record", "--run", &b.id, "--out", s(&file)]);
@@ -809,8 +818,7 @@ fn over_a_lossy_link_only_whole_samples_arrive_bit_for_bit() {
         .filter(|(name, _)| name == "rop/plan/segment")
         .count() as u64;
     assert_eq!(r["incomplete"], incomplete, "{r}");
-    // A's keepalives crossed the same relay: dropped ones leave no outage at 4 a second
-    // against a 1 s timeout.
+    // A's keepalives crossed the same relay: dropped ones leave no outage.
     let link = json(&report)["link"].clone();
     let lost_keepalives = hit.iter().filter(|(n, _)| n == LINK_STATUS.name).count() as u64;
     assert!(
@@ -877,7 +885,8 @@ fn a_rate_limited_service_arrives_decimated_and_numbered_anew() {
             ..Default::default()
         };
         commands.send(stamp, &c).expect("send");
-        rop_services::clock::sleep(Duration::from_millis(1));
+        // Well within the 64-sample queues of A's reader and B's recorder.
+        rop_services::clock::sleep(Duration::from_millis(3));
     }
     rop_services::clock::sleep(Duration::from_millis(300));
     term(bridge_a.pid());
@@ -888,6 +897,8 @@ fn a_rate_limited_service_arrives_decimated_and_numbered_anew() {
     rec.wait(LIMIT).ok("record B");
     drop((states, commands, bus));
 
+    let sent = json(&report_a)["sent"].clone();
+    assert_eq!(sent["lost_before_sending"], 0, "{sent}");
     let got = samples(&file);
     let e0 = &got[EXTMAN0.name];
     assert_eq!(e0.len(), 30, "every tenth of 300");
@@ -903,7 +914,6 @@ fn a_rate_limited_service_arrives_decimated_and_numbered_anew() {
     let e1 = &got[EXTMAN1.name];
     let seqs: Vec<u64> = e1.iter().map(|(h, _)| h.seq).collect();
     assert_eq!(seqs, (1..=300).collect::<Vec<_>>(), "no rate: all of them");
-    let sent = json(&report_a)["sent"].clone();
     assert_eq!(sent["services"][EXTMAN0.name]["samples"], 30, "{sent}");
     assert_eq!(sent["services"][EXTMAN0.name]["decimated"], 270, "{sent}");
     assert_eq!(sent["services"][EXTMAN1.name]["decimated"], 0, "{sent}");
@@ -1002,14 +1012,12 @@ fn a_silent_peer_is_called_lost_and_restored_when_it_returns() {
     .wait(LIMIT)
     .ok("top");
     let shown: serde_json::Value = serde_json::from_str(top.stdout.trim()).expect("top's JSON");
+    let link = &shown["links"][addr_b.as_str()];
     assert_eq!(
-        (
-            shown["link"]["up"].clone(),
-            shown["link"]["outages"].clone()
-        ),
+        (link["last"]["up"].clone(), link["last"]["outages"].clone()),
         (1.into(), 1.into()),
         "{}",
-        shown["link"]
+        shown["links"]
     );
     term(bridge_a.pid());
     bridge_a.wait(LIMIT).ok("bridge A");
@@ -1226,11 +1234,13 @@ fn a_replan_typed_on_the_ground_is_planned_aboard_and_its_segment_comes_back() {
             .any(|p| p["segment"] == 1 && p["request_id"] == ours[0]["request_id"]),
         "the ground got the plan: {plans:?}"
     );
-    // And watched the datalink: up, with the aircraft's bridge hearing the ground's.
-    let link = &seen["link"];
-    assert!(link["changes"].as_u64().unwrap_or(0) >= 1, "{link}");
+    // And watched the datalink: one, up, with the aircraft's bridge hearing the ground's.
+    let links = seen["links"].as_object().cloned().unwrap_or_default();
+    assert_eq!(links.len(), 1, "{links:?}");
+    let link = links.values().next().cloned().unwrap_or_default();
     assert_eq!(link["last"]["up"], 1, "{link}");
     assert_eq!(link["last"]["peer_hears_us"], 1, "{link}");
+    assert_eq!(link["stale"], false, "{link}");
     air.assert_clean();
     ground.assert_clean();
     let _ = std::fs::remove_dir_all(&dir);

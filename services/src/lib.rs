@@ -7,6 +7,7 @@
 //! - [`lockstep`]: the clock master and participants of deterministic runs.
 //! - [`runtime`]: shutdown handling, the tick source of every process loop, jitter injection.
 //! - [`health`]: dead-process detection and clean-up.
+//! - [`link`]: the datalinks' state as a host's tools see it (ground station, `rop top`).
 //! - [`cpu`]: CPU time of this process and of its children (reports, benchmarks).
 //! - [`mission`]: closed-loop scenarios and the world model.
 //! - [`procs`]: the processes of a run (sitl, autopilot, interp, planner, wdb, gcs).
@@ -21,6 +22,7 @@ pub mod clock;
 pub mod cmd;
 pub mod cpu;
 pub mod health;
+pub mod link;
 pub mod lockstep;
 pub mod mission;
 pub mod msg;

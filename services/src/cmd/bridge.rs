@@ -90,10 +90,12 @@ pub struct Args {
     #[arg(long, value_delimiter = ',')]
     pub receive: Vec<String>,
     /// Send at most this many samples a second of a service (`NAME=HZ`, comma separated or
-    /// repeated; a name ending in `/` is a prefix of `--send`'s services), counted in the
-    /// samples' own time (`time_ns`: simulated time from a lockstep run), per source. The
-    /// samples kept are numbered anew (1, 2, 3, ...), so the far side's sequence gaps are the
-    /// link's losses alone; their tick and time stay as published.
+    /// repeated; a name ending in `/` is a prefix of `--send`'s services; where several
+    /// match, the exact name, else the longest prefix), counted in the samples' own time
+    /// (`time_ns`: simulated time from a lockstep run; samples whose time does not advance
+    /// are thinned to the first), per source. The samples kept are numbered anew (1, 2, 3,
+    /// ...), so the far side's sequence gaps are the link's losses alone; their tick and
+    /// time stay as published.
     #[arg(long, value_delimiter = ',')]
     pub rate: Vec<String>,
     /// Largest datagram, bytes (256 to 65507; 1200 fits a 1500-byte link MTU).
@@ -364,6 +366,16 @@ fn rates(args: &Args) -> anyhow::Result<Vec<(String, u64)>> {
         .collect()
 }
 
+/// The period of the `--rate` rule for `name`: the most specific one that matches (an
+/// exact name, else the longest prefix).
+fn rate_for(rates: &[(String, u64)], name: &str) -> Option<u64> {
+    rates
+        .iter()
+        .filter(|(p, _)| matches(std::slice::from_ref(p), name))
+        .max_by_key(|(p, _)| p.len())
+        .map(|(_, ns)| *ns)
+}
+
 /// Keeps at most one sample per period of the samples' own time, per source, on the
 /// period's grid (30 Hz from a 100 Hz stream keeps 30 a second, not 25), and numbers the
 /// kept ones anew per source.
@@ -434,9 +446,9 @@ fn check_args(args: &Args) -> anyhow::Result<SocketAddr> {
             args.fragment_timeout_s
         );
     }
-    if !(args.keepalive_s.is_finite() && args.keepalive_s >= 0.001) {
+    if !(args.keepalive_s.is_finite() && (0.001..=3600.0).contains(&args.keepalive_s)) {
         bail!(
-            "--keepalive-s {}: must be a number of seconds, at least 0.001",
+            "--keepalive-s {}: must be a number of seconds from 0.001 to 3600",
             args.keepalive_s
         );
     }
@@ -446,6 +458,12 @@ fn check_args(args: &Args) -> anyhow::Result<SocketAddr> {
              keepalive would count as an outage",
             args.link_timeout_s,
             args.keepalive_s
+        );
+    }
+    if args.link_timeout_s > 86_400.0 {
+        bail!(
+            "--link-timeout-s {}: at most 86400 s (a day)",
+            args.link_timeout_s
         );
     }
     if let Some(d) = args.duration_s
@@ -665,6 +683,7 @@ fn send_loop(
         enc: Encoder::new(tx.mtu)?,
         samples: Pending::default(),
         dgrams: Vec::new(),
+        keepalive_seq: 0,
     };
     let mut watch = ServiceWatch::of_run(bus.config());
     let mut chans: Vec<TxChan> = Vec::new();
@@ -692,11 +711,7 @@ fn send_loop(
                     Ok((l, ch)) => {
                         tracing::info!("bridge: sending {} ({})", info.name, info.type_name);
                         listeners.push(l);
-                        let rate = tx
-                            .rates
-                            .iter()
-                            .find(|(p, _)| matches(std::slice::from_ref(p), &info.name))
-                            .map(|(_, ns)| Decimator::new(*ns));
+                        let rate = rate_for(&tx.rates, &info.name).map(Decimator::new);
                         chans.push(TxChan {
                             info,
                             ch,
@@ -726,7 +741,7 @@ fn send_loop(
             if now >= next_keepalive {
                 fwd.keepalive(shared, &mut sent, stop.clock.now_ns())?;
                 // A late round (a stalled machine) sends one, not a burst to catch up.
-                next_keepalive = (next_keepalive + tx.keepalive).max(now);
+                next_keepalive = (next_keepalive + tx.keepalive).max(now + tx.keepalive);
             }
             let left = tx.discover_every.saturating_sub(round.elapsed());
             if left.is_zero() || stop.now() {
@@ -763,6 +778,8 @@ struct Forwarder<'s> {
     enc: Encoder,
     samples: Pending,
     dgrams: Vec<Vec<u8>>,
+    /// Keepalives tried (their sequence numbers).
+    keepalive_seq: u64,
 }
 
 impl Forwarder<'_> {
@@ -774,6 +791,7 @@ impl Forwarder<'_> {
             enc,
             samples,
             dgrams,
+            ..
         } = self;
         let (sock, peer) = (*sock, *peer);
         for (i, c) in chans.iter_mut().enumerate() {
@@ -832,13 +850,13 @@ impl Forwarder<'_> {
             .map_or(u64::MAX, |(peer_ns, arrived_ns)| {
                 peer_ns.saturating_add(now_ns.saturating_sub(arrived_ns))
             });
-        sent.keepalives += 1;
+        self.keepalive_seq += 1;
         let sample = Sample {
             service: LINK_STATUS.name,
             type_name: LinkStatus::TYPE_NAME,
             qos: wire_qos(LINK_STATUS.qos),
             header: SampleHeader {
-                seq: sent.keepalives,
+                seq: self.keepalive_seq,
                 tick: 0,
                 time_ns: now_ns,
                 source: source_id("bridge"),
@@ -849,7 +867,9 @@ impl Forwarder<'_> {
         self.enc
             .encode(&sample, &mut self.dgrams)
             .context("encoding a keepalive")?;
-        transmit(self.sock, self.peer, &self.dgrams, sent);
+        if transmit(self.sock, self.peer, &self.dgrams, sent).0 > 0 {
+            sent.keepalives += 1;
+        }
         shared.sent.store(sent.datagrams, Ordering::Relaxed);
         Ok(())
     }
@@ -1061,7 +1081,8 @@ impl<'b> Receiver<'b> {
         if now_ns >= self.next_status_ns {
             self.publish_status(now_ns)?;
             // On the period's grid; a late round (a stalled machine) does not catch up.
-            self.next_status_ns = (self.next_status_ns + self.status_every_ns).max(now_ns);
+            self.next_status_ns = (self.next_status_ns + self.status_every_ns)
+                .max(now_ns.saturating_add(self.status_every_ns));
         }
         Ok(())
     }
@@ -1550,6 +1571,17 @@ mod tests {
             ..args(&["rop/vehicle/"], &[])
         };
         assert!(refused(&no_keepalive).contains("--keepalive-s 0"));
+        let huge = Args {
+            keepalive_s: 1e20,
+            link_timeout_s: 1e21,
+            ..args(&["rop/vehicle/"], &[])
+        };
+        assert!(refused(&huge).contains("from 0.001 to 3600"));
+        let long = Args {
+            link_timeout_s: 1e6,
+            ..args(&["rop/vehicle/"], &[])
+        };
+        assert!(refused(&long).contains("at most 86400 s"));
         for (send, receive) in [
             (&["rop/health/link"][..], &[][..]),
             (&[], &["rop/health/link"]),
@@ -1614,6 +1646,19 @@ mod tests {
         assert_eq!(m.len(), MAX_REPORTED + 1);
         assert_eq!(m[OTHERS].refused, 10);
         assert_eq!(m["rop/x/0"].refused, 2);
+    }
+
+    #[test]
+    fn the_most_specific_rate_applies() {
+        let rates = [
+            ("rop/vehicle/".to_owned(), 20),
+            ("rop/vehicle/extman0".to_owned(), 100),
+            ("rop/".to_owned(), 1000),
+        ];
+        assert_eq!(rate_for(&rates, "rop/vehicle/extman0"), Some(100));
+        assert_eq!(rate_for(&rates, "rop/vehicle/extman1"), Some(20));
+        assert_eq!(rate_for(&rates, "rop/plan/segment"), Some(1000));
+        assert_eq!(rate_for(&rates[..2], "rop/plan/segment"), None);
     }
 
     #[test]

@@ -6,8 +6,9 @@
 //! call for it) `rop top` opens on every rop service it discovers and drains every 5 ms;
 //! it lists the services again only when the run's service files changed.
 //! `--once --json` samples for one interval and prints one JSON document, for scripts.
-//! When the run has a datalink (`rop bridge` publishes `rop/health/link`), a line under
-//! the table (and `link` in the JSON) shows its last state.
+//! When the run has datalinks (`rop bridge` publishes `rop/health/link`), a line under
+//! the table per peer (and `links` in the JSON) shows each one's last state, stale when
+//! its bridge has said nothing for longer than its link timeout.
 
 use std::io::Write;
 use std::time::Duration;
@@ -85,7 +86,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let interval = Duration::from_secs_f64(args.interval_s.max(0.01));
     let mut watches: Vec<Watch> = Vec::new();
     let mut buf = Pending::default();
-    let mut link: Option<LinkStatus> = None;
+    let mut links = crate::link::LinkBoard::default();
     let mut changes = Changes {
         watch: ServiceWatch::of_run(bus.config()),
         failed: std::collections::BTreeMap::new(),
@@ -114,7 +115,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     {
                         let raw = buf.payload(s);
                         if raw.len() == std::mem::size_of::<LinkStatus>() {
-                            link = Some(bytemuck::pod_read_unaligned(raw));
+                            let v: LinkStatus = bytemuck::pod_read_unaligned(raw);
+                            if crate::msg::Message::check(&v).is_ok() {
+                                links.update(v, clock.now_ns());
+                            }
                         }
                     }
                     w.samples += 1;
@@ -154,7 +158,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             })
             .collect();
         let nodes = health::live_node_names(bus.config())?;
-        print(&args, &run, &rows, &nodes, link.as_ref())?;
+        links.expire(clock.now_ns());
+        print(&args, &run, &rows, &nodes, &links)?;
         if args.once || shutdown.requested() {
             return Ok(());
         }
@@ -216,8 +221,9 @@ fn refresh(bus: &Bus, watches: &mut Vec<Watch>, changes: &mut Changes) -> anyhow
     Ok(())
 }
 
-/// One line on the datalink's last state.
-fn link_line(l: &LinkStatus) -> String {
+/// One line on a datalink's last state.
+fn link_line(e: &crate::link::LinkEntry) -> String {
+    let l = &e.last;
     let s = |ns: u64| ns as f64 * 1e-9;
     let silent = if l.silent_ns == u64::MAX {
         "never heard".to_owned()
@@ -233,7 +239,13 @@ fn link_line(l: &LinkStatus) -> String {
         "datalink to {}: {}, {silent}, rtt {rtt}, outages {} (longest {:.2} s), peer hears us: {}, \
          datagrams in {} (missing {}), out {}",
         l.peer(),
-        if l.up == 1 { "up" } else { "DOWN" },
+        if e.stale {
+            "STALE (no status from its bridge)"
+        } else if l.up == 1 {
+            "up"
+        } else {
+            "DOWN"
+        },
         l.outages,
         s(l.longest_outage_ns),
         if l.peer_hears_us == 1 { "yes" } else { "no" },
@@ -248,11 +260,11 @@ fn print(
     run: &RunId,
     rows: &[Row],
     nodes: &[String],
-    link: Option<&LinkStatus>,
+    links: &crate::link::LinkBoard,
 ) -> anyhow::Result<()> {
     let mut out = std::io::stdout().lock();
     if args.json {
-        let v = serde_json::json!({"run": run.as_str(), "nodes": nodes, "services": rows, "link": link});
+        let v = serde_json::json!({"run": run.as_str(), "nodes": nodes, "services": rows, "links": links.to_json()});
         writeln!(out, "{v}")?;
         return Ok(());
     }
@@ -280,8 +292,8 @@ fn print(
             r.service, r.type_name, r.publishers, r.subscribers, r.rate_hz, r.samples, age, r.lost
         )?;
     }
-    if let Some(l) = link {
-        writeln!(out, "{}", link_line(l))?;
+    for (_, e) in links.entries() {
+        writeln!(out, "{}", link_line(e))?;
     }
     out.flush()?;
     Ok(())

@@ -2,8 +2,9 @@
 //! `--interactive`, the operator's typed on stdin, watches every service, writes the flight history
 //! (`history.csv`), computes the mission metrics and a hash of everything it saw, and says
 //! when the mission is complete. In real time it also watches the datalink
-//! (`rop/health/link`, from `rop bridge`): a link lost or restored is logged, `status`
-//! shows it, and the report keeps the last state and how often it changed.
+//! (`rop/health/link`, from `rop bridge`, one per peer): a link lost, back, or whose bridge
+//! fell silent is logged, `status` shows each, and the report keeps their last states
+//! ([`crate::link::LinkBoard`]).
 
 use std::io::BufRead;
 
@@ -14,8 +15,8 @@ use super::{Ctx, ProcArgs, inputs};
 use crate::bus::Subscriber;
 use crate::mission::{Command, core_radius_m, parse_command};
 use crate::msg::{
-    CommandSource, ExtMan0, ExtMan1, GcsCommand, GcsCommandKind, Header, LinkStatus, Message,
-    Obstacle, PlannedSegment, WorldEvent, WorldEventKind,
+    CommandSource, ExtMan0, ExtMan1, GcsCommand, GcsCommandKind, Header, Message, Obstacle,
+    PlannedSegment, WorldEvent, WorldEventKind,
 };
 use crate::names::{
     ACTUATORS, EXTMAN0, EXTMAN1, GCS_COMMANDS, LINK_STATUS, PLANNED_SEGMENT, SENSORS, WORLD_EDITS,
@@ -94,8 +95,7 @@ pub fn run(args: GcsArgs) -> anyhow::Result<()> {
     } else {
         None
     };
-    let mut link: Option<LinkStatus> = None;
-    let mut link_changes = 0u64;
+    let mut links = crate::link::LinkBoard::default();
     let sc = &ctx.scenario;
     let n_segments = sc.segments() as u32;
     let last_wp = sc.segment_end(sc.segments() - 1);
@@ -217,23 +217,17 @@ pub fn run(args: GcsArgs) -> anyhow::Result<()> {
             }
         }
         if let Some(sub) = &mut s_link {
+            let mut news = Vec::new();
             while let Some(r) = sub.receive()? {
-                let v = *r.payload();
-                if link.map(|l| l.up) != Some(v.up) {
-                    link_changes += 1;
-                    let peer = v.peer();
-                    if v.up == 1 {
-                        tracing::info!("datalink to {peer} up");
-                    } else if v.silent_ns == u64::MAX {
-                        tracing::warn!("datalink to {peer}: nothing heard from it yet");
-                    } else {
-                        tracing::warn!(
-                            "datalink to {peer} lost: nothing heard for {:.1} s",
-                            v.silent_ns as f64 * 1e-9
-                        );
-                    }
+                news.extend(links.update(*r.payload(), tick.time_ns));
+            }
+            news.extend(links.expire(tick.time_ns));
+            for n in news {
+                if n.is_bad() {
+                    tracing::warn!("{n}");
+                } else {
+                    tracing::info!("{n}");
                 }
-                link = Some(v);
             }
         }
         // Commands due now: the script's, then the operator's.
@@ -258,12 +252,32 @@ pub fn run(args: GcsArgs) -> anyhow::Result<()> {
                         plans.len(),
                         obstacles.keys().collect::<Vec<_>>(),
                         last_state.map(|s| s.pos_ned_m),
-                        link.map_or("none".into(), |l| format!(
-                            "{} (outages {}, peer hears us: {})",
-                            if l.up == 1 { "up" } else { "down" },
-                            l.outages,
-                            l.peer_hears_us == 1
-                        ))
+                        if realtime {
+                            let all: Vec<String> = links
+                                .entries()
+                                .map(|(p, e)| {
+                                    format!(
+                                        "{p} {} (outages {}, peer hears us: {})",
+                                        if e.stale {
+                                            "stale"
+                                        } else if e.up() {
+                                            "up"
+                                        } else {
+                                            "down"
+                                        },
+                                        e.last.outages,
+                                        e.last.peer_hears_us == 1
+                                    )
+                                })
+                                .collect();
+                            if all.is_empty() {
+                                "none".into()
+                            } else {
+                                all.join("; ")
+                            }
+                        } else {
+                            "none (lockstep)".into()
+                        }
                     ),
                     l => match parse_command(l) {
                         Ok(c) => due.push(("operator".into(), c)),
@@ -364,7 +378,7 @@ pub fn run(args: GcsArgs) -> anyhow::Result<()> {
             "commands": issued,
             "plans": plans_json,
             "obstacles": seen_obstacles.values().collect::<Vec<_>>(),
-            "link": {"changes": link_changes, "last": link},
+            "links": links.to_json(),
         }),
         &[
             &s_e0, &s_e1, &s_seg, &s_ev, &s_cmd, &s_edit, &s_sens, &s_act,
