@@ -159,7 +159,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .collect();
         let nodes = health::live_node_names(bus.config())?;
         links.expire(clock.now_ns());
-        print(&args, &run, &rows, &nodes, &links)?;
+        print(&args, &run, &rows, &nodes, &links, clock.now_ns())?;
         if args.once || shutdown.requested() {
             return Ok(());
         }
@@ -222,13 +222,22 @@ fn refresh(bus: &Bus, watches: &mut Vec<Watch>, changes: &mut Changes) -> anyhow
 }
 
 /// One line on a datalink's last state.
-fn link_line(e: &crate::link::LinkEntry) -> String {
+fn link_line(e: &crate::link::LinkEntry, now_ns: u64) -> String {
     let l = &e.last;
     let s = |ns: u64| ns as f64 * 1e-9;
-    let silent = if l.silent_ns == u64::MAX {
+    let heard = if l.silent_ns == u64::MAX {
         "never heard".to_owned()
     } else {
         format!("last heard {:.2} s ago", s(l.silent_ns))
+    };
+    let state = if l.up == 1 { "up" } else { "DOWN" };
+    let state = if e.stale {
+        format!(
+            "STALE: no status from its bridge for {:.1} s; its last: {state}, {heard}",
+            s(now_ns.saturating_sub(e.at_ns))
+        )
+    } else {
+        format!("{state}, {heard}")
     };
     let rtt = if l.rtt_ns == u64::MAX {
         "-".to_owned()
@@ -236,16 +245,9 @@ fn link_line(e: &crate::link::LinkEntry) -> String {
         format!("{:.2} ms", l.rtt_ns as f64 * 1e-6)
     };
     format!(
-        "datalink to {}: {}, {silent}, rtt {rtt}, outages {} (longest {:.2} s), peer hears us: {}, \
+        "datalink to {}: {state}, rtt {rtt}, outages {} (longest {:.2} s), peer hears us: {}, \
          datagrams in {} (missing {}), out {}",
         l.peer(),
-        if e.stale {
-            "STALE (no status from its bridge)"
-        } else if l.up == 1 {
-            "up"
-        } else {
-            "DOWN"
-        },
         l.outages,
         s(l.longest_outage_ns),
         if l.peer_hears_us == 1 { "yes" } else { "no" },
@@ -261,6 +263,7 @@ fn print(
     rows: &[Row],
     nodes: &[String],
     links: &crate::link::LinkBoard,
+    now_ns: u64,
 ) -> anyhow::Result<()> {
     let mut out = std::io::stdout().lock();
     if args.json {
@@ -293,7 +296,7 @@ fn print(
         )?;
     }
     for (_, e) in links.entries() {
-        writeln!(out, "{}", link_line(e))?;
+        writeln!(out, "{}", link_line(e, now_ns))?;
     }
     out.flush()?;
     Ok(())
