@@ -1197,12 +1197,18 @@ fn a_replan_typed_on_the_ground_is_planned_aboard_and_its_segment_comes_back() {
         .stdin
         .as_mut()
         .expect("stdin")
-        .write_all(b"replan 1\n")
+        .write_all(b"replan 1\nstatus\n")
         .expect("typed");
     let done = flight.wait(LIMIT).ok("rop run");
     let summary: serde_json::Value = serde_json::from_str(&done.stdout).expect("summary");
     term(gcs.pid());
-    gcs.wait(LIMIT).ok("ground gcs");
+    let station = gcs.wait(LIMIT).ok("ground gcs");
+    // `status` named the datalink to the aircraft's bridge.
+    assert!(
+        station.stderr.contains(&format!("datalink={air_s} ")),
+        "{}",
+        station.stderr
+    );
     term(bridge_g.pid());
     bridge_g.wait(LIMIT).ok("ground bridge");
 

@@ -176,6 +176,32 @@ impl LinkBoard {
         self.links.iter()
     }
 
+    /// One line on every link (`none` without any), for an operator.
+    pub fn summary(&self) -> String {
+        if self.links.is_empty() {
+            return "none".into();
+        }
+        let all: Vec<String> = self
+            .links
+            .iter()
+            .map(|(p, e)| {
+                let state = if e.stale {
+                    "stale"
+                } else if e.up() {
+                    "up"
+                } else {
+                    "down"
+                };
+                format!(
+                    "{p} {state} (outages {}, peer hears us: {})",
+                    e.last.outages,
+                    e.last.peer_hears_us == 1
+                )
+            })
+            .collect();
+        all.join("; ")
+    }
+
     /// The board as JSON: peer → entry.
     pub fn to_json(&self) -> serde_json::Value {
         serde_json::Value::Object(
@@ -279,6 +305,12 @@ mod tests {
         }
         let ups: Vec<bool> = b.entries().map(|(_, e)| e.up()).collect();
         assert_eq!(ups, [true, false]);
+        assert_eq!(
+            b.summary(),
+            "127.0.0.1:7400 up (outages 0, peer hears us: false); \
+             127.0.0.1:7401 down (outages 0, peer hears us: false)"
+        );
+        assert_eq!(LinkBoard::default().summary(), "none");
         assert_eq!(b.to_json().as_object().map(|o| o.len()), Some(2));
     }
 }

@@ -253,28 +253,7 @@ pub fn run(args: GcsArgs) -> anyhow::Result<()> {
                         obstacles.keys().collect::<Vec<_>>(),
                         last_state.map(|s| s.pos_ned_m),
                         if realtime {
-                            let all: Vec<String> = links
-                                .entries()
-                                .map(|(p, e)| {
-                                    format!(
-                                        "{p} {} (outages {}, peer hears us: {})",
-                                        if e.stale {
-                                            "stale"
-                                        } else if e.up() {
-                                            "up"
-                                        } else {
-                                            "down"
-                                        },
-                                        e.last.outages,
-                                        e.last.peer_hears_us == 1
-                                    )
-                                })
-                                .collect();
-                            if all.is_empty() {
-                                "none".into()
-                            } else {
-                                all.join("; ")
-                            }
+                            links.summary()
                         } else {
                             "none (lockstep)".into()
                         }
