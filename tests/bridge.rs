@@ -831,6 +831,68 @@ fn over_a_lossy_link_only_whole_samples_arrive_bit_for_bit() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// From a lockstep run the bridge sends as a lagging participant: the run, 300 times
+/// faster than real time, never outruns it, so every sample published goes out (a passive
+/// reader lost some before); the run's outcome and the flight processes' hash are those of
+/// a run without a bridge.
+#[test]
+fn a_lockstep_run_sends_every_sample_through_its_bridge() {
+    let dir = tmp("lockstep-send");
+    let run = Run::new("brlocksend");
+    let peer = UdpSocket::bind("127.0.0.1:0").expect("peer socket");
+    let (bind, to) = (
+        format!("--bridge-arg=--bind={}", free_addr()),
+        format!("--bridge-arg=--peer={}", peer.local_addr().expect("addr")),
+    );
+    let out = dir.join("out");
+    let done = spawn(
+        "rop run",
+        &[
+            "run",
+            "--quiet",
+            "--run",
+            &run.id,
+            "--out",
+            s(&out),
+            &bind,
+            &to,
+            "--bridge-arg=--send=rop/vehicle/extman0,rop/plan/segment",
+        ],
+    )
+    .wait(LIMIT)
+    .ok("rop run");
+    let summary: serde_json::Value = serde_json::from_str(&done.stdout).expect("summary");
+    assert_eq!(summary["mission_complete"], true, "{summary}");
+    let sent = &summary["bridge"]["sent"];
+    let recorded = &summary["recording"]["summary"]["channels"];
+    assert_eq!(sent["lost_before_sending"], 0, "{sent}");
+    for name in ["rop/vehicle/extman0", "rop/plan/segment"] {
+        let published = recorded[name]["messages"].as_u64().unwrap_or(0);
+        assert!(published > 0, "{name}: {recorded}");
+        assert_eq!(
+            sent["services"][name]["samples"], published,
+            "{name}: {sent}"
+        );
+    }
+    // The flight itself is the same as without a bridge.
+    let plain = spawn(
+        "rop run",
+        &[
+            "run",
+            "--quiet",
+            "--no-record",
+            "--out",
+            s(&dir.join("plain")),
+        ],
+    )
+    .wait(LIMIT)
+    .ok("rop run");
+    let plain: serde_json::Value = serde_json::from_str(&plain.stdout).expect("summary");
+    assert_eq!(summary["gcs_sha256"], plain["gcs_sha256"]);
+    run.assert_clean();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// `--rate`: a 100 Hz stream sent at 10 Hz of its own time arrives as every tenth sample,
 /// bit for bit, tick and time as published, numbered 1, 2, 3, ... (so the far side counts
 /// no loss), while a service without a rate goes whole; the sender counts what it left out.
@@ -1107,6 +1169,15 @@ fn a_bad_bridge_argument_stops_rop_run_before_anything_starts() {
                 "--bridge-arg=--receive=rop/gcs/commands",
             ],
             "a lockstep run takes nothing from another host",
+        ),
+        (
+            vec![
+                "--bridge-arg=--bind=127.0.0.1:0",
+                "--bridge-arg=--peer=127.0.0.1:9",
+                "--bridge-arg=--send=rop/vehicle/extman0",
+                "--bridge-arg=--slot=3",
+            ],
+            "rop run gives the bridge its lockstep slot itself",
         ),
     ] {
         let mut a = vec!["run", "--quiet", "--no-record", "--out", s(&out)];

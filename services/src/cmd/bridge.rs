@@ -125,6 +125,17 @@ pub struct Args {
     /// lockstep, where only the run's own clock may stamp samples).
     #[arg(long)]
     pub no_status: bool,
+    /// Lockstep: send from the run as its lagging participant in this slot (`rop run` sets
+    /// it), so the run never outruns the bridge and nothing is lost before sending.
+    #[arg(long)]
+    pub slot: Option<u32>,
+    /// Lockstep: before joining, wait until the participants in slots 0..N have joined
+    /// (they create their services first).
+    #[arg(long, default_value_t = 0)]
+    pub await_slots: u32,
+    /// Lockstep: the run may be at most this many ticks ahead of the bridge (1 to 32).
+    #[arg(long, default_value_t = crate::names::MAX_LAG_TICKS, value_parser = clap::value_parser!(u64).range(1..=crate::names::MAX_LAG_TICKS))]
+    pub lag_ticks: u64,
     /// Stop after this many seconds (default: until SIGINT/SIGTERM).
     #[arg(long)]
     pub duration_s: Option<f64>,
@@ -473,6 +484,23 @@ fn check_args(args: &Args) -> anyhow::Result<SocketAddr> {
     }
     Encoder::new(args.mtu).with_context(|| format!("--mtu {}", args.mtu))?;
     rates(args)?;
+    if let Some(slot) = args.slot {
+        if !args.receive.is_empty() {
+            bail!(
+                "--slot {slot} with --receive: a lockstep run takes nothing from another host \
+                 (its ticks are its own)"
+            );
+        }
+        if args.send.is_empty() {
+            bail!("--slot {slot}: nothing to send (--send)");
+        }
+        if slot as usize >= crate::names::MAX_PARTICIPANTS {
+            bail!(
+                "--slot {slot}: lockstep slots are 0..{}",
+                crate::names::MAX_PARTICIPANTS
+            );
+        }
+    }
     Ok(peer)
 }
 
@@ -547,6 +575,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let tx = TxArgs {
             patterns: args.send.clone(),
             rates: rates(&args)?,
+            slot: args.slot,
+            await_slots: args.await_slots,
+            lag_ticks: args.lag_ticks,
             mtu: args.mtu,
             discover_every: Duration::from_secs_f64(args.discover_every_s),
             keepalive: Duration::from_secs_f64(args.keepalive_s),
@@ -661,13 +692,93 @@ struct TxChan {
 struct TxArgs {
     patterns: Vec<String>,
     rates: Vec<(String, u64)>,
+    /// Lockstep: the lagging participant's slot, the slots to await, the lag bound.
+    slot: Option<u32>,
+    await_slots: u32,
+    lag_ticks: u64,
     mtu: usize,
     discover_every: Duration,
     keepalive: Duration,
 }
 
+/// The sending side's channels: what it reads, and the listeners that wake it.
+#[derive(Default)]
+struct TxChans {
+    chans: Vec<TxChan>,
+    listeners: Vec<Listener<ipc::Service>>,
+}
+
+impl TxChans {
+    /// Subscribes to the services `--send` matches that appeared since the last call;
+    /// those for which `listen` holds also get a listener. True if any was added.
+    fn discover(
+        &mut self,
+        bus: &Bus,
+        tx: &TxArgs,
+        sent: &mut Sent,
+        listen: impl Fn(&ServiceInfo) -> bool,
+    ) -> anyhow::Result<bool> {
+        let mut added = false;
+        for info in live::discover(bus.config())? {
+            let wanted = info.is_rop()
+                && matches(&tx.patterns, &info.name)
+                && !info.name.starts_with(HOST_LOCAL)
+                && info.name != LINK_STATUS.name;
+            if !wanted
+                || self.chans.iter().any(|c| c.info.name == info.name)
+                || sent.skipped.contains_key(&info.name)
+            {
+                continue;
+            }
+            let opened = if listen(&info) {
+                live::listener(bus, &info.name, info.qos).map(Some)
+            } else {
+                Ok(None)
+            }
+            .and_then(|l| Ok((l, live::subscribe_passive(bus, &info)?)));
+            match opened {
+                Ok((l, ch)) => {
+                    tracing::info!("bridge: sending {} ({})", info.name, info.type_name);
+                    self.listeners.extend(l);
+                    let rate = rate_for(&tx.rates, &info.name).map(Decimator::new);
+                    self.chans.push(TxChan {
+                        info,
+                        ch,
+                        last: BTreeMap::new(),
+                        rate,
+                    });
+                    added = true;
+                }
+                Err(e) => {
+                    tracing::warn!("bridge: cannot send {}: {e}", info.name);
+                    sent.skipped.insert(info.name.clone(), e.to_string());
+                }
+            }
+        }
+        Ok(added)
+    }
+
+    /// Collects the listeners' notifications (before draining: one that comes after wakes
+    /// the next wait).
+    fn clear(&self) -> anyhow::Result<()> {
+        for l in &self.listeners {
+            l.try_wait(|_| {})
+                .map_err(|e| anyhow::anyhow!("collecting notifications: {e:?}"))?;
+        }
+        Ok(())
+    }
+}
+
+fn waitset() -> anyhow::Result<WaitSet<ipc::Service>> {
+    WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("creating a WaitSet: {e:?}"))
+}
+
 /// The sending side: discovers, subscribes, forwards every sample as it comes, and sends a
-/// keepalive every period.
+/// keepalive every period. With `--slot`, as a lagging lockstep participant
+/// ([`send_lockstep`]).
 fn send_loop(
     run: &RunId,
     sock: &UdpSocket,
@@ -684,91 +795,156 @@ fn send_loop(
         samples: Pending::default(),
         dgrams: Vec::new(),
         keepalive_seq: 0,
+        next_keepalive: Duration::ZERO,
+        keepalive_every: tx.keepalive,
     };
-    let mut watch = ServiceWatch::of_run(bus.config());
-    let mut chans: Vec<TxChan> = Vec::new();
-    let mut listeners: Vec<Listener<ipc::Service>> = Vec::new();
     let mut sent = Sent::default();
-    // The first keepalive at once: the peer learns the link is up without waiting.
-    let mut next_keepalive = Duration::ZERO;
+    let mut rx = TxChans::default();
+    if let Some(slot) = tx.slot {
+        send_lockstep(&bus, &mut fwd, &mut rx, tx, slot, shared, stop, &mut sent)?;
+    }
+    let mut watch = ServiceWatch::of_run(bus.config());
     while !stop.now() {
         if !tx.patterns.is_empty() && watch.changed() {
             watch.mark();
-            for info in live::discover(bus.config())? {
-                let wanted = info.is_rop()
-                    && matches(&tx.patterns, &info.name)
-                    && !info.name.starts_with(HOST_LOCAL)
-                    && info.name != LINK_STATUS.name;
-                if !wanted
-                    || chans.iter().any(|c| c.info.name == info.name)
-                    || sent.skipped.contains_key(&info.name)
-                {
-                    continue;
-                }
-                let opened = live::listener(&bus, &info.name, info.qos)
-                    .and_then(|l| Ok((l, live::subscribe_passive(&bus, &info)?)));
-                match opened {
-                    Ok((l, ch)) => {
-                        tracing::info!("bridge: sending {} ({})", info.name, info.type_name);
-                        listeners.push(l);
-                        let rate = rate_for(&tx.rates, &info.name).map(Decimator::new);
-                        chans.push(TxChan {
-                            info,
-                            ch,
-                            last: BTreeMap::new(),
-                            rate,
-                        });
-                    }
-                    Err(e) => {
-                        tracing::warn!("bridge: cannot send {}: {e}", info.name);
-                        sent.skipped.insert(info.name.clone(), e.to_string());
-                    }
-                }
-            }
+            rx.discover(&bus, tx, &mut sent, |_| true)?;
         }
-        let ws = WaitSetBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(|e| anyhow::anyhow!("creating a WaitSet: {e:?}"))?;
-        let guards = listeners
+        let ws = waitset()?;
+        let guards = rx
+            .listeners
             .iter()
             .map(|l| ws.attach_notification(l))
             .collect::<Result<Vec<_>, _>>()
             .map_err(|e| anyhow::anyhow!("attaching a listener: {e:?}"))?;
         let round = Monotonic::start();
         loop {
-            let now = stop.clock.elapsed();
-            if now >= next_keepalive {
-                fwd.keepalive(shared, &mut sent, stop.clock.now_ns())?;
-                // A late round (a stalled machine) sends one, not a burst to catch up.
-                next_keepalive = (next_keepalive + tx.keepalive).max(now + tx.keepalive);
-            }
+            fwd.keepalive_if_due(shared, &mut sent, stop)?;
             let left = tx.discover_every.saturating_sub(round.elapsed());
             if left.is_zero() || stop.now() {
                 break;
             }
             let wait = left
                 .min(Duration::from_millis(100))
-                .min(next_keepalive.saturating_sub(stop.clock.elapsed()));
+                .min(fwd.until_keepalive(stop));
             if guards.is_empty() {
                 crate::clock::sleep(wait);
             } else {
                 ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, wait)
                     .map_err(|e| anyhow::anyhow!("waiting for samples: {e:?}"))?;
-                // Notifications first: one arriving after the drain wakes the next wait.
-                for l in &listeners {
-                    l.try_wait(|_| {})
-                        .map_err(|e| anyhow::anyhow!("collecting notifications: {e:?}"))?;
-                }
+                rx.clear()?;
             }
-            fwd.forward_all(&mut chans, &mut sent)?;
+            fwd.forward_all(&mut rx.chans, &mut sent)?;
             shared.sent.store(sent.datagrams, Ordering::Relaxed);
         }
         drop(guards);
     }
     // What arrived before the stop still goes out.
-    fwd.forward_all(&mut chans, &mut sent)?;
+    fwd.forward_all(&mut rx.chans, &mut sent)?;
     Ok(sent)
+}
+
+/// The sending side in a lockstep run, as lagging participant `slot`: the master never runs
+/// more than `--lag-ticks` ahead of what the bridge has sent, so nothing is lost before
+/// sending however fast the run goes. It subscribes while the participants in slots
+/// `0..--await-slots` join (they create their services first), joins, and on every
+/// wake-up sends what came and acknowledges the latest tick; it leaves on the stop tick.
+/// Only services whose buffers hold less than the lag wake it (like the recorder's).
+#[allow(clippy::too_many_arguments)]
+fn send_lockstep(
+    bus: &Bus,
+    fwd: &mut Forwarder<'_>,
+    rx: &mut TxChans,
+    tx: &TxArgs,
+    slot: u32,
+    shared: &Shared,
+    stop: &Stop,
+    sent: &mut Sent,
+) -> anyhow::Result<()> {
+    use crate::lockstep::{Lagging, Seen};
+    let wake = crate::lockstep::wake_listener(bus)?;
+    let mut part = Lagging::prepare(bus, slot, tx.lag_ticks)?;
+    let short = |i: &ServiceInfo| i.qos.buffer < tx.lag_ticks as usize + 1;
+    let mut watch = ServiceWatch::of_run(bus.config());
+    // Until the others joined: subscribe as their services appear.
+    let want: u64 = (0..tx.await_slots.min(64))
+        .filter(|s| *s != slot)
+        .fold(0, |m, s| m | (1u64 << s));
+    let mut acks = bus.subscriber(&crate::names::CLOCK_ACK)?;
+    let (mut seen, waiting) = (0u64, Monotonic::start());
+    while seen & want != want {
+        while let Some(a) = acks.receive()? {
+            let a = *a.payload();
+            if a.kind == crate::msg::AckKind::Join as u32 && a.slot < 64 {
+                seen |= 1u64 << a.slot;
+            }
+        }
+        if watch.changed() {
+            watch.mark();
+            rx.discover(bus, tx, sent, short)?;
+        }
+        if stop.now() {
+            return Ok(());
+        }
+        if waiting.elapsed() > Duration::from_secs(30) {
+            bail!(
+                "lockstep: the participants in slots {:?} did not join within 30 s",
+                (0..64)
+                    .filter(|s| want & !seen & (1u64 << s) != 0)
+                    .collect::<Vec<_>>()
+            );
+        }
+        acks.wait(Duration::from_millis(1))?;
+    }
+    drop(acks);
+    if watch.changed() {
+        watch.mark();
+        rx.discover(bus, tx, sent, short)?;
+    }
+    part.announce()?;
+    'rebuild: loop {
+        let ws = waitset()?;
+        let wake_guard = ws
+            .attach_notification(&wake)
+            .map_err(|e| anyhow::anyhow!("attaching the wake listener: {e:?}"))?;
+        let guards = rx
+            .listeners
+            .iter()
+            .map(|l| ws.attach_notification(l))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| anyhow::anyhow!("attaching a listener: {e:?}"))?;
+        loop {
+            let wait = part.idle_timeout().min(fwd.until_keepalive(stop));
+            ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, wait)
+                .map_err(|e| anyhow::anyhow!("waiting for the clock: {e:?}"))?;
+            wake.try_wait(|_| {})
+                .map_err(|e| anyhow::anyhow!("collecting the clock's wake-ups: {e:?}"))?;
+            rx.clear()?;
+            fwd.keepalive_if_due(shared, sent, stop)?;
+            match part.look(&stop.shutdown)? {
+                Seen::Stop => break 'rebuild,
+                Seen::Nothing => fwd.forward_all(&mut rx.chans, sent)?,
+                Seen::Tick(t) => {
+                    if watch.changed() {
+                        // New services: subscribe, then wait on their listeners too.
+                        drop((guards, wake_guard));
+                        watch.mark();
+                        rx.discover(bus, tx, sent, short)?;
+                        fwd.forward_all(&mut rx.chans, sent)?;
+                        part.done(t.tick)?;
+                        shared.sent.store(sent.datagrams, Ordering::Relaxed);
+                        continue 'rebuild;
+                    }
+                    fwd.forward_all(&mut rx.chans, sent)?;
+                    part.done(t.tick)?;
+                }
+            }
+            shared.sent.store(sent.datagrams, Ordering::Relaxed);
+        }
+    }
+    // The run has ended: what it published still goes out.
+    fwd.forward_all(&mut rx.chans, sent)?;
+    shared.sent.store(sent.datagrams, Ordering::Relaxed);
+    Ok(())
 }
 
 /// The sending side's encoder and reused buffers.
@@ -780,6 +956,9 @@ struct Forwarder<'s> {
     dgrams: Vec<Vec<u8>>,
     /// Keepalives tried (their sequence numbers).
     keepalive_seq: u64,
+    /// When the next keepalive is due (time since the bridge started), and the period.
+    next_keepalive: Duration,
+    keepalive_every: Duration,
 }
 
 impl Forwarder<'_> {
@@ -837,6 +1016,29 @@ impl Forwarder<'_> {
             }
         }
         Ok(())
+    }
+
+    /// Sends a keepalive if one is due (the first at once: the peer learns the link is up
+    /// without waiting).
+    fn keepalive_if_due(
+        &mut self,
+        shared: &Shared,
+        sent: &mut Sent,
+        stop: &Stop,
+    ) -> anyhow::Result<()> {
+        let now = stop.clock.elapsed();
+        if now >= self.next_keepalive {
+            self.keepalive(shared, sent, stop.clock.now_ns())?;
+            // A late round (a stalled machine) sends one, not a burst to catch up.
+            self.next_keepalive =
+                (self.next_keepalive + self.keepalive_every).max(now + self.keepalive_every);
+        }
+        Ok(())
+    }
+
+    /// Time until the next keepalive is due.
+    fn until_keepalive(&self, stop: &Stop) -> Duration {
+        self.next_keepalive.saturating_sub(stop.clock.elapsed())
     }
 
     /// Sends the receiving side's view of the link to the peer.
@@ -1514,6 +1716,9 @@ mod tests {
             fragment_timeout_s: 1.0,
             recv_buffer_bytes: 1 << 20,
             rate: Vec::new(),
+            slot: None,
+            await_slots: 0,
+            lag_ticks: crate::names::MAX_LAG_TICKS,
             keepalive_s: 0.25,
             link_timeout_s: 1.0,
             no_status: false,
@@ -1571,6 +1776,21 @@ mod tests {
             ..args(&["rop/vehicle/"], &[])
         };
         assert!(refused(&no_keepalive).contains("--keepalive-s 0"));
+        let lockstep_receive = Args {
+            slot: Some(6),
+            ..args(&["rop/vehicle/"], &["rop/gcs/commands"])
+        };
+        assert!(refused(&lockstep_receive).contains("takes nothing from another host"));
+        let lockstep_nothing = Args {
+            slot: Some(6),
+            ..args(&[], &["rop/gcs/commands"])
+        };
+        assert!(refused(&lockstep_nothing).contains("takes nothing from another host"));
+        let lockstep_slot = Args {
+            slot: Some(64),
+            ..args(&["rop/vehicle/"], &[])
+        };
+        assert!(refused(&lockstep_slot).contains("lockstep slots are 0..64"));
         let huge = Args {
             keepalive_s: 1e20,
             link_timeout_s: 1e21,

@@ -168,6 +168,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if !args.realtime && !parsed.no_status {
             b.push("--no-status".into());
         }
+        // In lockstep it sends as a lagging participant after the recorder's slot, so the
+        // run never outruns it (nothing lost before sending).
+        if !args.realtime {
+            if parsed.slot.is_some() {
+                bail!("--bridge-arg=--slot: rop run gives the bridge its lockstep slot itself");
+            }
+            let slot = PARTICIPANTS.len() + usize::from(record);
+            b.extend([
+                "--slot".into(),
+                slot.to_string(),
+                "--await-slots".into(),
+                PARTICIPANTS.len().to_string(),
+            ]);
+        }
         Some(b)
     };
     if !args.quiet {
@@ -196,7 +210,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             c.arg("--realtime");
         }
         if name == "sitl" {
-            let n = PARTICIPANTS.len() + usize::from(record && !args.realtime);
+            let n = PARTICIPANTS.len()
+                + usize::from(record && !args.realtime)
+                + usize::from(bridge.is_some() && !args.realtime);
             c.args(["--participants", &n.to_string()]);
         }
         if name == "gcs" && args.interactive {
