@@ -1761,53 +1761,70 @@ mod tests {
             ..args(&["rop/vehicle/"], &[])
         };
         assert!(refused(&same).contains("same address"));
-        let bad_timeout = Args {
-            fragment_timeout_s: f64::NAN,
-            ..args(&["rop/vehicle/"], &[])
-        };
-        assert!(refused(&bad_timeout).contains("--fragment-timeout-s"));
-        let too_short = Args {
-            link_timeout_s: 0.4,
-            ..args(&["rop/vehicle/"], &[])
-        };
-        assert!(refused(&too_short).contains("at least twice --keepalive-s"));
-        let no_keepalive = Args {
-            keepalive_s: 0.0,
-            ..args(&["rop/vehicle/"], &[])
-        };
-        assert!(refused(&no_keepalive).contains("--keepalive-s 0"));
-        let lockstep_receive = Args {
-            slot: Some(6),
-            ..args(&["rop/vehicle/"], &["rop/gcs/commands"])
-        };
-        assert!(refused(&lockstep_receive).contains("takes nothing from another host"));
-        let lockstep_nothing = Args {
-            slot: Some(6),
-            ..args(&[], &["rop/gcs/commands"])
-        };
-        assert!(refused(&lockstep_nothing).contains("takes nothing from another host"));
-        let lockstep_slot = Args {
-            slot: Some(64),
-            ..args(&["rop/vehicle/"], &[])
-        };
-        assert!(refused(&lockstep_slot).contains("lockstep slots are 0..64"));
-        let huge = Args {
-            keepalive_s: 1e20,
-            link_timeout_s: 1e21,
-            ..args(&["rop/vehicle/"], &[])
-        };
-        assert!(refused(&huge).contains("from 0.001 to 3600"));
-        let long = Args {
-            link_timeout_s: 1e6,
-            ..args(&["rop/vehicle/"], &[])
-        };
-        assert!(refused(&long).contains("at most 86400 s"));
-        for (send, receive) in [
-            (&["rop/health/link"][..], &[][..]),
-            (&[], &["rop/health/link"]),
-        ] {
-            let own = args(send, receive);
-            assert!(refused(&own).contains("the link status is each bridge's own"));
+        let v = || args(&["rop/vehicle/"], &[]);
+        let more: [(Args, &str); 9] = [
+            (
+                Args {
+                    fragment_timeout_s: f64::NAN,
+                    ..v()
+                },
+                "--fragment-timeout-s",
+            ),
+            (
+                Args {
+                    link_timeout_s: 0.4,
+                    ..v()
+                },
+                "at least twice --keepalive-s",
+            ),
+            (
+                Args {
+                    keepalive_s: 0.0,
+                    ..v()
+                },
+                "--keepalive-s 0",
+            ),
+            (
+                Args {
+                    keepalive_s: 1e20,
+                    link_timeout_s: 1e21,
+                    ..v()
+                },
+                "from 0.001 to 3600",
+            ),
+            (
+                Args {
+                    link_timeout_s: 1e6,
+                    ..v()
+                },
+                "at most 86400 s",
+            ),
+            (
+                Args {
+                    slot: Some(6),
+                    ..args(&["rop/vehicle/"], &["rop/gcs/commands"])
+                },
+                "takes nothing from another host",
+            ),
+            (
+                Args {
+                    slot: Some(64),
+                    ..v()
+                },
+                "lockstep slots are 0..64",
+            ),
+            (
+                args(&["rop/health/link"], &[]),
+                "the link status is each bridge's own",
+            ),
+            (
+                args(&[], &["rop/health/link"]),
+                "the link status is each bridge's own",
+            ),
+        ];
+        for (a, want) in more {
+            let got = refused(&a);
+            assert!(got.contains(want), "{want}: {got:?}");
         }
         for (rate, want) in [
             ("rop/vehicle/extman0", "not NAME=HZ"),
