@@ -150,6 +150,53 @@ pub fn wake_listener(bus: &Bus) -> Result<Listener<ipc::Service>, LockstepError>
         })?)
 }
 
+/// The slots `0..slots` but `own`, as a mask (the participants a late joiner waits for).
+pub fn join_mask(own: u32, slots: u32) -> u64 {
+    (0..slots.min(64))
+        .filter(|s| *s != own)
+        .fold(0, |m, s| m | (1u64 << s))
+}
+
+/// Waits (at most 30 s) until every participant in `want` (a [`join_mask`]) has sent
+/// `Join` on `acks`, calling `meanwhile` between looks: it sets up whatever the joiner
+/// needs while the others start, and returns true when it did some work (look again at
+/// once) or false (sleep a millisecond on the acknowledgements first). A process that joins
+/// lagging (the recorder, a lockstep run's bridge) subscribes to the services the others
+/// create this way, and joins once they all have. `Ok(false)` if `stopped` said so first.
+pub fn await_joins<E: From<LockstepError> + From<BusError>>(
+    acks: &mut Subscriber<ClockAck>,
+    want: u64,
+    stopped: impl Fn() -> bool,
+    mut meanwhile: impl FnMut() -> Result<bool, E>,
+) -> Result<bool, E> {
+    let mut seen = 0u64;
+    let clock = Monotonic::start();
+    loop {
+        while let Some(a) = acks.receive()? {
+            let a = *a.payload();
+            if a.kind == AckKind::Join as u32 && a.slot < 64 {
+                seen |= 1u64 << a.slot;
+            }
+        }
+        if seen & want == want {
+            return Ok(true);
+        }
+        if stopped() {
+            return Ok(false);
+        }
+        if clock.elapsed() > Duration::from_secs(30) {
+            return Err(LockstepError::JoinTimeout {
+                missing: slots_of(want & !seen).collect(),
+                waited: clock.elapsed(),
+            }
+            .into());
+        }
+        if !meanwhile()? {
+            acks.wait(Duration::from_millis(1))?;
+        }
+    }
+}
+
 /// The lockstep clock master.
 pub struct Master {
     tick_pub: Publisher<ClockTick>,

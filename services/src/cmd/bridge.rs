@@ -55,7 +55,7 @@ use crate::msg::{Header, LinkStatus, Message, source_id};
 use crate::names::{self, LINK_STATUS, Qos};
 use crate::record::Codec;
 use crate::record::live::{self, Drain, Pending, RawPublisher, ServiceInfo};
-use crate::record::recorder::matches;
+use crate::record::recorder::{attach, matches, waitset};
 use crate::record::watch::ServiceWatch;
 use crate::runtime::Shutdown;
 
@@ -769,13 +769,6 @@ impl TxChans {
     }
 }
 
-fn waitset() -> anyhow::Result<WaitSet<ipc::Service>> {
-    WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("creating a WaitSet: {e:?}"))
-}
-
 /// The sending side: discovers, subscribes, forwards every sample as it comes, and sends a
 /// keepalive every period. With `--slot`, as a lagging lockstep participant
 /// ([`send_lockstep`]).
@@ -810,12 +803,7 @@ fn send_loop(
             rx.discover(&bus, tx, &mut sent, |_| true)?;
         }
         let ws = waitset()?;
-        let guards = rx
-            .listeners
-            .iter()
-            .map(|l| ws.attach_notification(l))
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| anyhow::anyhow!("attaching a listener: {e:?}"))?;
+        let guards = attach(&ws, &rx.listeners)?;
         let round = Monotonic::start();
         loop {
             fwd.keepalive_if_due(shared, &mut sent, stop)?;
@@ -866,36 +854,25 @@ fn send_lockstep(
     let short = |i: &ServiceInfo| i.qos.buffer < tx.lag_ticks as usize + 1;
     let mut watch = ServiceWatch::of_run(bus.config());
     // Until the others joined: subscribe as their services appear.
-    let want: u64 = (0..tx.await_slots.min(64))
-        .filter(|s| *s != slot)
-        .fold(0, |m, s| m | (1u64 << s));
-    let mut acks = bus.subscriber(&crate::names::CLOCK_ACK)?;
-    let (mut seen, waiting) = (0u64, Monotonic::start());
-    while seen & want != want {
-        while let Some(a) = acks.receive()? {
-            let a = *a.payload();
-            if a.kind == crate::msg::AckKind::Join as u32 && a.slot < 64 {
-                seen |= 1u64 << a.slot;
-            }
-        }
-        if watch.changed() {
-            watch.mark();
-            rx.discover(bus, tx, sent, short)?;
-        }
-        if stop.now() {
+    let want = crate::lockstep::join_mask(slot, tx.await_slots);
+    if want != 0 {
+        let mut acks = bus.subscriber(&crate::names::CLOCK_ACK)?;
+        let joined = crate::lockstep::await_joins(
+            &mut acks,
+            want,
+            || stop.now(),
+            || -> anyhow::Result<bool> {
+                if watch.changed() {
+                    watch.mark();
+                    rx.discover(bus, tx, sent, short)?;
+                }
+                Ok(false)
+            },
+        )?;
+        if !joined {
             return Ok(());
         }
-        if waiting.elapsed() > Duration::from_secs(30) {
-            bail!(
-                "lockstep: the participants in slots {:?} did not join within 30 s",
-                (0..64)
-                    .filter(|s| want & !seen & (1u64 << s) != 0)
-                    .collect::<Vec<_>>()
-            );
-        }
-        acks.wait(Duration::from_millis(1))?;
     }
-    drop(acks);
     if watch.changed() {
         watch.mark();
         rx.discover(bus, tx, sent, short)?;
@@ -903,15 +880,8 @@ fn send_lockstep(
     part.announce()?;
     'rebuild: loop {
         let ws = waitset()?;
-        let wake_guard = ws
-            .attach_notification(&wake)
-            .map_err(|e| anyhow::anyhow!("attaching the wake listener: {e:?}"))?;
-        let guards = rx
-            .listeners
-            .iter()
-            .map(|l| ws.attach_notification(l))
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| anyhow::anyhow!("attaching a listener: {e:?}"))?;
+        let wake_guard = attach(&ws, [&wake])?;
+        let guards = attach(&ws, &rx.listeners)?;
         loop {
             let wait = part.idle_timeout().min(fwd.until_keepalive(stop));
             ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, wait)

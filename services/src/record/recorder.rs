@@ -669,45 +669,30 @@ impl Recorder {
         slots: u32,
         shutdown: &Shutdown,
     ) -> Result<(), RecordError> {
-        let want: u64 = (0..slots.min(64))
-            .filter(|s| *s != own)
-            .fold(0, |m, s| m | (1u64 << s));
+        let want = lockstep::join_mask(own, slots);
         if want == 0 {
             return Ok(());
         }
         let mut acks = self.bus.subscriber(&crate::names::CLOCK_ACK)?;
-        let mut seen = 0u64;
-        let clock = Monotonic::start();
         let mut listed: Option<Monotonic> = None;
-        loop {
-            while let Some(a) = acks.receive()? {
-                let a = *a.payload();
-                if a.kind == crate::msg::AckKind::Join as u32 && a.slot < 64 {
-                    seen |= 1u64 << a.slot;
+        let joined = lockstep::await_joins(
+            &mut acks,
+            want,
+            || shutdown.requested(),
+            || -> Result<bool, RecordError> {
+                let due = listed.as_ref().is_none_or(|t| t.elapsed() >= EARLY_LISTING);
+                if due && (self.unsettled || self.services_changed()) {
+                    self.discover_with(true)?;
+                    listed = Some(Monotonic::start());
+                    return Ok(true);
                 }
-            }
-            if seen & want == want {
-                return Ok(());
-            }
-            if shutdown.requested() {
-                return Err(LockstepError::Interrupted.into());
-            }
-            if clock.elapsed() > Duration::from_secs(30) {
-                return Err(LockstepError::JoinTimeout {
-                    missing: (0..64)
-                        .filter(|s| want & !seen & (1u64 << s) != 0)
-                        .collect(),
-                    waited: clock.elapsed(),
-                }
-                .into());
-            }
-            let due = listed.as_ref().is_none_or(|t| t.elapsed() >= EARLY_LISTING);
-            if due && (self.unsettled || self.services_changed()) {
-                self.discover_with(true)?;
-                listed = Some(Monotonic::start());
-                continue;
-            }
-            acks.wait(Duration::from_millis(1))?;
+                Ok(false)
+            },
+        )?;
+        if joined {
+            Ok(())
+        } else {
+            Err(LockstepError::Interrupted.into())
         }
     }
 
@@ -856,7 +841,7 @@ impl Yielder {
     }
 }
 
-fn waitset() -> Result<WaitSet<ipc::Service>, RecordError> {
+pub(crate) fn waitset() -> Result<WaitSet<ipc::Service>, RecordError> {
     WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
@@ -864,7 +849,7 @@ fn waitset() -> Result<WaitSet<ipc::Service>, RecordError> {
 }
 
 /// Attaches every listener to `ws`; the guards keep them attached.
-fn attach<'w, 'l>(
+pub(crate) fn attach<'w, 'l>(
     ws: &'w WaitSet<ipc::Service>,
     listeners: impl IntoIterator<Item = &'l Listener<ipc::Service>>,
 ) -> Result<Vec<WaitSetGuard<'w, 'l, ipc::Service>>, RecordError> {
