@@ -1,5 +1,9 @@
 //! `rop`: the multi-call binary. Every process and tool is a subcommand; see `rop --help`.
 
+#![forbid(unsafe_code)]
+
+mod cli;
+
 fn main() -> std::process::ExitCode {
-    rop_services::cli::main()
+    cli::main()
 }

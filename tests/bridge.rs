@@ -11,12 +11,12 @@ use std::time::Duration;
 
 use common::{Run, demo_text, spawn, term};
 use rop_bridge::{Encoder, Sample, SampleHeader, WireQos};
-use rop_services::bus::RunId;
-use rop_services::msg::{ExtMan0, ExtMan1, Header, LinkStatus, Message, PlannedSegment};
-use rop_services::names::LINK_STATUS;
-use rop_services::record::codec::decode_message;
-use rop_services::record::live;
-use rop_services::record::read_file;
+use rop_bus::bus::RunId;
+use rop_contracts::msg::{ExtMan0, ExtMan1, Header, LinkStatus, Message, PlannedSegment};
+use rop_contracts::names::LINK_STATUS;
+use rop_record::codec::decode_message;
+use rop_record::live;
+use rop_record::read_file;
 
 const LIMIT: Duration = Duration::from_secs(120);
 
@@ -55,6 +55,7 @@ fn fly_bridged(
     let mut a = vec![
         "run",
         "--quiet",
+        "--json",
         "--realtime",
         "--run",
         &run.id,
@@ -75,8 +76,8 @@ fn free_addr() -> SocketAddr {
 }
 
 /// Waits (at most 60 s) until service `name` of the run has at least `n` nodes attached.
-fn wait_nodes_on(config: &rop_services::iceoryx2::config::Config, name: &str, n: usize) {
-    let clock = rop_services::clock::Monotonic::start();
+fn wait_nodes_on(config: &rop_bus::iceoryx2::config::Config, name: &str, n: usize) {
+    let clock = rop_bus::clock::Monotonic::start();
     loop {
         let found = live::discover(config)
             .ok()
@@ -89,25 +90,24 @@ fn wait_nodes_on(config: &rop_services::iceoryx2::config::Config, name: &str, n:
             clock.elapsed() < Duration::from_secs(60),
             "{name} never had {n} nodes (has {found})"
         );
-        rop_services::clock::sleep(Duration::from_millis(20));
+        rop_bus::clock::sleep(Duration::from_millis(20));
     }
 }
 
 /// Waits (at most 60 s) until `topic` of the run has at least `n` subscribers (a node may
 /// have opened a service before its subscriber port exists).
-fn wait_subscribers<T: Message>(run: &Run, topic: &rop_services::names::Topic<T>, n: usize) {
-    use rop_services::iceoryx2::prelude::PortFactory;
-    let bus =
-        rop_services::bus::Bus::new(&RunId::new(&run.id).expect("id"), "waiter").expect("bus");
+fn wait_subscribers<T: Message>(run: &Run, topic: &rop_contracts::names::Topic<T>, n: usize) {
+    use rop_bus::iceoryx2::prelude::PortFactory;
+    let bus = rop_bus::bus::Bus::new(&RunId::new(&run.id).expect("id"), "waiter").expect("bus");
     let service = bus.pubsub(topic).expect("service");
-    let clock = rop_services::clock::Monotonic::start();
+    let clock = rop_bus::clock::Monotonic::start();
     while service.dynamic_config().number_of_subscribers() < n {
         assert!(
             clock.elapsed() < Duration::from_secs(60),
             "{} never had {n} subscribers",
             topic.name
         );
-        rop_services::clock::sleep(Duration::from_millis(20));
+        rop_bus::clock::sleep(Duration::from_millis(20));
     }
 }
 
@@ -151,9 +151,9 @@ fn a_bridge_carries_a_flight_to_another_host_bit_for_bit() {
         wait_nodes_on(&config_b, name, 1);
     }
     let rec_b = spawn("record B", &["record", "--run", &b.id, "--out", s(&b_file)]);
-    wait_subscribers(&b, &rop_services::names::EXTMAN0, 1);
-    wait_subscribers(&b, &rop_services::names::EXTMAN1, 1);
-    wait_subscribers(&b, &rop_services::names::PLANNED_SEGMENT, 1);
+    wait_subscribers(&b, &rop_contracts::names::EXTMAN0, 1);
+    wait_subscribers(&b, &rop_contracts::names::EXTMAN1, 1);
+    wait_subscribers(&b, &rop_contracts::names::PLANNED_SEGMENT, 1);
 
     // Host A: a short real-time flight, recorded by `rop run` itself, and its bridge.
     let scenario = dir.join("short.toml");
@@ -356,7 +356,7 @@ fn a_bridge_refuses_what_it_must_not_publish_and_counts_it() {
     let config = b.config();
     wait_nodes_on(&config, "rop/vehicle/extman0", 1);
     let rec = spawn("record", &["record", "--run", &b.id, "--out", s(&file)]);
-    wait_subscribers(&b, &rop_services::names::EXTMAN0, 1);
+    wait_subscribers(&b, &rop_contracts::names::EXTMAN0, 1);
 
     let e0 = ExtMan0::TYPE_NAME;
     let svc = "rop/vehicle/extman0";
@@ -566,8 +566,8 @@ fn round_trips_through_two_bridges_lose_nothing() {
 /// sample once a lockstep clock appears in its run.
 #[test]
 fn a_bridge_publishes_nothing_into_a_lockstep_run() {
-    use rop_services::bus::{Bus, Stamp};
-    use rop_services::names::CLOCK_TICK;
+    use rop_bus::bus::{Bus, Stamp};
+    use rop_contracts::names::CLOCK_TICK;
     let dir = tmp("lockstep");
     let b = Run::new("brlock");
     let id = RunId::new(&b.id).expect("id");
@@ -601,16 +601,16 @@ fn a_bridge_publishes_nothing_into_a_lockstep_run() {
             .expect("tick");
         // The link status stops too: none after a second for the bridge to see the clock
         // (20 status periods).
-        let drain = |sub: &mut rop_services::bus::Subscriber<LinkStatus>| {
+        let drain = |sub: &mut rop_bus::bus::Subscriber<LinkStatus>| {
             let mut n = 0;
             while sub.receive().expect("receive").is_some() {
                 n += 1;
             }
             n
         };
-        rop_services::clock::sleep(Duration::from_secs(1));
+        rop_bus::clock::sleep(Duration::from_secs(1));
         drain(&mut status);
-        rop_services::clock::sleep(Duration::from_secs(1));
+        rop_bus::clock::sleep(Duration::from_secs(1));
         assert_eq!(
             drain(&mut status),
             0,
@@ -645,8 +645,8 @@ fn a_bridge_publishes_nothing_into_a_lockstep_run() {
 /// the dropped datagrams.
 #[test]
 fn over_a_lossy_link_only_whole_samples_arrive_bit_for_bit() {
-    use rop_services::bus::{Bus, Stamp};
-    use rop_services::names::{EXTMAN0, PLANNED_SEGMENT};
+    use rop_bus::bus::{Bus, Stamp};
+    use rop_contracts::names::{EXTMAN0, PLANNED_SEGMENT};
     use std::collections::BTreeSet;
     let dir = tmp("lossy");
     let (a, b) = (Run::new("brlossya"), Run::new("brlossyb"));
@@ -770,9 +770,9 @@ fn over_a_lossy_link_only_whole_samples_arrive_bit_for_bit() {
             );
         }
         // A pace the bridges keep up with (a segment is 31 datagrams).
-        rop_services::clock::sleep(Duration::from_millis(2));
+        rop_bus::clock::sleep(Duration::from_millis(2));
     }
-    rop_services::clock::sleep(Duration::from_millis(200));
+    rop_bus::clock::sleep(Duration::from_millis(200));
     term(bridge_a.pid());
     bridge_a.wait(LIMIT).ok("bridge A");
     let (hit, dropped) = relay.join().expect("relay");
@@ -850,6 +850,7 @@ fn a_lockstep_run_sends_every_sample_through_its_bridge() {
         &[
             "run",
             "--quiet",
+            "--json",
             "--run",
             &run.id,
             "--out",
@@ -880,6 +881,7 @@ fn a_lockstep_run_sends_every_sample_through_its_bridge() {
         &[
             "run",
             "--quiet",
+            "--json",
             "--no-record",
             "--out",
             s(&dir.join("plain")),
@@ -898,8 +900,8 @@ fn a_lockstep_run_sends_every_sample_through_its_bridge() {
 /// no loss), while a service without a rate goes whole; the sender counts what it left out.
 #[test]
 fn a_rate_limited_service_arrives_decimated_and_numbered_anew() {
-    use rop_services::bus::{Bus, Stamp};
-    use rop_services::names::{EXTMAN0, EXTMAN1};
+    use rop_bus::bus::{Bus, Stamp};
+    use rop_contracts::names::{EXTMAN0, EXTMAN1};
     let dir = tmp("rate");
     let (a, b) = (Run::new("brratea"), Run::new("brrateb"));
     let (addr_a, addr_b) = (free_addr().to_string(), free_addr().to_string());
@@ -948,9 +950,9 @@ fn a_rate_limited_service_arrives_decimated_and_numbered_anew() {
         };
         commands.send(stamp, &c).expect("send");
         // Well within the 64-sample queues of A's reader and B's recorder.
-        rop_services::clock::sleep(Duration::from_millis(3));
+        rop_bus::clock::sleep(Duration::from_millis(3));
     }
-    rop_services::clock::sleep(Duration::from_millis(300));
+    rop_bus::clock::sleep(Duration::from_millis(300));
     term(bridge_a.pid());
     bridge_a.wait(LIMIT).ok("bridge A");
     term(bridge_b.pid());
@@ -994,11 +996,11 @@ fn a_rate_limited_service_arrives_decimated_and_numbered_anew() {
 /// Waits (at most 60 s) until a link status that `what` describes arrives on `sub`;
 /// returns it.
 fn wait_link(
-    sub: &mut rop_services::bus::Subscriber<LinkStatus>,
+    sub: &mut rop_bus::bus::Subscriber<LinkStatus>,
     what: &str,
     want: impl Fn(&LinkStatus) -> bool,
 ) -> LinkStatus {
-    let clock = rop_services::clock::Monotonic::start();
+    let clock = rop_bus::clock::Monotonic::start();
     loop {
         while let Some(r) = sub.receive().expect("receive") {
             if want(r.payload()) {
@@ -1009,7 +1011,7 @@ fn wait_link(
             clock.elapsed() < Duration::from_secs(60),
             "no link status {what} within 60 s"
         );
-        rop_services::clock::sleep(Duration::from_millis(10));
+        rop_bus::clock::sleep(Duration::from_millis(10));
     }
 }
 
@@ -1032,7 +1034,7 @@ fn a_silent_peer_is_called_lost_and_restored_when_it_returns() {
     wait_nodes_on(&a.config(), LINK_STATUS.name, 1);
     let rec = spawn("record A", &["record", "--run", &a.id, "--out", s(&file)]);
     wait_nodes_on(&a.config(), LINK_STATUS.name, 2);
-    let bus = rop_services::bus::Bus::new(&RunId::new(&a.id).expect("id"), "watcher").expect("bus");
+    let bus = rop_bus::bus::Bus::new(&RunId::new(&a.id).expect("id"), "watcher").expect("bus");
     let mut sub = bus.subscriber(&LINK_STATUS).expect("subscriber");
 
     let mut more_b = vec!["--send", "rop/vehicle/extman0"];
@@ -1180,7 +1182,7 @@ fn a_bad_bridge_argument_stops_rop_run_before_anything_starts() {
             "rop run gives the bridge its lockstep slot itself",
         ),
     ] {
-        let mut a = vec!["run", "--quiet", "--no-record", "--out", s(&out)];
+        let mut a = vec!["run", "--quiet", "--json", "--no-record", "--out", s(&out)];
         a.extend(args);
         let done = spawn("rop run", &a).wait(LIMIT);
         assert!(!done.status.success());
@@ -1238,7 +1240,7 @@ fn a_replan_typed_on_the_ground_is_planned_aboard_and_its_segment_comes_back() {
             .spawn()
             .expect("ground gcs"),
     };
-    wait_subscribers(&ground, &rop_services::names::PLANNED_SEGMENT, 1);
+    wait_subscribers(&ground, &rop_contracts::names::PLANNED_SEGMENT, 1);
     // The aircraft: a real-time flight, its bridge started with it.
     let air = Run::new("brair");
     let out_air = dir.join("air");
@@ -1252,18 +1254,18 @@ fn a_replan_typed_on_the_ground_is_planned_aboard_and_its_segment_comes_back() {
         &[&send, "--bridge-arg=--receive=rop/gcs/commands"],
     );
     // The aircraft's planner listens for commands once the run is up.
-    let clock = rop_services::clock::Monotonic::start();
-    while rop_services::health::live_node_names(&air.config()).map_or(0, |n| n.len()) < 8 {
+    let clock = rop_bus::clock::Monotonic::start();
+    while rop_bus::health::live_node_names(&air.config()).map_or(0, |n| n.len()) < 8 {
         assert!(
             clock.elapsed() < Duration::from_secs(60),
             "the aircraft never came up"
         );
-        rop_services::clock::sleep(Duration::from_millis(20));
+        rop_bus::clock::sleep(Duration::from_millis(20));
     }
-    wait_subscribers(&air, &rop_services::names::GCS_COMMANDS, 3);
+    wait_subscribers(&air, &rop_contracts::names::GCS_COMMANDS, 3);
     // The ground bridge reads the commands, besides the ground station itself (they have
     // no history: one typed before the bridge subscribed would be gone).
-    wait_subscribers(&ground, &rop_services::names::GCS_COMMANDS, 2);
+    wait_subscribers(&ground, &rop_contracts::names::GCS_COMMANDS, 2);
     gcs.child
         .stdin
         .as_mut()

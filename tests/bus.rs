@@ -6,9 +6,9 @@ mod common;
 use std::time::Duration;
 
 use common::{Run, rop, spawn};
-use rop_services::cmd::selftest::{digest_line, pattern};
-use rop_services::health;
-use rop_services::msg::{self, Message, TypeVisitor};
+use rop_bus::health;
+use rop_contracts::msg::{self, Message, TypeVisitor};
+use rop_testkit::selftest::{digest_line, pattern};
 
 const LIMIT: Duration = Duration::from_secs(60);
 
@@ -72,7 +72,7 @@ fn a_service_of_another_type_is_refused_with_a_clear_error() {
         ],
     );
     hold.wait_for_line("holding", LIMIT);
-    let out = rop()
+    let out = common::fixture()
         .args([
             "selftest",
             "open",
@@ -97,7 +97,7 @@ fn a_service_of_another_type_is_refused_with_a_clear_error() {
     );
     assert!(err.contains("136 bytes"), "names the size found: {err}");
     // The right type opens fine.
-    let ok = rop()
+    let ok = common::fixture()
         .args([
             "selftest",
             "open",
@@ -249,15 +249,15 @@ fn a_killed_participant_is_detected_the_others_go_on_and_it_is_cleaned() {
     let victim = nodes.remove(1);
     let mut waited = 0;
     while waited < 100
-        && rop_services::health::live_node_names(&run.config())
+        && rop_bus::health::live_node_names(&run.config())
             .map(|n| n.len())
             .unwrap_or(0)
             < 4
     {
-        rop_services::clock::sleep(Duration::from_millis(50));
+        rop_bus::clock::sleep(Duration::from_millis(50));
         waited += 1;
     }
-    rop_services::clock::sleep(Duration::from_millis(300));
+    rop_bus::clock::sleep(Duration::from_millis(300));
     unsafe_kill(victim.1.pid(), 9);
     let killed = victim.1.wait(LIMIT);
     assert!(!killed.status.success());
@@ -355,9 +355,9 @@ fn event_mode_ping_pong_never_loses_a_wake_up() {
 /// names it (the services' buffers hold no more ticks than that), never clamped silently.
 #[test]
 fn a_lag_bound_outside_the_buffers_is_refused() {
-    use rop_services::bus::{Bus, RunId};
-    use rop_services::lockstep::{Lagging, LockstepError};
-    use rop_services::names::MAX_LAG_TICKS;
+    use rop_bus::bus::{Bus, RunId};
+    use rop_bus::lockstep::{Lagging, LockstepError};
+    use rop_contracts::names::MAX_LAG_TICKS;
     let run = Run::new("badlag");
     {
         let bus = Bus::new(&RunId::new(&run.id).unwrap(), "lagger").unwrap();

@@ -19,7 +19,13 @@ const LIMIT: Duration = Duration::from_secs(240);
 fn run_demo(tag: &str, extra: &[&str]) -> (serde_json::Value, PathBuf) {
     let out = std::env::temp_dir().join(format!("rop-demo-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
-    let mut args = vec!["run", "--quiet", "--out", out.to_str().expect("utf8")];
+    let mut args = vec![
+        "run",
+        "--quiet",
+        "--json",
+        "--out",
+        out.to_str().expect("utf8"),
+    ];
     args.extend_from_slice(extra);
     let done = spawn("rop run", &args).wait(LIMIT).ok("rop run");
     let summary: serde_json::Value =
@@ -93,25 +99,25 @@ fn the_flight_demo_flies_around_the_hill_and_the_popup_deterministically() {
 /// Starts `rop run --quiet --out OUT EXTRA...` (OUT emptied first).
 fn spawn_run(out: &Path, extra: &[&str]) -> common::Proc {
     let _ = std::fs::remove_dir_all(out);
-    let mut args = vec!["run", "--quiet", "--out", out.to_str().unwrap()];
+    let mut args = vec!["run", "--quiet", "--json", "--out", out.to_str().unwrap()];
     args.extend_from_slice(extra);
     spawn("rop run", &args)
 }
 
 /// [`spawn_run`], then waits until the
 /// launcher and its six processes are up; the launcher and its run.
-fn start_run(out: &Path, extra: &[&str]) -> (common::Proc, rop_services::bus::RunId) {
+fn start_run(out: &Path, extra: &[&str]) -> (common::Proc, rop_bus::bus::RunId) {
     let p = spawn_run(out, extra);
-    let run = rop_services::bus::RunId::new(&format!("run{}", p.pid())).unwrap();
+    let run = rop_bus::bus::RunId::new(&format!("run{}", p.pid())).unwrap();
     wait_for_nodes(&run, 7);
     (p, run)
 }
 
 /// Waits (at most 60 s) until `n` nodes of the run are alive: launcher and processes up.
-fn wait_for_nodes(run: &rop_services::bus::RunId, n: usize) {
+fn wait_for_nodes(run: &rop_bus::bus::RunId, n: usize) {
     let config = run.config().unwrap();
-    let clock = rop_services::clock::Monotonic::start();
-    while rop_services::health::live_node_names(&config)
+    let clock = rop_bus::clock::Monotonic::start();
+    while rop_bus::health::live_node_names(&config)
         .map(|names| names.len())
         .unwrap_or(0)
         < n
@@ -120,7 +126,7 @@ fn wait_for_nodes(run: &rop_services::bus::RunId, n: usize) {
             clock.elapsed() < Duration::from_secs(60),
             "the run never came up"
         );
-        rop_services::clock::sleep(Duration::from_millis(50));
+        rop_bus::clock::sleep(Duration::from_millis(50));
     }
 }
 
@@ -138,6 +144,7 @@ fn refused(tag: &str, text: &str, expect: &[&str]) {
             "--out",
             out.to_str().unwrap(),
             "--quiet",
+            "--json",
         ],
     )
     .wait(LIMIT);
@@ -222,15 +229,15 @@ fn sigterm_to_the_launcher_stops_every_process_and_leaves_nothing() {
         let out = std::env::temp_dir().join(format!("rop-term-{round}-{}", std::process::id()));
         // Wait until the processes are up and ticking, then ask the launcher to stop.
         let (p, run) = start_run(&out, &["--jitter", "2000"]);
-        rop_services::clock::sleep(Duration::from_millis(500 + 300 * round));
+        rop_bus::clock::sleep(Duration::from_millis(500 + 300 * round));
         signal(p.pid(), "-TERM");
         let done = p.wait(LIMIT);
         assert!(!done.status.success(), "an interrupted run reports failure");
         assert!(done.stderr.contains("interrupted"), "{}", done.stderr);
-        let left = rop_services::health::leftovers(&run.config().unwrap());
+        let left = rop_bus::health::leftovers(&run.config().unwrap());
         assert!(left.is_empty(), "round {round}: files left: {left:?}");
         assert!(
-            rop_services::health::live_node_names(&run.config().unwrap())
+            rop_bus::health::live_node_names(&run.config().unwrap())
                 .unwrap()
                 .is_empty()
         );
@@ -240,9 +247,9 @@ fn sigterm_to_the_launcher_stops_every_process_and_leaves_nothing() {
 
 #[test]
 fn malformed_samples_from_a_foreign_publisher_are_refused_and_the_aircraft_flies_on() {
-    use rop_services::bus::{Bus, RunId, Stamp};
-    use rop_services::msg::{ActuatorCmd, CommandSource, ExtMan1, GcsCommand, GcsCommandKind};
-    use rop_services::names::{ACTUATORS, EXTMAN1, GCS_COMMANDS, HEARTBEAT};
+    use rop_bus::bus::{Bus, RunId, Stamp};
+    use rop_contracts::msg::{ActuatorCmd, CommandSource, ExtMan1, GcsCommand, GcsCommandKind};
+    use rop_contracts::names::{ACTUATORS, EXTMAN1, GCS_COMMANDS, HEARTBEAT};
     const BAD: u64 = 20;
     let dir = std::env::temp_dir().join(format!("rop-rogue-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -258,13 +265,13 @@ fn malformed_samples_from_a_foreign_publisher_are_refused_and_the_aircraft_flies
         // Every process subscribes before its first heartbeat: wait for all six.
         let mut beats = bus.subscriber(&HEARTBEAT).unwrap();
         let mut seen = std::collections::BTreeSet::new();
-        let clock = rop_services::clock::Monotonic::start();
+        let clock = rop_bus::clock::Monotonic::start();
         while seen.len() < 6 {
             assert!(clock.elapsed() < Duration::from_secs(60), "never came up");
             while let Some(h) = beats.receive().unwrap() {
-                seen.insert(rop_services::msg::name32_str(&h.name));
+                seen.insert(rop_contracts::msg::name32_str(&h.name));
             }
-            rop_services::clock::sleep(Duration::from_millis(10));
+            rop_bus::clock::sleep(Duration::from_millis(10));
         }
         let mut commands = bus.publisher(&EXTMAN1).unwrap();
         let mut surfaces = bus.publisher(&ACTUATORS).unwrap();
@@ -299,7 +306,7 @@ fn malformed_samples_from_a_foreign_publisher_are_refused_and_the_aircraft_flies
                 ..Default::default()
             };
             surfaces.send(stamp, &act).unwrap();
-            rop_services::clock::sleep(Duration::from_millis(50));
+            rop_bus::clock::sleep(Duration::from_millis(50));
         }
         BAD
     };
@@ -338,7 +345,7 @@ fn malformed_samples_from_a_foreign_publisher_are_refused_and_the_aircraft_flies
         "{first}"
     );
     assert!(
-        rop_services::health::leftovers(&run.config().unwrap()).is_empty(),
+        rop_bus::health::leftovers(&run.config().unwrap()).is_empty(),
         "nothing left"
     );
     let _ = std::fs::remove_dir_all(&dir);
@@ -351,7 +358,7 @@ fn a_second_signal_ends_the_launcher_at_once_and_its_processes_follow() {
     let (p, run) = start_run(&out, &["--realtime", "--no-record"]);
     let config = run.config().unwrap();
     let live = || {
-        rop_services::health::live_node_names(&config)
+        rop_bus::health::live_node_names(&config)
             .map(|n| n.len())
             .unwrap_or(0)
     };
@@ -365,20 +372,20 @@ fn a_second_signal_ends_the_launcher_at_once_and_its_processes_follow() {
     let done = p.wait(Duration::from_secs(30));
     assert_eq!(done.status.code(), Some(130), "{}", done.stderr);
     // Each process had the launcher as parent and leaves when it is gone.
-    let clock = rop_services::clock::Monotonic::start();
+    let clock = rop_bus::clock::Monotonic::start();
     while live() > 0 {
         assert!(
             clock.elapsed() < Duration::from_secs(30),
             "processes outlived their launcher: {:?}",
-            rop_services::health::live_node_names(&config)
+            rop_bus::health::live_node_names(&config)
         );
-        rop_services::clock::sleep(Duration::from_millis(50));
+        rop_bus::clock::sleep(Duration::from_millis(50));
     }
     // The launcher had no time to clean up; `rop clean` does it.
     spawn("rop clean", &["clean", "--run", run.as_str()])
         .wait(Duration::from_secs(60))
         .ok("rop clean");
-    let left = rop_services::health::leftovers(&config);
+    let left = rop_bus::health::leftovers(&config);
     assert!(left.is_empty(), "files left: {left:?}");
     let _ = std::fs::remove_dir_all(&out);
 }
@@ -420,7 +427,7 @@ fn a_process_that_fails_in_flight_is_named_with_its_error() {
 /// each other's samples), before any process starts.
 #[test]
 fn a_run_id_in_use_is_refused() {
-    use rop_services::bus::{Bus, RunId};
+    use rop_bus::bus::{Bus, RunId};
     let run = common::Run::new("taken");
     let out = std::env::temp_dir().join(format!("rop-taken-{}", std::process::id()));
     {

@@ -8,13 +8,13 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use common::{Run, rop, spawn, term};
-use rop_services::cmd::selftest::pattern;
-use rop_services::msg::{self, ExtMan0, Header, Message, PlannedSegment, TypeVisitor, WorldEvent};
-use rop_services::names::Qos;
-use rop_services::record::analyze::analyze;
-use rop_services::record::codec::decode_message;
-use rop_services::record::live::ServiceInfo;
-use rop_services::record::{Codec, Compression, Encoding, RecordingWriter, read_file};
+use rop_contracts::msg::{self, ExtMan0, Header, Message, PlannedSegment, TypeVisitor, WorldEvent};
+use rop_contracts::names::Qos;
+use rop_record::analyze::analyze;
+use rop_record::codec::decode_message;
+use rop_record::live::ServiceInfo;
+use rop_record::{Codec, Compression, Encoding, RecordingWriter, read_file};
+use rop_testkit::selftest::pattern;
 
 const LIMIT: Duration = Duration::from_secs(60);
 
@@ -166,7 +166,7 @@ fn real_time_recording(name: &str, encoding: Option<&str>) {
             let schema: serde_json::Value = serde_json::from_slice(&c.schema_data).expect("schema");
             assert_eq!(schema["title"], ty);
         } else {
-            assert_eq!(c.schema, rop_services::record::ros2::schema_name(ty));
+            assert_eq!(c.schema, rop_record::ros2::schema_name(ty));
             assert_eq!(c.schema_encoding, "ros2msg");
             assert_eq!(c.message_encoding, "cdr");
             let text = std::str::from_utf8(&c.schema_data).expect("text");
@@ -559,7 +559,7 @@ fn replaying_the_demo_into_a_fresh_planner_and_interp_reproduces_extman1() {
     let dir = tmp(&run);
     let rec = dir.join("rec");
     let _ = std::fs::remove_dir_all(&rec);
-    let demo = spawn("rop run", &["run", "--quiet", "--out", s(&rec)])
+    let demo = spawn("rop run", &["run", "--quiet", "--json", "--out", s(&rec)])
         .wait(Duration::from_secs(120))
         .ok("rop run");
     let summary: serde_json::Value = serde_json::from_str(&demo.stdout).expect("summary");
@@ -650,7 +650,7 @@ struct WriteSamples<'a> {
 impl TypeVisitor for WriteSamples<'_> {
     type Out = (String, Vec<serde_json::Value>);
     fn visit<T: Message>(self) -> Self::Out {
-        let short = rop_services::record::ros2::short_name(T::TYPE_NAME);
+        let short = rop_record::ros2::short_name(T::TYPE_NAME);
         let info = ServiceInfo {
             name: format!("rop/t/{short}"),
             type_name: T::TYPE_NAME.into(),

@@ -8,8 +8,8 @@ use std::io::Read;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::Duration;
 
-use rop_services::bus::RunId;
-use rop_services::health;
+use rop_bus::bus::RunId;
+use rop_bus::health;
 use wait_timeout::ChildExt;
 
 /// The `rop` binary built by cargo for this test run.
@@ -17,6 +17,21 @@ pub fn rop() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_rop"));
     c.stdin(Stdio::null());
     c
+}
+
+/// The test-fixture binary (`rop-fixture`: `selftest` and `record-fixture` subcommands).
+pub fn fixture() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_rop-fixture"));
+    c.stdin(Stdio::null());
+    c
+}
+
+/// The binary that runs `args`: the fixtures' own for their subcommands, else `rop`.
+pub fn binary_for(args: &[&str]) -> Command {
+    match args.first() {
+        Some(&"selftest") | Some(&"record-fixture") => fixture(),
+        _ => rop(),
+    }
 }
 
 /// A unique, isolated run namespace for one test.
@@ -33,7 +48,7 @@ impl Run {
         Self { id }
     }
 
-    pub fn config(&self) -> rop_services::iceoryx2::config::Config {
+    pub fn config(&self) -> rop_bus::iceoryx2::config::Config {
         RunId::new(&self.id)
             .expect("valid run id")
             .config()
@@ -79,7 +94,7 @@ pub struct Done {
 }
 
 pub fn spawn(name: &str, args: &[&str]) -> Proc {
-    let child = rop()
+    let child = binary_for(args)
         .args(args)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -188,7 +203,7 @@ impl Done {
 /// test can write a variant anywhere).
 pub fn demo_text() -> String {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let text = std::fs::read_to_string(root.join("config/scenarios/flight_demo.toml"))
+    let text = std::fs::read_to_string(root.join("config/scenarios/missions/flight_demo.toml"))
         .expect("the flight demo scenario");
     let aircraft = root.join("config/aircraft/pioneer_gt.toml");
     text.replace(

@@ -1,0 +1,878 @@
+//! The typed bus: an iceoryx2 node in a run's own namespace, typed publishers and subscribers.
+//!
+//! A [`Bus`] is one process's attachment to one run. The run id becomes the iceoryx2 file
+//! prefix, so two runs (or two tests) on one machine never see each other's services.
+//! [`Publisher::send`] stamps every sample with a [`Header`] (sequence, tick, time, source)
+//! and notifies the companion event service; [`Subscriber`] counts sequence gaps as lost
+//! samples and can sleep on the event until data arrives.
+
+use std::time::Duration;
+
+use iceoryx2::config::Config;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher as IoxPublisher;
+use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
+use iceoryx2::service::static_config::message_type_details::TypeVariant;
+
+use rop_contracts::msg::{Header, Message, source_id};
+use rop_contracts::names::Topic;
+
+/// Boxed iceoryx2 error cause (its many error enums all implement `Error`).
+pub type Cause = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+/// Errors of the bus layer. Each names the run or the service it concerns.
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    /// The run id cannot be used as a file-name prefix.
+    #[error("invalid run id {run:?}: {reason}")]
+    InvalidRunId {
+        /// The run id given.
+        run: String,
+        /// Why it is refused.
+        reason: &'static str,
+    },
+    /// The process name is not a valid iceoryx2 node name.
+    #[error("invalid process name {name:?}")]
+    InvalidName {
+        /// The name given.
+        name: String,
+    },
+    /// The iceoryx2 node could not be created.
+    #[error("cannot create the bus node {name:?} in run {run:?}")]
+    Node {
+        /// Run id.
+        run: String,
+        /// Process name.
+        name: String,
+        /// iceoryx2's reason.
+        #[source]
+        source: Cause,
+    },
+    /// The service exists with another message type or size: refused, never misread.
+    #[error("service {service:?} carries {found}, not {expected} ({expected_size} bytes): refused")]
+    IncompatibleType {
+        /// Service name.
+        service: String,
+        /// The type this process expects.
+        expected: &'static str,
+        /// Its size in bytes.
+        expected_size: usize,
+        /// What the service really carries, as far as it can be read.
+        found: String,
+    },
+    /// A service could not be opened or created.
+    #[error("cannot open service {service:?} ({pattern})")]
+    Service {
+        /// Service name.
+        service: String,
+        /// `publish-subscribe` or `event`.
+        pattern: &'static str,
+        /// iceoryx2's reason.
+        #[source]
+        source: Cause,
+    },
+    /// A port (publisher, subscriber, notifier, listener) could not be created.
+    #[error("cannot create the {port} on service {service:?}")]
+    Port {
+        /// Service name.
+        service: String,
+        /// Which port.
+        port: &'static str,
+        /// iceoryx2's reason.
+        #[source]
+        source: Cause,
+    },
+    /// Sending, receiving, notifying or waiting failed.
+    #[error("{op} failed on service {service:?}")]
+    Io {
+        /// Service name.
+        service: String,
+        /// Which operation.
+        op: &'static str,
+        /// iceoryx2's reason.
+        #[source]
+        source: Cause,
+    },
+}
+
+/// A run's namespace: a validated id used as the iceoryx2 file prefix.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RunId(String);
+
+impl RunId {
+    /// Longest run id accepted (the prefix is part of every file name).
+    pub const MAX_LEN: usize = 48;
+
+    /// Validates a run id: 1 to 48 of `[A-Za-z0-9_-]`.
+    pub fn new(run: &str) -> Result<Self, BusError> {
+        let bad = |reason| BusError::InvalidRunId {
+            run: run.to_owned(),
+            reason,
+        };
+        if run.is_empty() {
+            return Err(bad("it is empty"));
+        }
+        if run.len() > Self::MAX_LEN {
+            return Err(bad("it is longer than 48 characters"));
+        }
+        if !run
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+        {
+            return Err(bad("only letters, digits, '_' and '-' are allowed"));
+        }
+        Ok(Self(run.to_owned()))
+    }
+
+    /// The run id as given.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    /// The iceoryx2 file prefix of this run: every file it creates starts with this.
+    pub fn prefix(&self) -> String {
+        format!("rop_{}_", self.0)
+    }
+
+    /// The iceoryx2 configuration of this run: default settings, own prefix and root
+    /// path, and an expired-connection buffer of [`EXPIRED_CONNECTIONS`].
+    pub fn config(&self) -> Result<Config, BusError> {
+        let mut config = Config::default();
+        config
+            .defaults
+            .publish_subscribe
+            .subscriber_expired_connection_buffer = EXPIRED_CONNECTIONS;
+        let root = iox_root();
+        config
+            .global
+            .set_root_path(
+                &Path::new(root.as_bytes()).map_err(|_| BusError::InvalidRunId {
+                    run: self.0.clone(),
+                    reason: "ROP_IOX_ROOT is not a valid iceoryx2 root path",
+                })?,
+            );
+        config.global.prefix =
+            FileName::new(self.prefix().as_bytes()).map_err(|_| BusError::InvalidRunId {
+                run: self.0.clone(),
+                reason: "not a valid file name",
+            })?;
+        Ok(config)
+    }
+}
+
+/// Connections a subscriber keeps after their publisher left, until it has read what they
+/// still hold: the most publishers any rop service admits ([`rop_contracts::names::MAX_PARTICIPANTS`],
+/// the clock acknowledgements), so that every publisher of a service may leave with unread
+/// samples and none is lost (`every_publisher_may_leave_with_unread_samples`).
+///
+/// iceoryx2's default is 128, and every `receive` and `has_samples` that finds nothing walks
+/// that many slots plus one per possible publisher, even when no publisher ever left; the
+/// waiting lockstep processes do that on every poll. Criterion `bus_receive`: 42 ns against
+/// 66 ns per empty `receive`; a whole run does not show it beyond the noise.
+pub const EXPIRED_CONNECTIONS: usize = rop_contracts::names::MAX_PARTICIPANTS;
+
+/// The directory of iceoryx2's own files (node and service descriptions, event sockets):
+/// `$ROP_IOX_ROOT` if set, else `/dev/shm/iceoryx2/` where `/dev/shm` is a directory
+/// (memory-backed, so creating, listing and removing them costs no journal: every
+/// process's start-up and the recorder's service discovery are several times faster than
+/// on a disk-backed `/tmp`), else iceoryx2's default. Every process of a run takes it from
+/// here, so they agree; a process started with another `ROP_IOX_ROOT` sees none of a run's
+/// services. Decided once per process.
+pub fn iox_root() -> String {
+    static ROOT: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    ROOT.get_or_init(find_iox_root).clone()
+}
+
+fn find_iox_root() -> String {
+    if let Some(r) = std::env::var_os("ROP_IOX_ROOT") {
+        let mut r = r.to_string_lossy().into_owned();
+        if !r.ends_with('/') {
+            r.push('/');
+        }
+        return r;
+    }
+    if std::path::Path::new("/dev/shm").is_dir() {
+        "/dev/shm/iceoryx2/".to_owned()
+    } else {
+        Config::default().global.root_path().to_string()
+    }
+}
+
+impl std::fmt::Display for RunId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// When a sample was published: tick and time, put into its [`Header`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Stamp {
+    /// Lockstep tick (or loop count in real time).
+    pub tick: u64,
+    /// Simulated or monotonic time, ns.
+    pub time_ns: u64,
+}
+
+/// One process's attachment to a run's bus.
+pub struct Bus {
+    node: Node<ipc::Service>,
+    config: Config,
+    run: RunId,
+    name: String,
+    source: u64,
+}
+
+impl std::fmt::Debug for Bus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Bus")
+            .field("run", &self.run)
+            .field("name", &self.name)
+            .finish()
+    }
+}
+
+impl Bus {
+    /// Joins run `run` as process `name` (the node name others see, e.g. in `rop top`).
+    pub fn new(run: &RunId, name: &str) -> Result<Self, BusError> {
+        let config = run.config()?;
+        let node_name = NodeName::new(name).map_err(|_| BusError::InvalidName {
+            name: name.to_owned(),
+        })?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&config)
+            // rop handles SIGINT/SIGTERM itself (crate::runtime::Shutdown) so every process
+            // leaves through the same clean path.
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| BusError::Node {
+                run: run.as_str().to_owned(),
+                name: name.to_owned(),
+                source: Box::new(e),
+            })?;
+        Ok(Self {
+            node,
+            config,
+            run: run.clone(),
+            name: name.to_owned(),
+            source: source_id(name),
+        })
+    }
+
+    /// The run this bus belongs to.
+    pub fn run(&self) -> &RunId {
+        &self.run
+    }
+
+    /// This process's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// This process's stable source id (see [`source_id`]).
+    pub fn source(&self) -> u64 {
+        self.source
+    }
+
+    /// The iceoryx2 configuration of the run.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// The underlying iceoryx2 node.
+    pub fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+
+    /// `name` as an iceoryx2 service name.
+    pub(crate) fn service_name(name: &str) -> Result<ServiceName, BusError> {
+        ServiceName::new(name).map_err(|e| BusError::Service {
+            service: name.to_owned(),
+            pattern: "name",
+            source: Box::new(e),
+        })
+    }
+
+    /// The publish-subscribe service of `topic`, opened or created with the topic's QoS:
+    /// every port of rop (typed, passive, replayed) is made from this one builder, so
+    /// creators and openers always agree.
+    pub fn pubsub<T: Message>(
+        &self,
+        topic: &Topic<T>,
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, Header>,
+        BusError,
+    > {
+        let q = topic.qos;
+        self.node
+            .service_builder(&Self::service_name(topic.name)?)
+            .publish_subscribe::<T>()
+            .user_header::<Header>()
+            .history_size(q.history)
+            .subscriber_max_buffer_size(q.buffer.max(q.history))
+            .max_publishers(q.publishers)
+            .max_subscribers(q.subscribers)
+            .max_nodes(q.nodes)
+            .open_or_create()
+            .map_err(|e| match e {
+                PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                    iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError::IncompatibleTypes,
+                ) => BusError::IncompatibleType {
+                    service: topic.name.to_owned(),
+                    expected: T::TYPE_NAME,
+                    expected_size: std::mem::size_of::<T>(),
+                    found: self.describe_existing(topic.name),
+                },
+                e => BusError::Service {
+                    service: topic.name.to_owned(),
+                    pattern: "publish-subscribe",
+                    source: Box::new(e),
+                },
+            })
+    }
+
+    /// What an existing service really carries, for error messages.
+    fn describe_existing(&self, name: &str) -> String {
+        let Ok(sn) = ServiceName::new(name) else {
+            return "an unreadable type".into();
+        };
+        match ipc::Service::details(&sn, &self.config, MessagingPattern::PublishSubscribe) {
+            Ok(Some(d)) => {
+                let t = d.static_details.publish_subscribe().message_type_details();
+                let kind = match t.payload.variant() {
+                    TypeVariant::FixedSize => "",
+                    TypeVariant::Dynamic => " (slice)",
+                };
+                format!(
+                    "{}{kind} ({} bytes, user header {} of {} bytes)",
+                    t.payload.type_name(),
+                    t.payload.size(),
+                    t.user_header.type_name(),
+                    t.user_header.size()
+                )
+            }
+            _ => "another type".into(),
+        }
+    }
+
+    /// The companion event service of the service `name`, opened or created with `q`.
+    pub fn event(
+        &self,
+        name: &str,
+        q: rop_contracts::names::Qos,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, BusError> {
+        self.node
+            .service_builder(&Self::service_name(name)?)
+            .event()
+            .max_notifiers(q.publishers)
+            .max_listeners(q.subscribers)
+            .max_nodes(q.nodes)
+            .open_or_create()
+            .map_err(|e| BusError::Service {
+                service: name.to_owned(),
+                pattern: "event",
+                source: Box::new(e),
+            })
+    }
+
+    /// A typed publisher on `topic` that notifies listeners after every send.
+    pub fn publisher<T: Message>(&self, topic: &Topic<T>) -> Result<Publisher<T>, BusError> {
+        let port_err = |port, e: Cause| port_error(topic.name, port, e);
+        let port = self
+            .pubsub(topic)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| port_err("publisher", Box::new(e)))?;
+        let notifier = self
+            .event(topic.name, topic.qos)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| port_err("notifier", Box::new(e)))?;
+        Ok(Publisher {
+            port,
+            notifier,
+            topic: topic.name,
+            seq: 0,
+            source: self.source,
+            notify: true,
+        })
+    }
+
+    /// A typed subscriber on `topic` with its event listener.
+    pub fn subscriber<T: Message>(&self, topic: &Topic<T>) -> Result<Subscriber<T>, BusError> {
+        let port_err = |port, e: Cause| port_error(topic.name, port, e);
+        let port = self
+            .pubsub(topic)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| port_err("subscriber", Box::new(e)))?;
+        let listener = self
+            .event(topic.name, topic.qos)?
+            .listener_builder()
+            .create()
+            .map_err(|e| port_err("listener", Box::new(e)))?;
+        Ok(Subscriber {
+            port,
+            listener,
+            topic: topic.name,
+            last_seq: Vec::new(),
+            lost: 0,
+            received: 0,
+            refused: 0,
+            first_refusal: None,
+            pending: Vec::new(),
+        })
+    }
+}
+
+fn port_error(service: &str, port: &'static str, source: Cause) -> BusError {
+    BusError::Port {
+        service: service.to_owned(),
+        port,
+        source,
+    }
+}
+
+/// A typed publisher: stamps, sends, notifies.
+pub struct Publisher<T: Message> {
+    port: IoxPublisher<ipc::Service, T, Header>,
+    notifier: Notifier<ipc::Service>,
+    topic: &'static str,
+    seq: u64,
+    source: u64,
+    notify: bool,
+}
+
+impl<T: Message> Publisher<T> {
+    /// Whether `send` notifies listeners (on by default). Lockstep participants wake on
+    /// the clock tick and may switch data notifications off to save a system call.
+    pub fn set_notify(&mut self, on: bool) {
+        self.notify = on;
+    }
+
+    /// Service name.
+    pub fn topic(&self) -> &'static str {
+        self.topic
+    }
+
+    /// Samples sent so far.
+    pub fn sent(&self) -> u64 {
+        self.seq
+    }
+
+    fn io(&self, op: &'static str, e: impl std::error::Error + Send + Sync + 'static) -> BusError {
+        BusError::Io {
+            service: self.topic.to_owned(),
+            op,
+            source: Box::new(e),
+        }
+    }
+
+    fn header(&mut self, stamp: Stamp) -> Header {
+        self.seq += 1;
+        Header {
+            seq: self.seq,
+            tick: stamp.tick,
+            time_ns: stamp.time_ns,
+            source: self.source,
+        }
+    }
+
+    /// Sends a copy of `value` (one copy, straight into shared memory).
+    pub fn send(&mut self, stamp: Stamp, value: &T) -> Result<(), BusError> {
+        let header = self.header(stamp);
+        let mut sample = self.port.loan_uninit().map_err(|e| self.io("loan", e))?;
+        *sample.user_header_mut() = header;
+        let sample = sample.write_payload(*value);
+        sample.send().map_err(|e| self.io("send", e))?;
+        self.notify()
+    }
+
+    /// Builds the sample in place in shared memory: `fill` gets a zeroed payload.
+    /// For large messages (a whole [`rop_contracts::msg::PlannedSegment`]) this avoids a stack copy.
+    pub fn send_with(&mut self, stamp: Stamp, fill: impl FnOnce(&mut T)) -> Result<(), BusError> {
+        let header = self.header(stamp);
+        let mut sample = self.port.loan_uninit().map_err(|e| self.io("loan", e))?;
+        *sample.user_header_mut() = header;
+        let slot = sample.payload_mut();
+        // SAFETY: T is Pod, so the all-zero bit pattern is a valid T; the slot is exclusively ours.
+        let payload: &mut T = unsafe {
+            std::ptr::write_bytes(slot.as_mut_ptr(), 0, 1);
+            slot.assume_init_mut()
+        };
+        fill(payload);
+        // SAFETY: the payload was fully initialised above.
+        let sample = unsafe { sample.assume_init() };
+        sample.send().map_err(|e| self.io("send", e))?;
+        self.notify()
+    }
+
+    fn notify(&self) -> Result<(), BusError> {
+        if self.notify {
+            self.notifier.notify().map_err(|e| self.io("notify", e))?;
+        }
+        Ok(())
+    }
+
+    /// Connects to subscribers that appeared since the last send.
+    pub fn update_connections(&self) -> Result<(), BusError> {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        self.port
+            .update_connections()
+            .map_err(|e| self.io("update connections", e))
+    }
+}
+
+/// A received sample, read in place from shared memory.
+pub struct Received<T: Message> {
+    sample: Sample<ipc::Service, T, Header>,
+}
+
+impl<T: Message> Received<T> {
+    /// The rop header.
+    pub fn header(&self) -> &Header {
+        self.sample.user_header()
+    }
+    /// The payload, in shared memory.
+    pub fn payload(&self) -> &T {
+        self.sample.payload()
+    }
+}
+
+impl<T: Message> std::ops::Deref for Received<T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        self.sample.payload()
+    }
+}
+
+/// 1, 10, 100, ...: the refusals that are logged.
+fn is_power_of_ten(mut n: u64) -> bool {
+    while n >= 10 && n.is_multiple_of(10) {
+        n /= 10;
+    }
+    n == 1
+}
+
+/// What a process reports of one of its inputs (see [`rop_procs::input_report`]).
+pub trait InputStats {
+    /// Service name.
+    fn topic(&self) -> &'static str;
+    /// Samples lost (sequence gaps).
+    fn lost(&self) -> u64;
+    /// Samples refused by their type's check.
+    fn refused(&self) -> u64;
+    /// The first refused sample and its defect.
+    fn first_refusal(&self) -> Option<&str>;
+}
+
+/// `refused` counts what [`Subscriber::take_before`] dropped; `topic` and `lost` are the
+/// subscriber's own.
+impl<T: Message> InputStats for Subscriber<T> {
+    fn topic(&self) -> &'static str {
+        Subscriber::topic(self)
+    }
+    fn lost(&self) -> u64 {
+        Subscriber::lost(self)
+    }
+    fn refused(&self) -> u64 {
+        self.refused
+    }
+    fn first_refusal(&self) -> Option<&str> {
+        self.first_refusal.as_deref()
+    }
+}
+
+/// A typed subscriber with gap counting and an event listener to sleep on.
+pub struct Subscriber<T: Message> {
+    port: IoxSubscriber<ipc::Service, T, Header>,
+    listener: Listener<ipc::Service>,
+    topic: &'static str,
+    /// Last sequence number per source (few sources per service: a linear scan beats hashing).
+    last_seq: Vec<(u64, u64)>,
+    lost: u64,
+    received: u64,
+    refused: u64,
+    first_refusal: Option<String>,
+    pending: Vec<(Header, T)>,
+}
+
+impl<T: Message> Subscriber<T> {
+    /// Service name.
+    pub fn topic(&self) -> &'static str {
+        self.topic
+    }
+
+    /// Samples lost so far (gaps in a publisher's sequence).
+    pub fn lost(&self) -> u64 {
+        self.lost
+    }
+
+    /// Samples received so far.
+    pub fn received(&self) -> u64 {
+        self.received
+    }
+
+    fn io(&self, op: &'static str, e: impl std::error::Error + Send + Sync + 'static) -> BusError {
+        BusError::Io {
+            service: self.topic.to_owned(),
+            op,
+            source: Box::new(e),
+        }
+    }
+
+    fn account(&mut self, h: &Header) {
+        self.received += 1;
+        let last = match self.last_seq.iter_mut().find(|(s, _)| *s == h.source) {
+            Some((_, last)) => last,
+            None => {
+                self.last_seq.push((h.source, 0));
+                &mut self.last_seq.last_mut().expect("just pushed").1
+            }
+        };
+        if *last != 0 && h.seq > *last + 1 {
+            self.lost += h.seq - *last - 1;
+        }
+        if h.seq > *last {
+            *last = h.seq;
+        }
+    }
+
+    /// Takes the next sample, if any, zero-copy.
+    pub fn receive(&mut self) -> Result<Option<Received<T>>, BusError> {
+        match self.port.receive() {
+            Ok(Some(sample)) => {
+                self.account(sample.user_header());
+                Ok(Some(Received { sample }))
+            }
+            Ok(None) => Ok(None),
+            Err(e) => Err(self.io("receive", e)),
+        }
+    }
+
+    /// Lockstep delivery: every sample published before tick `tick`, in a canonical order
+    /// (tick, source, seq) that does not depend on how the OS scheduled the publishers.
+    /// Samples of tick `tick` or later stay pending for a later call.
+    pub fn drain_before(&mut self, tick: u64, out: &mut Vec<(Header, T)>) -> Result<(), BusError> {
+        while let Some(s) = self.receive()? {
+            self.pending.push((*s.header(), *s.payload()));
+        }
+        let mut i = 0;
+        while i < self.pending.len() {
+            if self.pending[i].0.tick < tick {
+                out.push(self.pending.swap_remove(i));
+            } else {
+                i += 1;
+            }
+        }
+        out.sort_by_key(|(h, _)| (h.tick, h.source, h.seq));
+        Ok(())
+    }
+
+    /// [`drain_before`](Self::drain_before), keeping only the samples a process may act
+    /// on ([`Message::check`]). A refused sample is as if never received: it is counted
+    /// ([`InputStats::refused`]), the first is kept as text
+    /// ([`InputStats::first_refusal`]), and the 1st, 10th, 100th, ... are
+    /// logged as warnings. Only what this call appends to `out` is checked.
+    pub fn take_before(&mut self, tick: u64, out: &mut Vec<(Header, T)>) -> Result<(), BusError> {
+        let start = out.len();
+        self.drain_before(tick, out)?;
+        let mut i = 0;
+        out.retain(|(h, m)| {
+            i += 1;
+            if i <= start {
+                return true;
+            }
+            match m.check() {
+                Ok(()) => true,
+                Err(d) => {
+                    self.refused += 1;
+                    let what = || {
+                        format!(
+                            "{}: sample {} of source {:#018x} (tick {}): {d}",
+                            self.topic, h.seq, h.source, h.tick
+                        )
+                    };
+                    if is_power_of_ten(self.refused) {
+                        tracing::warn!(refused = self.refused, "refused {}", what());
+                    }
+                    if self.first_refusal.is_none() {
+                        self.first_refusal = Some(what());
+                    }
+                    false
+                }
+            }
+        });
+        Ok(())
+    }
+
+    /// Sleeps until a publisher notifies or `timeout` passes. True if notified or if
+    /// samples are already waiting.
+    ///
+    /// The sleep is a `ppoll` on the listener's socket. iceoryx2's own
+    /// `Listener::timed_wait` switches the socket between blocking and non-blocking mode on
+    /// every call (four `fcntl` and a `setsockopt` per wake-up, and two `recvfrom` after
+    /// it, measured with `strace -c`). Here the socket stays non-blocking, and the
+    /// notification that woke the last call is collected (`try_wait`) at the start of the
+    /// next one, after the caller has taken its samples: between the wake-up and the data
+    /// there is no system call at all. Collecting first and then checking for samples
+    /// closes the race with a sample whose notification was merged into the collected one.
+    /// (`tests/bus.rs` runs event-mode ping-pong long enough to catch a lost wake-up.)
+    pub fn wait(&self, timeout: Duration) -> Result<bool, BusError> {
+        use iceoryx2::port::listener::ListenerWaitError;
+        use rustix::event::{PollFd, PollFlags, Timespec};
+        // Always collect first: iceoryx2's notifier sends a datagram only
+        // when the listener's state is idle, and a collection that races with a notifier
+        // can leave the state "notified" with no datagram left. Only a collection resets
+        // it; sleeping without one could miss every later notification.
+        match self.listener.try_wait(|_| {}) {
+            Ok(_) => {}
+            // A signal (SIGINT/SIGTERM) interrupted it: the caller's loop checks its
+            // shutdown flag next, so this is an early wake-up, not a failure.
+            Err(ListenerWaitError::InterruptSignal) => return Ok(false),
+            Err(e) => return Err(self.io("wait", e)),
+        }
+        if self.port.has_samples().map_err(|e| self.io("poll", e))? {
+            return Ok(true);
+        }
+        // SAFETY: the descriptor belongs to `self.listener`, which outlives this call.
+        let fd = unsafe {
+            std::os::fd::BorrowedFd::borrow_raw(self.listener.file_descriptor().native_handle())
+        };
+        let mut fds = [PollFd::from_borrowed_fd(fd, PollFlags::IN)];
+        let ts = Timespec {
+            tv_sec: timeout.as_secs().min(i64::MAX as u64) as i64,
+            tv_nsec: i64::from(timeout.subsec_nanos()),
+        };
+        match rustix::event::poll(&mut fds, Some(&ts)) {
+            Ok(0) => Ok(false),
+            Ok(_) => Ok(true),
+            Err(rustix::io::Errno::INTR) => Ok(false),
+            Err(e) => Err(self.io("wait", e)),
+        }
+    }
+
+    /// Polls for up to `spin` (yielding the core between polls), then sleeps on the event
+    /// for up to `timeout`. True if data is there or a publisher notified.
+    pub fn wait_hybrid(&self, spin: Duration, timeout: Duration) -> Result<bool, BusError> {
+        let clock = crate::clock::Monotonic::start();
+        while clock.elapsed() < spin {
+            if self.port.has_samples().map_err(|e| self.io("poll", e))? {
+                return Ok(true);
+            }
+            std::thread::yield_now();
+        }
+        self.wait(timeout)
+    }
+
+    /// Drops pending notifications without waiting.
+    pub fn clear_notifications(&self) -> Result<(), BusError> {
+        self.listener
+            .try_wait(|_| {})
+            .map_err(|e| self.io("wait", e))?;
+        Ok(())
+    }
+
+    /// The event listener (to attach to a `WaitSet`).
+    pub fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rop_contracts::msg::{AckKind, ClockAck};
+    use rop_contracts::names::{CLOCK_ACK, MAX_PARTICIPANTS};
+
+    #[test]
+    fn every_publisher_may_leave_with_unread_samples() {
+        // The clock acknowledgements admit the most publishers of any service: all of them
+        // send and leave before the one subscriber reads; it must still get every sample.
+        let run = RunId::new(&format!("expired-{}", std::process::id())).expect("run id");
+        let config = run.config().expect("config");
+        let slots = {
+            let bus = Bus::new(&run, "expired").expect("bus");
+            let mut sub = bus.subscriber(&CLOCK_ACK).expect("subscriber");
+            let mut pubs: Vec<_> = (0..MAX_PARTICIPANTS)
+                .map(|_| bus.publisher(&CLOCK_ACK).expect("publisher"))
+                .collect();
+            assert!(sub.receive().expect("connect").is_none());
+            for (slot, p) in pubs.iter_mut().enumerate() {
+                let ack = ClockAck {
+                    tick: 7,
+                    slot: slot as u32,
+                    kind: AckKind::Leave as u32,
+                };
+                p.send(
+                    Stamp {
+                        tick: 7,
+                        time_ns: 0,
+                    },
+                    &ack,
+                )
+                .expect("send");
+            }
+            drop(pubs);
+            let mut slots = Vec::new();
+            while let Some(a) = sub.receive().expect("receive") {
+                slots.push(a.payload().slot);
+            }
+            slots.sort_unstable();
+            slots
+        };
+        crate::health::remove_run_domain(&config).expect("run domain");
+        let left = crate::health::leftovers(&config);
+        assert!(left.is_empty(), "left behind: {left:?}");
+        let all: Vec<u32> = (0..MAX_PARTICIPANTS as u32).collect();
+        assert_eq!(slots, all, "samples of publishers that left were lost");
+    }
+
+    #[test]
+    fn take_before_refuses_malformed_samples_and_counts_them() {
+        use rop_contracts::msg::ActuatorCmd;
+        use rop_contracts::names::ACTUATORS;
+        let run = RunId::new(&format!("refuse-{}", std::process::id())).expect("run id");
+        let config = run.config().expect("config");
+        let (got, refused, first) = {
+            let bus = Bus::new(&run, "refuse").expect("bus");
+            let mut sub = bus.subscriber(&ACTUATORS).expect("subscriber");
+            let mut publ = bus.publisher(&ACTUATORS).expect("publisher");
+            assert!(sub.receive().expect("connect").is_none());
+            let values = [0.1, f64::NAN, 0.2, f64::INFINITY, 0.3];
+            for (tick, e) in values.iter().enumerate() {
+                let cmd = ActuatorCmd {
+                    time_s: tick as f64,
+                    elevator_rad: *e,
+                    ..Default::default()
+                };
+                let stamp = Stamp {
+                    tick: tick as u64,
+                    time_ns: 0,
+                };
+                publ.send(stamp, &cmd).expect("send");
+            }
+            let mut out = Vec::new();
+            sub.take_before(3, &mut out).expect("take");
+            assert_eq!(sub.refused(), 1, "tick 1 refused, tick 3 not yet due");
+            sub.take_before(u64::MAX, &mut out).expect("take");
+            let got: Vec<f64> = out.iter().map(|(_, c)| c.elevator_rad).collect();
+            (got, sub.refused(), sub.first_refusal().map(str::to_owned))
+        };
+        crate::health::remove_run_domain(&config).expect("run domain");
+        assert_eq!(got, [0.1, 0.2, 0.3], "the good ones, in order");
+        assert_eq!(refused, 2);
+        let first = first.expect("the first refusal is kept");
+        assert!(
+            first.starts_with("rop/vehicle/actuators: sample 2 of source")
+                && first.ends_with("(tick 1): elevator_rad = NaN: not a finite number"),
+            "{first}"
+        );
+        assert!([1, 10, 100, 1000].into_iter().all(is_power_of_ten));
+        assert!(![0, 2, 11, 20, 101, 110].into_iter().any(is_power_of_ten));
+    }
+}
