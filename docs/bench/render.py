@@ -113,9 +113,10 @@ HEADER = """\
 What rop's benches measure, how, and the current figures. Every table below is rendered
 by `python3 docs/bench/render.py` from the JSON output of one `rop bench ... --json` run
 committed under `docs/bench/`, with the commit and the machine it ran on;
-`bash docs/bench/run.sh` measures them all again (a few minutes) and re-renders this page.
-`python3 docs/bench/render.py --check` fails when this page is not what the JSON renders
-to.
+`bash docs/bench/run.sh` measures them all again (a few minutes) and re-renders this page;
+each bench's own command is under its table (`rop` is `./target/release/rop` after
+`cargo build --release`). `python3 docs/bench/render.py --check` fails when this page is
+not what the JSON renders to.
 
 The figures come from a shared 2-core VM on which other builds and tests ran at the same
 time: they are what was seen there, not guarantees, and they move from run to run; each
