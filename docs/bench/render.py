@@ -43,7 +43,9 @@ once, in the same order, so compared cases run side by side under the same load;
 figure is the median over the rounds, and a ratio is taken within each round, then the
 median over the rounds. The floor is the same hop with both ends in one thread
 (`in_process_hop_ns`: no second core, no wake-up), the software cost alone: a
-cross-process latency cannot be below it.""",
+cross-process latency cannot be below it. Event-mode figures depend on the machine's
+state: an idle VM wakes a sleeping process more slowly than a busy one (the typed
+`ExtMan1` p50 has been seen at 23.5 µs idle and 6.0 µs with builds on both cores).""",
     ),
     (
         "bus-bridge",
