@@ -5,8 +5,9 @@ use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::Vector3;
-use rop_sitl::autopilot::{Autopilot, TrajectoryCommand, VehicleEstimate};
+use rop_sitl::autopilot::{ActuatorCommands, TrajectoryCommand};
 use rop_sitl::dynamics::Model;
+use rop_sitl::glue::{estimate_from_truth, new_autopilot};
 use rop_sitl::params::AircraftParams;
 use rop_sitl::plant::{Atmosphere, Plant, PlantInputs};
 use rop_sitl::trim::{TrimRequest, trim};
@@ -59,9 +60,15 @@ fn plant_steps(c: &mut Criterion) {
 
 fn autopilot_updates(c: &mut Criterion) {
     let (p, plant, inputs) = setup();
-    let mut ap = Autopilot::new(&p);
-    let est = VehicleEstimate::from_truth(&plant);
-    ap.initialise(&est, &inputs);
+    let mut ap = new_autopilot(&p);
+    let est = estimate_from_truth(&plant);
+    let surfaces = ActuatorCommands {
+        elevator_rad: inputs.elevator_rad,
+        aileron_rad: inputs.aileron_rad,
+        rudder_rad: inputs.rudder_rad,
+        throttle: inputs.throttle,
+    };
+    ap.initialise(&est, &surfaces);
     let cmd = TrajectoryCommand::hold(1.0, 160.0, 30.48);
     let mut g = c.benchmark_group("autopilot");
     g.throughput(Throughput::Elements(1));

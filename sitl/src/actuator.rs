@@ -1,7 +1,7 @@
 //! Servo model: position limit, rate limit and first-order lag. The plant uses it for the
 //! real surfaces; the autopilot runs its own copy as the hedge's actuator estimate.
 
-use crate::params::ActuatorParams;
+use crate::airframe::ActuatorParams;
 
 /// `x` limited to [lo, hi] with the semantics of [`f64::clamp`] (NaN passes through) but
 /// without its `lo ≤ hi` assertion: a hot-path helper that cannot panic.

@@ -4,6 +4,9 @@
 
 use crate::autopilot::{Autopilot, TrajectoryCommand, VehicleEstimate};
 use crate::dynamics::Model;
+use crate::glue::{
+    estimate_from_truth, new_autopilot, plant_inputs, trim_commands, update_estimate,
+};
 use crate::params::AircraftParams;
 use crate::plant::{Atmosphere, Plant, PlantInputs};
 use crate::sensors::Sensors;
@@ -36,15 +39,11 @@ impl ClosedLoop {
         seed: u64,
     ) -> Self {
         let plant = Plant::from_trim(plant_model, trim, atmosphere, seed);
-        let mut autopilot = Autopilot::new(controller);
-        let commands = PlantInputs {
-            elevator_rad: trim.elevator_rad,
-            aileron_rad: 0.0,
-            rudder_rad: 0.0,
-            throttle: trim.throttle,
-        };
-        let estimate = VehicleEstimate::from_truth(&plant);
-        autopilot.initialise(&estimate, &commands);
+        let mut autopilot = new_autopilot(controller);
+        let trim_cmd = trim_commands(trim);
+        let commands = plant_inputs(&trim_cmd);
+        let estimate = estimate_from_truth(&plant);
+        autopilot.initialise(&estimate, &trim_cmd);
         let ratio = (controller.simulation.rate_hz / controller.autopilot.rate_hz).round();
         let steps_per_update = if ratio.is_finite() && ratio >= 1.0 {
             ratio as usize
@@ -72,12 +71,12 @@ impl ClosedLoop {
         let est = match self.sensors.as_mut() {
             Some(s) => {
                 let m = s.measure(&self.plant);
-                self.estimate.update_from_measurements(&m, dt_c);
+                update_estimate(&mut self.estimate, &m, dt_c);
                 self.estimate
             }
-            None => VehicleEstimate::from_truth(&self.plant),
+            None => estimate_from_truth(&self.plant),
         };
-        self.commands = self.autopilot.update(dt_c, cmd, &est);
+        self.commands = plant_inputs(&self.autopilot.update(dt_c, cmd, &est));
         let dt = self.plant.default_dt();
         for _ in 0..self.steps_per_update {
             self.plant.step(dt, &self.commands);

@@ -11,11 +11,18 @@
 //!   modes ([`trim`]); and the open-loop runner behind `rop sim` ([`openloop`]);
 //! * the **autopilot** — the Johnson/Calise/Kannan neural-network adaptive controller with
 //!   pseudo-control hedging ([`autopilot`]), flying a [`autopilot::TrajectoryCommand`]
-//!   (the ExtMan1 command) on a [`autopilot::VehicleEstimate`]; [`closed_loop`] wires it to
-//!   the plant at its own rate.
+//!   (the ExtMan1 command) on a [`autopilot::VehicleEstimate`], knowing nothing of the plant;
+//!   [`glue`] maps the plant's truth or sensors onto the estimate and the autopilot's
+//!   commands onto the plant's inputs, and [`closed_loop`] wires the two at their own rates.
 //!
 //! All parameters come in one documented struct, [`params::AircraftParams`], parsed from a
-//! TOML string with units in the field names.
+//! TOML string with units in the field names: the vehicle sections ([`airframe`]) and the
+//! autopilot's ([`autopilot::AutopilotParams`]).
+//!
+//! Layering (no module imports a module that imports it): `math`, `atmosphere`, `airframe`
+//! at the bottom; `actuator`, `turbulence`, the `autopilot` on them; `params` (the whole
+//! aircraft file) above the autopilot's section; `dynamics`, `trim`, `plant`, `sensors`,
+//! `openloop` on `params`; `glue` and `closed_loop` at the top.
 //!
 //! What this crate is **not**: it does no I/O (the commands read and write files), no IPC
 //! (the bus processes wrap it), spawns no threads and never reads a clock — simulated time
@@ -27,11 +34,15 @@
 //! `+δe` trailing edge down (nose down), `+δa` left-wing-down rolling moment, `+δr` positive
 //! side force and nose-left yaw.
 
+#![forbid(unsafe_code)]
+
 pub mod actuator;
+pub mod airframe;
 pub mod atmosphere;
 pub mod autopilot;
 pub mod closed_loop;
 pub mod dynamics;
+pub mod glue;
 pub mod math;
 pub mod openloop;
 pub mod params;

@@ -8,8 +8,8 @@ use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::airframe::SensorParams;
 use crate::math::quat_to_euler;
-use crate::params::SensorParams;
 use crate::plant::Plant;
 
 /// Which sensors have dropped out (their readings come back as `None`).

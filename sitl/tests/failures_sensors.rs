@@ -276,12 +276,12 @@ fn heading_step_flown_on_noisy_sensors() {
 
 #[test]
 fn non_finite_inputs_hold_the_last_output() {
-    use rop_sitl::autopilot::{Autopilot, VehicleEstimate};
+    use rop_sitl::glue::{estimate_from_truth, new_autopilot, trim_commands};
     let (p, t) = trimmed();
     let mut plant = Plant::from_trim(Model::new(p.clone()), &t, Atmosphere::default(), 1);
-    let mut ap = Autopilot::new(&p);
-    let est = VehicleEstimate::from_truth(&plant);
-    ap.initialise(&est, &trim_inputs(&t));
+    let mut ap = new_autopilot(&p);
+    let est = estimate_from_truth(&plant);
+    ap.initialise(&est, &trim_commands(&t));
     let good = ap.update(0.01, &TrajectoryCommand::hold(0.3, H0, V0), &est);
     let bad_cmd = TrajectoryCommand::hold(f64::NAN, H0, V0);
     assert_eq!(ap.update(0.01, &bad_cmd, &est), good);

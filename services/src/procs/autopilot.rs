@@ -6,8 +6,8 @@
 //! altitude and the scenario's airspeed.
 
 use nalgebra::Vector3;
-use rop_sitl::autopilot::{Autopilot, TrajectoryCommand, VehicleEstimate};
-use rop_sitl::plant::PlantInputs;
+use rop_sitl::autopilot::{ActuatorCommands, TrajectoryCommand, VehicleEstimate};
+use rop_sitl::glue::new_autopilot;
 use serde_json::json;
 
 use super::{Ctx, ProcArgs, inputs};
@@ -55,14 +55,14 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
     let sc = &ctx.scenario;
     let v = &sc.file.vehicle;
     let tr = sc.start_trim;
-    let trim_inputs = PlantInputs {
+    let trim_inputs = ActuatorCommands {
         elevator_rad: tr.elevator_rad,
         aileron_rad: 0.0,
         rudder_rad: 0.0,
         throttle: tr.throttle,
     };
     let airspeed = v.airspeed_mps;
-    let mut ap = Autopilot::new(&sc.aircraft);
+    let mut ap = new_autopilot(&sc.aircraft);
     let dt = sc.tick_ns() as f64 * 1e-9;
     let mut sensors = ctx.bus.subscriber(&SENSORS)?;
     let mut commands = ctx.bus.subscriber(&EXTMAN1)?;

@@ -9,6 +9,9 @@
 
 use nalgebra::{SMatrix, SVector};
 
+/// Hidden-layer size (with the bias) of the autopilot's two networks.
+pub(super) const NS: usize = 9;
+
 /// Learning rates and damping.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NetworkGains {
