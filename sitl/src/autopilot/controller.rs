@@ -27,16 +27,14 @@ impl Autopilot {
     /// An autopilot with its nominal model of the aircraft, its model of the servos
     /// (the aircraft file's `[actuators]`) and its gains (`[autopilot]`).
     pub fn new(model: NominalModel, servos: &ActuatorSetParams, params: AutopilotParams) -> Self {
-        let p = params;
-        let m = model;
         Self {
-            outer: OuterLoop::new(&p, m.g),
-            inner: InnerLoop::new(&p, servos),
+            outer: OuterLoop::new(&params, model.g),
+            inner: InnerLoop::new(&params, servos),
             initialised: false,
             last: ActuatorCommands::default(),
             status: AutopilotStatus::default(),
-            p,
-            m,
+            p: params,
+            m: model,
         }
     }
 

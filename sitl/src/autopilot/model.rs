@@ -37,17 +37,16 @@ impl NominalModel {
         environment: &EnvironmentParams,
         propulsion: &PropulsionParams,
     ) -> Self {
-        let ms = mass;
         let inertia = Matrix3::new(
-            ms.ixx_kgm2,
+            mass.ixx_kgm2,
             0.0,
-            -ms.ixz_kgm2,
+            -mass.ixz_kgm2,
             0.0,
-            ms.iyy_kgm2,
+            mass.iyy_kgm2,
             0.0,
-            -ms.ixz_kgm2,
+            -mass.ixz_kgm2,
             0.0,
-            ms.izz_kgm2,
+            mass.izz_kgm2,
         );
         let a = aero.clone();
         let (lift0_eff, lift_slope_eff) = if a.pitch_de_per_rad.abs() > 1e-9 {
@@ -60,7 +59,7 @@ impl NominalModel {
             (a.lift_0, a.lift_alpha_per_rad)
         };
         Self {
-            mass_kg: ms.mass_kg,
+            mass_kg: mass.mass_kg,
             g: environment.gravity_mps2,
             area: geometry.wing_area_m2,
             span: geometry.span_m,
