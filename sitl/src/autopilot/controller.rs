@@ -85,9 +85,7 @@ impl Autopilot {
         // The inner reference attitude before this update's inner step (the outer hedge's
         // achieved attitude when it does not use the measured one).
         let inner_ref = [self.inner.roll.y, self.inner.pitch.y];
-        let outer = self
-            .outer
-            .update(dt, &self.p, &self.m, est, &fc, &oc, inner_ref);
+        let outer = self.outer.update(dt, &self.p, &self.m, &fc, &oc, inner_ref);
         let inner = self
             .inner
             .update(dt, &self.p, &self.m, est, &fc, [outer.phi_c, outer.theta_c]);

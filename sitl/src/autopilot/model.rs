@@ -140,8 +140,12 @@ pub(super) struct FlightCondition {
     pub cphi: f64,
     /// cos φ floored at 0.3 (the lift inversion's divisor).
     pub cphi_g: f64,
+    /// Airspeed, m/s.
+    pub airspeed_mps: f64,
     /// Airspeed floored at 5 m/s (divisor), m/s.
     pub v_air: f64,
+    /// Angle of attack, rad.
+    pub alpha_rad: f64,
     /// Altitude, m.
     pub h: f64,
     /// Air density, kg/m³.
@@ -183,7 +187,9 @@ impl FlightCondition {
             sphi,
             cphi,
             cphi_g,
+            airspeed_mps: est.airspeed_mps,
             v_air,
+            alpha_rad: est.alpha_rad,
             h,
             rho,
             qs,

@@ -121,16 +121,15 @@ impl OuterLoop {
         dt: f64,
         p: &AutopilotParams,
         m: &NominalModel,
-        est: &VehicleEstimate,
         fc: &FlightCondition,
         oc: &OuterCommand,
         inner_ref: [f64; 2],
     ) -> OuterOutput {
         let tmax = m.max_thrust_at(fc.rho);
-        let pc = self.pseudo_control(p, m, est, fc, oc, tmax);
-        let (phi_c, theta_c, thrust_c, throttle) = invert(p, m, est, fc, &pc, tmax);
+        let pc = self.pseudo_control(p, m, fc, oc, tmax);
+        let (phi_c, theta_c, thrust_c, throttle) = invert(p, m, fc, &pc, tmax);
         self.engine(dt, m, throttle, tmax);
-        let hedge = self.hedge(p, m, est, fc, &pc, inner_ref);
+        let hedge = self.hedge(p, m, fc, &pc, inner_ref);
         self.course.advance(dt, pc.nu_rm_chi, hedge[0]);
         self.altitude.advance(dt, pc.nu_rm_h, hedge[1]);
         self.speed.advance(dt, pc.nu_rm_v, hedge[2]);
@@ -152,7 +151,6 @@ impl OuterLoop {
         &mut self,
         p: &AutopilotParams,
         m: &NominalModel,
-        est: &VehicleEstimate,
         fc: &FlightCondition,
         oc: &OuterCommand,
         tmax: f64,
@@ -167,11 +165,11 @@ impl OuterLoop {
         let e_chi = wrap_pi(self.course.y - fc.chi);
         let e_h = self.altitude.y - fc.h;
         let e_hd = self.altitude.y_dot - hdot;
-        let e_v = self.speed.y - est.airspeed_mps;
+        let e_v = self.speed.y - fc.airspeed_mps;
         let kp_h = p.altitude_pd_wn_rps * p.altitude_pd_wn_rps;
         let kd_h = 2.0 * p.altitude_pd_zeta * p.altitude_pd_wn_rps;
         let outer_in = [
-            (est.airspeed_mps - 30.0) / 10.0,
+            (fc.airspeed_mps - 30.0) / 10.0,
             gamma * 5.0,
             phi,
             theta * 2.0,
@@ -225,7 +223,6 @@ impl OuterLoop {
         &self,
         p: &AutopilotParams,
         m: &NominalModel,
-        est: &VehicleEstimate,
         fc: &FlightCondition,
         pc: &PseudoControl,
         inner_ref: [f64; 2],
@@ -240,7 +237,7 @@ impl OuterLoop {
         };
         let cphi_a = phi_a.cos();
         let chi_dot_hat = g * phi_a.tan() / v_air;
-        let alpha_hat = (est.alpha_rad + (theta_a - theta) * cphi_a).clamp(-0.4, 0.4);
+        let alpha_hat = (fc.alpha_rad + (theta_a - theta) * cphi_a).clamp(-0.4, 0.4);
         let cl_hat = m.lift0_eff + m.lift_slope_eff * alpha_hat;
         let hddot_hat = qs * cl_hat * cphi_a * cg / m.mass_kg - g;
         let drag_hat = qs * (m.aero.drag_0 + m.aero.drag_induced_k * cl_hat * cl_hat);
@@ -268,7 +265,6 @@ impl OuterLoop {
 fn invert(
     p: &AutopilotParams,
     m: &NominalModel,
-    est: &VehicleEstimate,
     fc: &FlightCondition,
     pc: &PseudoControl,
     tmax: f64,
@@ -286,7 +282,7 @@ fn invert(
     let pitch_lim = p.pitch_limit_deg.to_radians();
     // Pitch by the angle-of-attack deficit against the measured α (so a vertical gust
     // is inverted at once rather than left to the PD).
-    let theta_c = (theta + (alpha_c - est.alpha_rad) * cphi).clamp(-pitch_lim, pitch_lim);
+    let theta_c = (theta + (alpha_c - fc.alpha_rad) * cphi).clamp(-pitch_lim, pitch_lim);
     let cl_est = m.lift0_eff + m.lift_slope_eff * alpha_c;
     let drag_est = qs * (m.aero.drag_0 + m.aero.drag_induced_k * cl_est * cl_est);
     let thrust_c = m.mass_kg * (pc.nu_v + g * sg) + drag_est;
