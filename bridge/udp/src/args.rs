@@ -1,29 +1,13 @@
 //! The command line of `rop bridge`, checked whole before anything starts.
 
-use std::collections::BTreeMap;
-use std::net::{IpAddr, SocketAddr, UdpSocket};
+use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::Duration;
 
 use anyhow::{Context, bail};
-use iceoryx2::port::listener::Listener;
-use iceoryx2::prelude::*;
-use rop_bridge::{
-    Assembled, Assembler, Encoder, Limits, LinkEvent, LinkMonitor, Sample, SampleHeader, WireQos,
-};
-use serde::Serialize;
+use rop_bridge::Encoder;
 
-use rop_bus::bus::{Bus, Publisher, RunId, Stamp};
-use rop_bus::clock::Monotonic;
-use rop_bus::runtime::Shutdown;
-use rop_contracts::msg::{Header, LinkStatus, Message, source_id};
-use rop_contracts::names::{self, LINK_STATUS, Qos};
-use rop_record::Codec;
-use rop_record::live::{self, Drain, Pending, RawPublisher, ServiceInfo};
-use rop_record::recorder::{attach, matches, waitset};
-use rop_record::watch::ServiceWatch;
+use rop_contracts::names::LINK_STATUS;
+use rop_record::recorder::matches;
 
 /// Services that never cross hosts: the lockstep protocol of one host's run.
 pub const HOST_LOCAL: &str = "rop/clock/";
@@ -455,18 +439,6 @@ mod tests {
             check_args(&by_name).map_err(|e| e.to_string()).ok(),
             Some("127.0.0.1:7001".parse().unwrap_or_else(|_| unreachable!()))
         );
-    }
-
-    #[test]
-    fn the_report_lists_a_bounded_number_of_services() {
-        let mut m = BTreeMap::new();
-        for i in 0..MAX_REPORTED + 10 {
-            entry(&mut m, &format!("rop/x/{i}")).refused += 1;
-        }
-        entry(&mut m, "rop/x/0").refused += 1;
-        assert_eq!(m.len(), MAX_REPORTED + 1);
-        assert_eq!(m[OTHERS].refused, 10);
-        assert_eq!(m["rop/x/0"].refused, 2);
     }
 
     #[test]

@@ -2,30 +2,22 @@
 
 use std::collections::BTreeMap;
 use std::net::{IpAddr, SocketAddr, UdpSocket};
-use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use anyhow::{Context, bail};
-use iceoryx2::port::listener::Listener;
-use iceoryx2::prelude::*;
-use rop_bridge::{
-    Assembled, Assembler, Encoder, Limits, LinkEvent, LinkMonitor, Sample, SampleHeader, WireQos,
-};
-use serde::Serialize;
+use rop_bridge::{Assembled, Assembler, Limits, LinkEvent, LinkMonitor, WireQos};
 
 use crate::args::{Args, HOST_LOCAL, MAX_REPORTED, MAX_SERVICES, OTHERS};
 use crate::report::{LinkReport, Received, ReceivedService};
 use crate::shared::{Shared, Stop};
-use rop_bus::bus::{Bus, Publisher, RunId, Stamp};
-use rop_bus::clock::Monotonic;
-use rop_bus::runtime::Shutdown;
-use rop_contracts::msg::{Header, LinkStatus, Message, source_id};
+use rop_bus::bus::{Bus, Publisher, Stamp};
+use rop_contracts::msg::{Header, LinkStatus, Message};
 use rop_contracts::names::{self, LINK_STATUS, Qos};
 use rop_record::Codec;
-use rop_record::live::{self, Drain, Pending, RawPublisher, ServiceInfo};
-use rop_record::recorder::{attach, matches, waitset};
+use rop_record::live::{self, RawPublisher, ServiceInfo};
+use rop_record::recorder::matches;
 use rop_record::watch::ServiceWatch;
 
 /// One service being received.
@@ -630,4 +622,21 @@ pub(crate) fn open_publisher(
         },
     };
     Ok(live::publisher(bus, name, type_name, qos)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_report_lists_a_bounded_number_of_services() {
+        let mut m = BTreeMap::new();
+        for i in 0..MAX_REPORTED + 10 {
+            entry(&mut m, &format!("rop/x/{i}")).refused += 1;
+        }
+        entry(&mut m, "rop/x/0").refused += 1;
+        assert_eq!(m.len(), MAX_REPORTED + 1);
+        assert_eq!(m[OTHERS].refused, 10);
+        assert_eq!(m["rop/x/0"].refused, 2);
+    }
 }

@@ -1,29 +1,8 @@
 //! What a bridge reports: what it sent, received, refused and lost, and the link.
 
 use std::collections::BTreeMap;
-use std::net::{IpAddr, SocketAddr, UdpSocket};
-use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::Duration;
 
-use anyhow::{Context, bail};
-use iceoryx2::port::listener::Listener;
-use iceoryx2::prelude::*;
-use rop_bridge::{
-    Assembled, Assembler, Encoder, Limits, LinkEvent, LinkMonitor, Sample, SampleHeader, WireQos,
-};
 use serde::Serialize;
-
-use rop_bus::bus::{Bus, Publisher, RunId, Stamp};
-use rop_bus::clock::Monotonic;
-use rop_bus::runtime::Shutdown;
-use rop_contracts::msg::{Header, LinkStatus, Message, source_id};
-use rop_contracts::names::{self, LINK_STATUS, Qos};
-use rop_record::Codec;
-use rop_record::live::{self, Drain, Pending, RawPublisher, ServiceInfo};
-use rop_record::recorder::{attach, matches, waitset};
-use rop_record::watch::ServiceWatch;
 
 /// Per service, what went out.
 #[derive(Clone, Debug, Default, Serialize)]

@@ -1,31 +1,24 @@
 //! The sending side: the chosen services drained, encoded and sent, with keepalives.
 
 use std::collections::BTreeMap;
-use std::net::{IpAddr, SocketAddr, UdpSocket};
-use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
-use rop_bridge::{
-    Assembled, Assembler, Encoder, Limits, LinkEvent, LinkMonitor, Sample, SampleHeader, WireQos,
-};
-use serde::Serialize;
+use rop_bridge::{Encoder, Sample, SampleHeader, WireQos};
 
-use crate::args::{Args, HOST_LOCAL, rate_for, rates};
+use crate::args::{HOST_LOCAL, rate_for};
 use crate::decimate::Decimator;
 use crate::report::Sent;
 use crate::shared::{Shared, Stop};
-use rop_bus::bus::{Bus, Publisher, RunId, Stamp};
+use rop_bus::bus::{Bus, RunId};
 use rop_bus::clock::Monotonic;
-use rop_bus::runtime::Shutdown;
 use rop_contracts::msg::{Header, LinkStatus, Message, source_id};
-use rop_contracts::names::{self, LINK_STATUS, Qos};
-use rop_record::Codec;
-use rop_record::live::{self, Drain, Pending, RawPublisher, ServiceInfo};
+use rop_contracts::names::{LINK_STATUS, Qos};
+use rop_record::live::{self, Drain, Pending, ServiceInfo};
 use rop_record::recorder::{attach, matches, waitset};
 use rop_record::watch::ServiceWatch;
 

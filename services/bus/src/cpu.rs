@@ -26,9 +26,10 @@ impl CpuTime {
 }
 
 fn usage(who: libc::c_int) -> CpuTime {
-    // SAFETY: `getrusage` writes one `rusage` into the zeroed struct it is given and
-    // reads nothing else; `who` is one of the two constants below.
+    // SAFETY: `rusage` is plain integers, for which all-zero bytes are a valid value.
     let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: `getrusage` writes one `rusage` into the struct it is given and reads nothing
+    // else; `who` is one of the two constants below.
     let rc = unsafe { libc::getrusage(who, &mut u) };
     if rc != 0 {
         return CpuTime::default();
@@ -100,12 +101,12 @@ impl Reaped {
 
     /// Sends SIGTERM unless it has ended.
     pub fn terminate(&mut self) {
-        if matches!(self.try_wait(), Ok(None)) {
-            if let Ok(pid) = i32::try_from(self.child.id()) {
-                // SAFETY: `kill` takes two integers and touches no memory; the child has
-                // not been reaped (just checked), so the pid is still this child's.
-                unsafe { libc::kill(pid, libc::SIGTERM) };
-            }
+        if matches!(self.try_wait(), Ok(None))
+            && let Ok(pid) = i32::try_from(self.child.id())
+        {
+            // SAFETY: `kill` takes two integers and touches no memory; the child has not
+            // been reaped (just checked), so the pid is still this child's.
+            unsafe { libc::kill(pid, libc::SIGTERM) };
         }
     }
 
@@ -122,10 +123,11 @@ impl Reaped {
         let pid = i32::try_from(self.child.id())
             .map_err(|_| std::io::Error::other("pid out of range"))?;
         let mut status: libc::c_int = 0;
-        // SAFETY: `wait4` writes one status and one `rusage` into the locals it is given
-        // and reads nothing else.
+        // SAFETY: `rusage` is plain integers, for which all-zero bytes are a valid value.
         let mut u: libc::rusage = unsafe { std::mem::zeroed() };
         let rc = loop {
+            // SAFETY: `wait4` writes one status and one `rusage` into the locals it is
+            // given and reads nothing else.
             let rc = unsafe { libc::wait4(pid, &mut status, options, &mut u) };
             if rc == -1 && std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted
             {

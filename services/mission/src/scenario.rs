@@ -4,10 +4,7 @@ use std::path::{Path, PathBuf};
 
 use rop_planner::Num;
 use rop_planner::grid::GridOptions;
-use rop_planner::terrain::{Extent, Hill, Hills, Terrain, TerrainSample};
-use serde::Deserialize;
-
-use rop_contracts::msg::Obstacle;
+use rop_planner::terrain::{Extent, Hill, Hills};
 
 use crate::command::{Command, parse_command};
 use crate::schema::*;

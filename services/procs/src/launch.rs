@@ -3,7 +3,7 @@
 //! start-up sequence and its flight-test figures 6.6 to 6.9).
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use anyhow::{Context, bail};

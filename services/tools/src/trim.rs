@@ -1,11 +1,10 @@
 //! `rop trim`: trims the fixed-wing plant for steady wings-level flight and prints the trim
 //! and the linear modes.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::Context as _;
 use rop_sitl::dynamics::Model;
-use rop_sitl::params::AircraftParams;
 
 use crate::aircraft::load_aircraft;
 use rop_sitl::trim::{TrimRequest, linearise, modes, trim};

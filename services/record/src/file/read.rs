@@ -2,16 +2,11 @@
 //! reported where it is and everything before it kept.
 
 use std::collections::{BTreeMap, HashMap};
-use std::fs::File;
-use std::io::BufWriter;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use mcap::records::{self, Record};
+use mcap::records::Record;
 
 use super::write::PROFILE;
-use crate::codec::{Codec, Encoding};
-use crate::live::ServiceInfo;
-use rop_contracts::msg::Header;
 
 /// Where and how a recording is damaged.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
@@ -224,7 +219,7 @@ fn check_crc(
     Ok(())
 }
 
-fn le_u64(b: &[u8]) -> u64 {
+pub(super) fn le_u64(b: &[u8]) -> u64 {
     let mut a = [0u8; 8];
     a.copy_from_slice(&b[..8]);
     u64::from_le_bytes(a)

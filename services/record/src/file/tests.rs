@@ -4,6 +4,7 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
+use super::read::le_u64;
 use super::*;
 use crate::codec::{Codec, Encoding};
 use crate::live::ServiceInfo;

@@ -5,7 +5,7 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
-use mcap::records::{self, Record};
+use mcap::records::{self};
 
 use crate::codec::{Codec, Encoding};
 use crate::live::ServiceInfo;
