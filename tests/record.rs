@@ -548,7 +548,7 @@ fn echo_prints_json_lines_and_top_lists_the_services() {
     run.assert_clean();
 }
 
-/// Issue 7's acceptance on the real flight demo: `rop run` records the demo; replaying the
+/// On the real flight demo: `rop run` records the demo; replaying the
 /// planner's and interpolator's inputs (vehicle state, world events, ground-station
 /// commands, and the altitude maps wdb answered with) into fresh `rop planner` and
 /// `rop interp` processes, with `rop replay` as the lockstep master, reproduces the recorded

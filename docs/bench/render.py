@@ -103,7 +103,7 @@ same shared VM under load (criterion medians moved by ±30 % between runs there)
 
 `planner/README.md` has the planner's table next to the report's Table 4.1, with
 instruction counts (`valgrind --tool=callgrind`), which do not depend on the load.
-`cargo bench -p rop-services --bench record_write` measures the recorder's encoding,
+`cargo bench -p rop-record --bench record_write` measures the recorder's encoding,
 writing and hashing per sample (about 0.56 µs).
 """
 
