@@ -207,7 +207,7 @@ pub fn demo_text() -> String {
         .expect("the flight demo scenario");
     let aircraft = root.join("config/aircraft/pioneer_gt.toml");
     text.replace(
-        "\"../aircraft/pioneer_gt.toml\"",
+        "\"../../aircraft/pioneer_gt.toml\"",
         &format!("{:?}", aircraft.to_str().expect("utf8 path")),
     )
 }
