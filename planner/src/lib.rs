@@ -61,13 +61,14 @@
 
 // Checks are written `!(x > 0.0)` on purpose: a NaN must fail them.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
+#![forbid(unsafe_code)]
 
 pub mod airframe;
 pub mod cases;
 pub mod extended;
 pub mod formulation;
 pub mod grid;
-pub mod multishoot;
+mod linalg;
 pub mod search;
 pub mod shoot;
 pub mod solve;
@@ -93,6 +94,7 @@ impl std::fmt::Display for Num {
 }
 
 pub use airframe::Airframe;
+pub use extended::multishoot;
 pub use extended::{
     ExtendedError, ExtendedProblem, ExtendedSearch, ExtendedSolution, Separation, Vehicle,
     VehiclePlan, solve_extended,

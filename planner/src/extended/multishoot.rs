@@ -13,14 +13,15 @@
 //! The seed puts every segment on the LTP path at the clearance, with the costates
 //! λ = −(C/V)·(unit 3-D velocity), which H = 0 and the optimality conditions give.
 
-use crate::extended::{ExtendedProblem, ExtendedSearch, JointRun, Layout, RunEnd, Segment};
-use crate::search::solve_spd_band;
+use crate::extended::problem::{ExtendedProblem, ExtendedSearch, Layout, MAX_VEHICLES};
+use crate::extended::run::{JointRun, RunEnd, Segment};
+use crate::formulation::{CostParams, Formulation};
+use crate::linalg::solve_spd_band;
 use crate::shoot::Problem;
 use crate::solve::{SearchParams, solve};
 use crate::trajectory::Trajectory;
 use crate::vehicle::{self, Coupling, IJ, Model, NV};
 use crate::world::Target;
-use crate::{CostParams, Formulation};
 
 /// The state indices a segment start carries for a model.
 fn carried(model: &Model) -> &'static [usize] {
@@ -74,7 +75,7 @@ impl Ms<'_, '_> {
     /// Start of segment m from the unknowns.
     fn start(&self, u: &[f64], m: usize) -> Option<Segment> {
         let v = &self.p.vehicles[0];
-        let mut ys = [[0.0; NV]; crate::extended::MAX_VEHICLES];
+        let mut ys = [[0.0; NV]; MAX_VEHICLES];
         if m == 0 {
             let (inis, _) = self.p.decode(&self.lay, &u[..self.k0]);
             let fl = self.p.fields(v.start_north_m, v.start_east_m);
@@ -93,14 +94,14 @@ impl Ms<'_, '_> {
                 ys[0][i] = u[o + k];
             }
         }
-        let mut flying = [false; crate::extended::MAX_VEHICLES];
+        let mut flying = [false; MAX_VEHICLES];
         flying[0] = true;
         Some(Segment {
             t0: self.times[m],
             ys,
             flying,
-            goal: [0; crate::extended::MAX_VEHICLES],
-            rho0: [0.0; crate::extended::MAX_VEHICLES],
+            goal: [0; MAX_VEHICLES],
+            rho0: [0.0; MAX_VEHICLES],
         })
     }
 
