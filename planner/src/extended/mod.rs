@@ -3,7 +3,7 @@
 //! for several vehicles, all solved as one joint extremal by the core's search
 //! (genetic algorithm, then Levenberg-Marquardt).
 //!
-//! **Joint problem.** Vehicles i = 1..n, each with its own model ([`Model`]), start,
+//! **Joint problem.** Vehicles i = 1..n, each with its own model ([`crate::vehicle::Model`]), start,
 //! waypoints and fixed target, share the terrain, static threats and wind. The joint
 //! cost is J = Σ_i ∫₀^{t_i} C_i dt + Σ_{i<j} ∫ K_s exp(−d_ij²/b_s) dt (the pair term
 //! while both fly), with d_ij ≥ d_min enforced at every step as a hard constraint (a run

@@ -5,7 +5,7 @@
 //! Anything that maps a vector of unknowns to a [`Shot`] can be searched, so waypoint
 //! multipliers, 3-D flight-path angles or several vehicles add unknowns, not machinery.
 //! [`shot`] holds what every search shares (the problem trait, a shot, a candidate);
-//! [`sweep`], [`genetic`] and [`lm`] are the three searches. This file only declares
+//! [`sweep`], [`mod@genetic`] and [`lm`] are the three searches. This file only declares
 //! them and re-exports their items at `crate::search::*`.
 
 pub mod genetic;
