@@ -65,10 +65,12 @@
 
 pub mod airframe;
 pub mod cases;
+pub mod eikonal;
 pub mod extended;
 pub mod formulation;
 pub mod grid;
 mod linalg;
+pub mod polyline;
 pub mod search;
 pub mod shoot;
 pub mod solve;

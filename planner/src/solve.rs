@@ -3,7 +3,8 @@
 
 use std::collections::BTreeMap;
 
-use crate::formulation::Formulation;
+use crate::eikonal::{self, Corridor, GridParams};
+pub use crate::polyline::polyline_cost;
 use crate::search::{self, Candidate, GaParams, ShootingProblem, Shot};
 use crate::shoot::{EndReason, IntegrationParams, Problem, Run};
 use crate::trajectory::{Sample, Trajectory, unwrap_near};
@@ -32,6 +33,15 @@ pub struct SearchParams {
     pub refine_candidates: usize,
     /// Iterations of Brent's method or of Levenberg-Marquardt per candidate.
     pub refine_iterations: usize,
+    /// The global stage ([`crate::eikonal`]): a fast-marching grid over the region whose
+    /// value is the estimate of the global optimum and whose corridor seeds a local
+    /// search when the sweep's best extremal costs more than that value by more than
+    /// [`SearchParams::global_tolerance`]. `None`: no global stage (the sweep alone).
+    pub global: Option<GridParams>,
+    /// Relative excess of the sweep's best cost over the grid value that sends the solve
+    /// to the grid's seed (the grid's error: its value is within a few tenths of a
+    /// percent of the optimum at the default cell).
+    pub global_tolerance: f64,
 }
 
 impl Default for SearchParams {
@@ -46,6 +56,8 @@ impl Default for SearchParams {
             ga: GaParams::default(),
             refine_candidates: 6,
             refine_iterations: 40,
+            global: Some(GridParams::default()),
+            global_tolerance: 2e-3,
         }
     }
 }
@@ -142,6 +154,30 @@ pub struct Diagnostics {
     pub extremals: usize,
     /// Why no extremal met the target, if none did.
     pub failure: Option<SolveFailure>,
+    /// The global stage, when it ran.
+    pub global: Option<GlobalStage>,
+}
+
+/// What the global stage found and did.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct GlobalStage {
+    /// The grid's value at the start: its estimate of the global optimum.
+    pub grid_value: f64,
+    /// Cost of flying the grid's corridor (a real path: an upper bound).
+    pub corridor_cost: f64,
+    /// Cell of the grid, m.
+    pub cell_m: f64,
+    /// The grid's initial heading (−∇W at the start), rad from north toward east.
+    pub heading0_rad: f64,
+    /// The grid's initial costates λ = ∇W.
+    pub costates0: [f64; 2],
+    /// Whether the sweep's best was worse than the grid value by more than the
+    /// tolerance, so that the grid's seed was searched.
+    pub seeded: bool,
+    /// Extremals the seeded search found.
+    pub seeded_extremals: usize,
+    /// Why the grid could not run, if so.
+    pub error: Option<String>,
 }
 
 /// One extremal: a run from initial conditions that satisfies the necessary conditions.
@@ -410,6 +446,14 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
         (found, Method::Sweep, 0)
     };
     let mut found: Vec<Candidate> = found;
+    let mut global = None;
+    if let Some(gp) = &search.global
+        && !unknown_h
+    {
+        let (stage, seeded) = global_stage(&mut ad, problem, gp, search, &found);
+        found.extend(seeded);
+        global = Some(stage);
+    }
     found.sort_by(|a, b| a.shot.cost.total_cmp(&b.shot.cost));
     let mut distinct: Vec<Candidate> = Vec::new();
     for c in found {
@@ -463,6 +507,7 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
         generations,
         extremals: usize::from(best.is_some()) + exts.len(),
         failure,
+        global,
     };
     Ok(Solution {
         valid: best.is_some(),
@@ -471,6 +516,128 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
         fallback,
         diagnostics,
     })
+}
+
+/// Half-widths of the windows around the grid's heading that the seeded search sweeps,
+/// rad, tried in turn until one gives an extremal as good as the grid value.
+const SEED_WINDOWS_RAD: [f64; 3] = [0.03, 0.1, 0.3];
+/// Headings per seeded window.
+const SEED_POINTS: usize = 25;
+/// A seeded shot ends after this many times the corridor's flight time.
+const SEED_TIME_FACTOR: f64 = 3.0;
+
+/// The global stage: the grid, its corridor, and (when the sweep's best is worse than
+/// the grid value by more than the tolerance, or there is none) sweeps of narrow windows
+/// around the grid's initial heading. Returns the stage's diagnostics and the converged
+/// candidates of the seeded sweeps.
+fn global_stage(
+    ad: &mut Adapter,
+    problem: &Problem,
+    gp: &GridParams,
+    search: &SearchParams,
+    found: &[Candidate],
+) -> (GlobalStage, Vec<Candidate>) {
+    let corridor: Result<Corridor, eikonal::EikonalError> =
+        eikonal::value_field(problem, gp).and_then(|f| f.corridor(problem));
+    let c = match corridor {
+        Ok(c) => c,
+        Err(e) => {
+            let stage = GlobalStage {
+                grid_value: f64::NAN,
+                corridor_cost: f64::NAN,
+                cell_m: f64::NAN,
+                heading0_rad: f64::NAN,
+                costates0: [f64::NAN; 2],
+                seeded: false,
+                seeded_extremals: 0,
+                error: Some(e.to_string()),
+            };
+            return (stage, Vec::new());
+        }
+    };
+    let best = found
+        .iter()
+        .map(|c| c.shot.cost)
+        .fold(f64::INFINITY, f64::min);
+    let target = c.value.min(c.path_cost);
+    let seeded = !(best <= target * (1.0 + search.global_tolerance));
+    let mut out: Vec<Candidate> = Vec::new();
+    if seeded {
+        // the seeded shots stop at a few times the corridor's flight time
+        let len: f64 = c
+            .points
+            .windows(2)
+            .map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1))
+            .sum();
+        let integration = IntegrationParams {
+            tf_max_s: problem
+                .integration
+                .tf_max_s
+                .min(SEED_TIME_FACTOR * len / problem.cost.airspeed_mps),
+            ..problem.integration
+        };
+        let sp = Problem {
+            integration,
+            ..*problem
+        };
+        let mut sa = Adapter {
+            problem: &sp,
+            coarse: Problem {
+                integration: coarse_integration(&integration),
+                ..sp
+            },
+            record: true,
+            converged_runs: Vec::new(),
+            bounds: Vec::new(),
+            bearing: ad.bearing,
+            unknown_h: false,
+            len_scale: ad.len_scale,
+            h_scale: ad.h_scale,
+            miss_tol: ad.miss_tol,
+            h_tol: ad.h_tol,
+            shots: 0,
+            rejected: BTreeMap::new(),
+            closest: None,
+        };
+        let offset = wrap_pi(c.heading0_rad - ad.bearing);
+        for half in SEED_WINDOWS_RAD {
+            sa.bounds = vec![(offset - half, offset + half)];
+            let got = search::sweep_1d(&mut sa, SEED_POINTS, search.refine_iterations);
+            let good = got
+                .iter()
+                .any(|g| g.shot.cost <= target * (1.0 + search.global_tolerance));
+            out.extend(got);
+            if good {
+                break;
+            }
+        }
+        ad.shots += sa.shots;
+        for (k, v) in sa.rejected {
+            *ad.rejected.entry(k).or_insert(0) += v;
+        }
+        if ad.closest.is_none() {
+            ad.closest = sa.closest;
+        }
+        ad.converged_runs.extend(sa.converged_runs);
+    }
+    let stage = GlobalStage {
+        grid_value: c.value,
+        corridor_cost: c.path_cost,
+        cell_m: c.cell_m,
+        heading0_rad: c.heading0_rad,
+        costates0: c.costates0,
+        seeded,
+        seeded_extremals: out.len(),
+        error: None,
+    };
+    (stage, out)
+}
+
+/// An angle in (−π, π].
+fn wrap_pi(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    let r = a.rem_euclid(t);
+    if r > std::f64::consts::PI { r - t } else { r }
 }
 
 fn to_extremal(problem: &Problem, run: Run) -> Extremal {
@@ -518,43 +685,4 @@ pub fn trajectory_of(problem: &Problem, run: &Run) -> Trajectory {
         });
     }
     Trajectory { samples }
-}
-
-/// Cost, time and threat exposure of flying any polyline at the problem's airspeed in
-/// calm air (for comparing extremals with other paths). Each leg is split into pieces
-/// of at most `step_m`; time advances by piece length / V in the simplified formulation
-/// and by the length along the terrain surface / V in the local tangent plane.
-/// Returns (cost, time s, ∫ f_T dt in m·s).
-#[must_use]
-pub fn polyline_cost(problem: &Problem, points: &[(f64, f64)], step_m: f64) -> (f64, f64, f64) {
-    let v = problem.cost.airspeed_mps;
-    let step = if step_m > 0.0 { step_m } else { 1.0 };
-    let mut t = 0.0;
-    let mut cost = 0.0;
-    let mut exposure = 0.0;
-    for w in points.windows(2) {
-        let ((n0, e0), (n1, e1)) = (w[0], w[1]);
-        let l = (n1 - n0).hypot(e1 - e0);
-        let k = (l / step).ceil().max(1.0) as usize;
-        for i in 0..k {
-            // midpoint rule on each piece
-            let s0 = i as f64 / k as f64;
-            let s1 = (i + 1) as f64 / k as f64;
-            let sm = 0.5 * (s0 + s1);
-            let (n, e) = (n0 + sm * (n1 - n0), e0 + sm * (e1 - e0));
-            let mut ds = l / k as f64;
-            if problem.formulation == Formulation::LocalTangentPlane {
-                let (na, ea) = (n0 + s0 * (n1 - n0), e0 + s0 * (e1 - e0));
-                let (nb, eb) = (n0 + s1 * (n1 - n0), e0 + s1 * (e1 - e0));
-                let dz = problem.terrain.sample(nb, eb).f - problem.terrain.sample(na, ea).f;
-                ds = (ds * ds + dz * dz).sqrt();
-            }
-            let dt = ds / v;
-            let fl = problem.fields(n, e, t + 0.5 * dt);
-            cost += problem.cost.a4(fl.g) * dt;
-            exposure += (fl.g - fl.terrain.f) * dt;
-            t += dt;
-        }
-    }
-    (cost, t, exposure)
 }

@@ -683,6 +683,7 @@ pub fn resolve(scenario: Scenario, dem: Option<(&Path, &str)>) -> anyhow::Result
         },
         refine_candidates: s.refine_candidates.unwrap_or(sd.refine_candidates),
         refine_iterations: s.refine_iterations.unwrap_or(sd.refine_iterations),
+        ..sd
     };
     let extended = scenario
         .is_extended()
