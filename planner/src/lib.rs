@@ -65,6 +65,7 @@
 
 pub mod airframe;
 pub mod cases;
+pub mod corridor;
 pub mod eikonal;
 pub mod extended;
 pub mod formulation;

@@ -3,6 +3,7 @@
 
 use std::collections::BTreeMap;
 
+use crate::corridor::{self, CorridorShooting};
 use crate::eikonal::{self, Corridor, GridParams};
 pub use crate::polyline::polyline_cost;
 use crate::search::{self, Candidate, GaParams, ShootingProblem, Shot};
@@ -521,6 +522,11 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
 /// Half-widths of the windows around the grid's heading that the seeded search sweeps,
 /// rad, tried in turn until one gives an extremal as good as the grid value.
 const SEED_WINDOWS_RAD: [f64; 3] = [0.03, 0.1, 0.3];
+/// Half-widths of the windows around the corridor's multiple-shooting heading that
+/// single shooting polishes, rad.
+const POLISH_WINDOWS_RAD: [f64; 3] = [1e-5, 1e-4, 1e-3];
+/// Headings per polishing window.
+const POLISH_POINTS: usize = 7;
 /// Headings per seeded window.
 const SEED_POINTS: usize = 25;
 /// A seeded shot ends after this many times the corridor's flight time.
@@ -599,16 +605,34 @@ fn global_stage(
             rejected: BTreeMap::new(),
             closest: None,
         };
-        let offset = wrap_pi(c.heading0_rad - ad.bearing);
-        for half in SEED_WINDOWS_RAD {
-            sa.bounds = vec![(offset - half, offset + half)];
-            let got = search::sweep_1d(&mut sa, SEED_POINTS, search.refine_iterations);
-            let good = got
-                .iter()
-                .any(|g| g.shot.cost <= target * (1.0 + search.global_tolerance));
-            out.extend(got);
-            if good {
-                break;
+        let good = |got: &[Candidate]| {
+            got.iter()
+                .any(|g| g.shot.cost <= target * (1.0 + search.global_tolerance))
+        };
+        // multiple shooting along the corridor, its heading polished by single shooting
+        if let Some(ce) = corridor::shoot_along(problem, &c.points, &CorridorShooting::default()) {
+            let offset = wrap_pi(ce.heading0_rad - ad.bearing);
+            for half in POLISH_WINDOWS_RAD {
+                sa.bounds = vec![(offset - half, offset + half)];
+                let got = search::sweep_1d(&mut sa, POLISH_POINTS, search.refine_iterations);
+                let ok = good(&got);
+                out.extend(got);
+                if ok {
+                    break;
+                }
+            }
+        }
+        // else sweeps of windows around the grid's heading
+        if !good(&out) {
+            let offset = wrap_pi(c.heading0_rad - ad.bearing);
+            for half in SEED_WINDOWS_RAD {
+                sa.bounds = vec![(offset - half, offset + half)];
+                let got = search::sweep_1d(&mut sa, SEED_POINTS, search.refine_iterations);
+                let ok = good(&got);
+                out.extend(got);
+                if ok {
+                    break;
+                }
             }
         }
         ad.shots += sa.shots;
