@@ -222,6 +222,9 @@ struct Adapter<'p, 'a> {
     problem: &'p Problem<'a>,
     /// The problem with the sweep's coarse integration (see [`coarse_integration`]).
     coarse: Problem<'a>,
+    /// Whether the sweep may locate brackets with coarse shots (not where the residual
+    /// is so steep that the coarse integration's root falls outside the window).
+    use_coarse: bool,
     /// Whether full shots record their nodes (the refinement: a converged shot is then
     /// returned as it is, not integrated again).
     record: bool,
@@ -312,6 +315,9 @@ impl ShootingProblem for Adapter<'_, '_> {
     }
 
     fn shoot_coarse(&mut self, p: &[f64]) -> Option<Shot> {
+        if !self.use_coarse {
+            return None;
+        }
         let (heading, h0) = self.unpack(p);
         let run = self.coarse.shoot(heading, h0, false);
         Some(self.shot_of(&run, p))
@@ -402,6 +408,7 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
             integration: coarse_integration(&problem.integration),
             ..*problem
         },
+        use_coarse: true,
         record: false,
         converged_runs: Vec::new(),
         bounds,
@@ -592,6 +599,7 @@ fn global_stage(
                 integration: coarse_integration(&integration),
                 ..sp
             },
+            use_coarse: true,
             record: true,
             converged_runs: Vec::new(),
             bounds: Vec::new(),
@@ -612,6 +620,7 @@ fn global_stage(
         // multiple shooting along the corridor, its heading polished by single shooting
         if let Some(ce) = corridor::shoot_along(problem, &c.points, &CorridorShooting::default()) {
             let offset = wrap_pi(ce.heading0_rad - ad.bearing);
+            sa.use_coarse = false;
             for half in POLISH_WINDOWS_RAD {
                 sa.bounds = vec![(offset - half, offset + half)];
                 let got = search::sweep_1d(&mut sa, POLISH_POINTS, search.refine_iterations);
@@ -623,6 +632,7 @@ fn global_stage(
             }
         }
         // else sweeps of windows around the grid's heading
+        sa.use_coarse = true;
         if !good(&out) {
             let offset = wrap_pi(c.heading0_rad - ad.bearing);
             for half in SEED_WINDOWS_RAD {
