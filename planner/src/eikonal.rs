@@ -73,7 +73,8 @@ pub struct Corridor {
     pub value: f64,
     /// Cost of flying the corridor's polyline (an upper bound of the optimum).
     pub path_cost: f64,
-    /// Heading of −∇W at the start, rad from north toward east.
+    /// Initial heading of the corridor (its first step; −∇W at the start when there is
+    /// none), rad from north toward east.
     pub heading0_rad: f64,
     /// ∇W at the start (the costates λx, λy of the simplified formulation).
     pub costates0: [f64; 2],
@@ -442,22 +443,49 @@ impl ValueField {
         let h = self.cell_m;
         let mut points = vec![(sn, se)];
         let (mut pn, mut pe) = (sn, se);
-        let step = 0.5 * h;
-        let max_steps = 4 * (self.n_north + self.n_east) * 4;
+        // each step goes to the point of a circle of radius r that minimises W there
+        // plus the step's own cost (a discrete Bellman step: robust where two
+        // corridors meet and ∇W is not defined); the best of the circle's angles is
+        // refined by a parabola through it and its neighbours
+        let r = 1.5 * h;
+        let max_steps = 4 * (self.n_north + self.n_east);
+        let mut first_heading = None;
+        let mut last = f64::INFINITY;
         for _ in 0..max_steps {
-            if (pn - tn).hypot(pe - te) <= 2.0 * h {
+            if (pn - tn).hypot(pe - te) <= 2.0 * r {
                 break;
             }
-            // midpoint rule on the unit descent direction
-            let Some(d1) = self.gradient(pn, pe).and_then(unit) else {
+            let score = |a: f64| -> f64 {
+                let (qn, qe) = (pn + r * a.cos(), pe + r * a.sin());
+                match self.value(qn, qe) {
+                    Some(w) => w + r * slowness(problem, 0.5 * (pn + qn), 0.5 * (pe + qe)),
+                    None => f64::INFINITY,
+                }
+            };
+            let n = CIRCLE_ANGLES;
+            let da = std::f64::consts::TAU / n as f64;
+            let scores: Vec<f64> = (0..n).map(|k| score(k as f64 * da)).collect();
+            let Some(kb) = (0..n).min_by(|&a, &b| scores[a].total_cmp(&scores[b])) else {
                 break;
             };
-            let (mn, me) = (pn - 0.5 * step * d1[0], pe - 0.5 * step * d1[1]);
-            let Some(d2) = self.gradient(mn, me).and_then(unit) else {
-                break;
+            let (fm, f0, fp) = (scores[(kb + n - 1) % n], scores[kb], scores[(kb + 1) % n]);
+            let denom = fm - 2.0 * f0 + fp;
+            let shift = if denom > 0.0 && denom.is_finite() {
+                (0.5 * (fm - fp) / denom).clamp(-0.5, 0.5)
+            } else {
+                0.0
             };
-            pn -= step * d2[0];
-            pe -= step * d2[1];
+            let a = (kb as f64 + shift) * da;
+            let w = self
+                .value(pn + r * a.cos(), pe + r * a.sin())
+                .unwrap_or(f64::INFINITY);
+            if !(w < last) {
+                break;
+            }
+            last = w;
+            first_heading.get_or_insert(a);
+            pn += r * a.cos();
+            pe += r * a.sin();
             points.push((pn, pe));
         }
         points.push((tn, te));
@@ -465,7 +493,7 @@ impl ValueField {
         Ok(Corridor {
             value,
             path_cost,
-            heading0_rad: (-g0[1]).atan2(-g0[0]),
+            heading0_rad: first_heading.unwrap_or((-g0[1]).atan2(-g0[0])),
             costates0: g0,
             points,
             cell_m: h,
@@ -473,7 +501,5 @@ impl ValueField {
     }
 }
 
-fn unit(g: [f64; 2]) -> Option<[f64; 2]> {
-    let n = g[0].hypot(g[1]);
-    (n > 0.0 && n.is_finite()).then(|| [g[0] / n, g[1] / n])
-}
+/// Angles of the back-trace's circle.
+const CIRCLE_ANGLES: usize = 72;

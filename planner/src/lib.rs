@@ -104,7 +104,7 @@ pub use extended::{
 };
 pub use formulation::{CostParams, Formulation};
 pub use shoot::{EndReason, IntegrationParams, Problem, Run};
-pub use solve::{Diagnostics, Extremal, ProblemError, SearchParams, Solution, solve};
+pub use solve::{Diagnostics, Extremal, GlobalStage, ProblemError, SearchParams, Solution, solve};
 pub use terrain::{Flat, Hill, Hills, Terrain, TerrainSample};
 pub use trajectory::{Sample, Trajectory};
 pub use vehicle::Model;

@@ -455,8 +455,11 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
     };
     let mut found: Vec<Candidate> = found;
     let mut global = None;
+    // K = 1 makes the eikonal degenerate (no cost away from the terrain: every detour
+    // far enough is free), and the report's K = 1 extremals are the H = 0 ones only
     if let Some(gp) = &search.global
         && !unknown_h
+        && cp.k < 1.0
     {
         let (stage, seeded) = global_stage(&mut ad, problem, gp, search, &found);
         found.extend(seeded);
