@@ -6,7 +6,8 @@ use std::hint::black_box;
 use criterion::{Criterion, criterion_group, criterion_main};
 use rop_planner::grid::{AsciiGrid, GridTerrain};
 use rop_planner::{
-    CostParams, Formulation, IntegrationParams, Problem, SearchParams, Target, Terrain, Wind, solve,
+    CostParams, Formulation, Hill, Hills, IntegrationParams, Problem, SearchParams, Target,
+    Terrain, Wind, solve,
 };
 
 use rop_planner::cases::{FT, jacksboro_placement, report_hill};
@@ -60,7 +61,52 @@ fn single_hill(c: &mut Criterion) {
             1.0 / FT,
         );
         c.bench_function(name, |b| b.iter(|| solve(black_box(&p), &search)));
+        let off = SearchParams {
+            global: None,
+            ..search
+        };
+        c.bench_function(&format!("{name}_stage_off"), |b| {
+            b.iter(|| solve(black_box(&p), &off))
+        });
     }
+}
+
+/// Six hills on alternating sides of the line (K = 0.6): the sweep alone returns the
+/// extremal over them; the global stage finds the one around.
+fn hill_field(c: &mut Criterion) {
+    let hills = Hills {
+        base_height_m: 0.0,
+        hills: (0..6)
+            .map(|i| Hill {
+                north_m: (120.0 + 95.0 * i as f64) * FT,
+                east_m: if i % 2 == 0 { 50.0 } else { -50.0 } * FT,
+                height_m: 45.0 * FT,
+                width_b_m2: 9000.0 * FT * FT,
+            })
+            .collect(),
+    };
+    let wind = Wind::calm();
+    let search = SearchParams::default();
+    let p = problem(
+        Formulation::Simplified,
+        &hills,
+        &wind,
+        0.6,
+        (0.0, 0.0),
+        (700.0 * FT, 0.0),
+        100.0 * FT,
+        1.0 / FT,
+    );
+    c.bench_function("hills6_simplified_k0.6", |b| {
+        b.iter(|| solve(black_box(&p), &search))
+    });
+    let off = SearchParams {
+        global: None,
+        ..search
+    };
+    c.bench_function("hills6_simplified_k0.6_stage_off", |b| {
+        b.iter(|| solve(black_box(&p), &off))
+    });
 }
 
 fn dem(c: &mut Criterion) {
@@ -90,11 +136,23 @@ fn dem(c: &mut Criterion) {
         1.0,
     );
     c.bench_function("dem_ltp_k1", |b| b.iter(|| solve(black_box(&p), &search)));
+    let p = Problem {
+        cost: CostParams { k: 0.5, ..p.cost },
+        ..p
+    };
+    c.bench_function("dem_ltp_k0.5", |b| b.iter(|| solve(black_box(&p), &search)));
+    let off = SearchParams {
+        global: None,
+        ..search
+    };
+    c.bench_function("dem_ltp_k0.5_stage_off", |b| {
+        b.iter(|| solve(black_box(&p), &off))
+    });
 }
 
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(3));
-    targets = single_hill, dem
+    targets = single_hill, hill_field, dem
 }
 criterion_main!(benches);

@@ -15,7 +15,12 @@
 //! - [`shoot`]: one extremal integrated to the closest approach.
 //! - [`search`]: sweep, genetic algorithm and Levenberg-Marquardt over the unknowns,
 //!   independent of the equations.
-//! - [`mod@solve`]: the whole solve, its result and diagnostics.
+//! - [`eikonal`]: the global stage, fast marching on the static problem's eikonal: the
+//!   grid's value (the global optimum's estimate), the corridor, the seed heading and
+//!   costates; [`corridor`]: multiple shooting along that corridor where single
+//!   shooting is too sensitive.
+//! - [`mod@solve`]: the whole solve, its result and diagnostics; [`summary`]: what a
+//!   command line reports of it (every extremal, the chosen one, the gap to the grid).
 //! - [`trajectory`]: samples, evaluation at any time, resampling, smoothing.
 //!
 //! What it is not: no I/O (a DEM is parsed from a `&str` the caller read), no IPC, no
@@ -75,6 +80,7 @@ pub mod polyline;
 pub mod search;
 pub mod shoot;
 pub mod solve;
+pub mod summary;
 pub mod terrain;
 pub mod trajectory;
 pub mod vehicle;

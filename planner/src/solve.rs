@@ -177,6 +177,9 @@ pub struct GlobalStage {
     pub seeded: bool,
     /// Extremals the seeded search found.
     pub seeded_extremals: usize,
+    /// Whether the problem moves (a moving threat or target): the grid is then of the
+    /// field frozen at a few times, its value a seed, not a bound of the optimum.
+    pub moving: bool,
     /// Why the grid could not run, if so.
     pub error: Option<String>,
 }
@@ -458,10 +461,13 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
     // K = 1 makes the eikonal degenerate (no cost away from the terrain: every detour
     // far enough is free), and the report's K = 1 extremals are the H = 0 ones only
     if let Some(gp) = &search.global
-        && !unknown_h
         && cp.k < 1.0
     {
-        let (stage, seeded) = global_stage(&mut ad, problem, gp, search, &found);
+        let (stage, seeded) = if unknown_h {
+            moving_stage(&mut ad, problem, gp, search, &found)
+        } else {
+            global_stage(&mut ad, problem, gp, search, &found)
+        };
         found.extend(seeded);
         global = Some(stage);
     }
@@ -566,6 +572,7 @@ fn global_stage(
                 costates0: [f64::NAN; 2],
                 seeded: false,
                 seeded_extremals: 0,
+                moving: false,
                 error: Some(e.to_string()),
             };
             return (stage, Vec::new());
@@ -665,7 +672,125 @@ fn global_stage(
         costates0: c.costates0,
         seeded,
         seeded_extremals: out.len(),
+        moving: false,
         error: None,
+    };
+    (stage, out)
+}
+
+/// Times, as fractions of the straight flight's, at which the moving threats are frozen
+/// for the moving stage's static fields.
+const FROZEN_AT: [f64; 3] = [0.0, 0.5, 1.0];
+/// Half-width of the heading bounds of a moving stage's refinement around its seed, rad.
+const MOVING_SEED_SPAN_RAD: f64 = 0.6;
+
+/// The global stage for a moving threat or target, where no static eikonal holds: the
+/// threats frozen where they are at a few times of the flight and the target at the
+/// straight-line intercept make static fields, each field's corridor gives a seed
+/// (ψ0 its heading, H0 = 0 with a fixed target, the corridor's arrival value
+/// −C (V_Tg / V) cos(ψ_f − ψ_Tg) with a moving one), and Levenberg-Marquardt refines
+/// every seed over (ψ0, H0) beside the GA's candidates. The grid value reported is the
+/// first field's: a seed, not a bound.
+fn moving_stage(
+    ad: &mut Adapter,
+    problem: &Problem,
+    gp: &GridParams,
+    search: &SearchParams,
+    found: &[Candidate],
+) -> (GlobalStage, Vec<Candidate>) {
+    let _ = found;
+    let v = problem.cost.airspeed_mps;
+    // the straight-line intercept of the target
+    let mut t_int = 0.0;
+    for _ in 0..20 {
+        let (n, e) = problem.target.position(t_int);
+        t_int = (n - problem.start_north_m).hypot(e - problem.start_east_m) / v;
+    }
+    let (tn, te) = problem.target.position(t_int);
+    let mut seeds: Vec<Vec<f64>> = Vec::new();
+    let mut first: Option<Corridor> = None;
+    let mut error = None;
+    for frac in FROZEN_AT {
+        let frozen: Vec<crate::world::Threat> = problem
+            .threats
+            .iter()
+            .map(|t| {
+                let (n, e) = t.centre(frac * t_int);
+                crate::world::Threat {
+                    north_m: n,
+                    east_m: e,
+                    speed_mps: 0.0,
+                    ..*t
+                }
+            })
+            .collect();
+        let fp = Problem {
+            threats: &frozen,
+            target: crate::world::Target::fixed(tn, te),
+            ..*problem
+        };
+        match eikonal::value_field(&fp, gp).and_then(|f| f.corridor(&fp)) {
+            Ok(c) => {
+                let offset = wrap_pi(c.heading0_rad - ad.bearing);
+                let h0 = if problem.target.is_moving() {
+                    let n = c.points.len();
+                    let (a, b) = (c.points[n.saturating_sub(3)], c.points[n - 1]);
+                    let psi_f = (b.1 - a.1).atan2(b.0 - a.0);
+                    let fl = problem.fields(tn, te, t_int);
+                    -problem.cost.a4(fl.g) * problem.target.speed_mps / v
+                        * (psi_f - problem.target.heading_rad).cos()
+                } else {
+                    0.0
+                };
+                if seeds.iter().all(|q| (q[0] - offset).abs() > 1e-2) {
+                    seeds.push(vec![offset, h0]);
+                }
+                first.get_or_insert(c);
+            }
+            Err(e) => {
+                error.get_or_insert(e.to_string());
+            }
+        }
+    }
+    let saved = ad.bounds.clone();
+    let mut out = Vec::new();
+    for seed in &seeds {
+        ad.bounds = vec![
+            (
+                seed[0] - MOVING_SEED_SPAN_RAD,
+                seed[0] + MOVING_SEED_SPAN_RAD,
+            ),
+            saved[1],
+        ];
+        let p = vec![seed[0], seed[1].clamp(saved[1].0, saved[1].1)];
+        if let Some(c) = search::refine_lm(ad, &p, search.refine_iterations) {
+            out.push(c);
+        }
+    }
+    ad.bounds = saved;
+    let stage = match first {
+        Some(c) => GlobalStage {
+            grid_value: c.value,
+            corridor_cost: c.path_cost,
+            cell_m: c.cell_m,
+            heading0_rad: c.heading0_rad,
+            costates0: c.costates0,
+            seeded: true,
+            seeded_extremals: out.len(),
+            moving: true,
+            error,
+        },
+        None => GlobalStage {
+            grid_value: f64::NAN,
+            corridor_cost: f64::NAN,
+            cell_m: f64::NAN,
+            heading0_rad: f64::NAN,
+            costates0: [f64::NAN; 2],
+            seeded: false,
+            seeded_extremals: 0,
+            moving: true,
+            error,
+        },
     };
     (stage, out)
 }

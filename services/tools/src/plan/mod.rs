@@ -360,6 +360,10 @@ struct Report {
     failure: Option<rop_planner::solve::SolveFailure>,
     others: Vec<ExtremalReport>,
     closest_shot: Option<ExtremalReport>,
+    /// Every extremal (the chosen one marked), initial costates, the grid's global value
+    /// and the gap to it.
+    #[serde(flatten)]
+    global: rop_planner::summary::SolveSummary,
 }
 
 fn summary(loaded: &rop_mission::plan::Loaded, s: &Solution, solve_ms: f64) -> Report {
@@ -387,6 +391,7 @@ fn summary(loaded: &rop_mission::plan::Loaded, s: &Solution, solve_ms: f64) -> R
         failure: s.diagnostics.failure.clone(),
         others: s.others.iter().map(extremal_report).collect(),
         closest_shot: s.fallback.as_ref().map(extremal_report),
+        global: rop_planner::summary::summary(s),
     }
 }
 
@@ -410,6 +415,16 @@ fn write_text(out: &mut impl std::io::Write, r: &Report) -> std::io::Result<()> 
             out,
             "  other extremal: tf = {:.4} s, cost = {:.4}, heading0 = {:.3} deg",
             o.tf_s, o.cost, o.heading0_deg
+        )?;
+    }
+    if let Some(g) = &r.global.global {
+        writeln!(
+            out,
+            "global stage: grid value {:.4}, corridor {:.4}, gap {:+.3} %, seeded {}",
+            g.grid_value,
+            g.corridor_cost,
+            100.0 * g.gap.unwrap_or(f64::NAN),
+            g.seeded
         )?;
     }
     writeln!(
