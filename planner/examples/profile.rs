@@ -3,7 +3,8 @@
 //! `cargo run --release -p rop-planner --example profile -- CASE [N]`, CASE one of
 //! single_hill_simplified_k0.5, single_hill_ltp_k0, single_hill_simplified_k1, dem_ltp_k1,
 //! hill_a40_3d, hill_a40_3d_varying_speed, waypoints_2, coop_2_pseudo, coop_3_pseudo,
-//! coop_4_pseudo, coop_2_3d, or `all` (prints each result).
+//! coop_4_pseudo, coop_2_3d, hills6_simplified_k0.6, or `all` (prints each result); a
+//! pseudo-3-D case with `_stage_off` appended runs without the global stage.
 
 use rop_planner::grid::{AsciiGrid, GridTerrain};
 use rop_planner::{
@@ -19,6 +20,11 @@ fn hill() -> Hills {
 }
 
 fn core(name: &str, n: usize) -> Option<String> {
+    // `CASE_stage_off`: the same case without the global stage
+    let (name, stage) = match name.strip_suffix("_stage_off") {
+        Some(base) => (base, false),
+        None => (name, true),
+    };
     let wind = Wind::calm();
     let (form, k, ter, start, target, v, per_m): (_, _, Box<dyn Terrain>, _, _, _, _) = match name {
         "single_hill_simplified_k0.5" => (
@@ -66,6 +72,25 @@ fn core(name: &str, n: usize) -> Option<String> {
                 1.0,
             )
         }
+        "hills6_simplified_k0.6" => (
+            Formulation::Simplified,
+            0.6,
+            Box::new(Hills {
+                base_height_m: 0.0,
+                hills: (0..6)
+                    .map(|i| Hill {
+                        north_m: (120.0 + 95.0 * i as f64) * FT,
+                        east_m: if i % 2 == 0 { 50.0 } else { -50.0 } * FT,
+                        height_m: 45.0 * FT,
+                        width_b_m2: 9000.0 * FT * FT,
+                    })
+                    .collect(),
+            }),
+            (0.0, 0.0),
+            (700.0 * FT, 0.0),
+            100.0 * FT,
+            1.0 / FT,
+        ),
         _ => return None,
     };
     let p = Problem {
@@ -84,7 +109,14 @@ fn core(name: &str, n: usize) -> Option<String> {
         clearance_m: 0.0,
         integration: IntegrationParams::default(),
     };
-    let search = SearchParams::default();
+    let search = SearchParams {
+        global: if stage {
+            SearchParams::default().global
+        } else {
+            None
+        },
+        ..SearchParams::default()
+    };
     let mut out = String::new();
     for _ in 0..n {
         let s = solve(&p, &search).ok()?;
@@ -231,11 +263,12 @@ fn extended(name: &str, n: usize) -> Option<String> {
     Some(out)
 }
 
-const CASES: [&str; 11] = [
+const CASES: [&str; 12] = [
     "single_hill_simplified_k0.5",
     "single_hill_ltp_k0",
     "single_hill_simplified_k1",
     "dem_ltp_k1",
+    "hills6_simplified_k0.6",
     "hill_a40_3d",
     "hill_a40_3d_varying_speed",
     "waypoints_2",

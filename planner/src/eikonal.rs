@@ -30,8 +30,12 @@ use crate::shoot::Problem;
 /// Settings of the grid.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GridParams {
-    /// Nodes per start–target distance (the cell is that distance over this).
+    /// Nodes per start–target distance (the cell is that distance over this) of the
+    /// grid that seeds the search.
     pub nodes_per_length: usize,
+    /// Nodes per start–target distance of the coarse grid that decides whether the
+    /// sweep's best extremal is the global one.
+    pub decision_nodes_per_length: usize,
     /// Margin of the region beyond the start and the target, as a fraction of their
     /// distance, on every side.
     pub margin: f64,
@@ -42,8 +46,9 @@ pub struct GridParams {
 impl Default for GridParams {
     fn default() -> Self {
         GridParams {
-            nodes_per_length: 140,
-            margin: 0.6,
+            nodes_per_length: 80,
+            decision_nodes_per_length: 25,
+            margin: 0.5,
             max_nodes: 120_000,
         }
     }
@@ -444,9 +449,9 @@ impl ValueField {
         let mut points = vec![(sn, se)];
         let (mut pn, mut pe) = (sn, se);
         // each step goes to the point of a circle of radius r that minimises W there
-        // plus the step's own cost (a discrete Bellman step: robust where two
-        // corridors meet and ∇W is not defined); the best of the circle's angles is
-        // refined by a parabola through it and its neighbours
+        // (a discrete descent step, robust where two corridors meet and ∇W is not
+        // defined); the best of the circle's angles is refined by a parabola through it
+        // and its neighbours
         let r = 1.5 * h;
         let max_steps = 4 * (self.n_north + self.n_east);
         let mut first_heading = None;
@@ -456,11 +461,8 @@ impl ValueField {
                 break;
             }
             let score = |a: f64| -> f64 {
-                let (qn, qe) = (pn + r * a.cos(), pe + r * a.sin());
-                match self.value(qn, qe) {
-                    Some(w) => w + r * slowness(problem, 0.5 * (pn + qn), 0.5 * (pe + qe)),
-                    None => f64::INFINITY,
-                }
+                self.value(pn + r * a.cos(), pe + r * a.sin())
+                    .unwrap_or(f64::INFINITY)
             };
             let n = CIRCLE_ANGLES;
             let da = std::f64::consts::TAU / n as f64;
@@ -489,7 +491,7 @@ impl ValueField {
             points.push((pn, pe));
         }
         points.push((tn, te));
-        let (path_cost, _, _) = crate::polyline::polyline_cost(problem, &points, 0.25 * h);
+        let (path_cost, _, _) = crate::polyline::polyline_cost(problem, &points, h);
         Ok(Corridor {
             value,
             path_cost,

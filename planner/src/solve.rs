@@ -34,13 +34,13 @@ pub struct SearchParams {
     pub refine_candidates: usize,
     /// Iterations of Brent's method or of Levenberg-Marquardt per candidate.
     pub refine_iterations: usize,
-    /// The global stage ([`crate::eikonal`]): a fast-marching grid over the region whose
-    /// value is the estimate of the global optimum and whose corridor seeds a local
-    /// search when the sweep's best extremal costs more than that value by more than
-    /// [`SearchParams::global_tolerance`]. `None`: no global stage (the sweep alone).
+    /// The global stage ([`crate::eikonal`]): a coarse fast-marching grid over the region
+    /// whose corridor the sweep's best extremal must follow (or cost no more than), else
+    /// a fine grid's corridor seeds multiple shooting and narrow sweeps, and the
+    /// cheapest extremal wins. `None`: no global stage (the sweep alone).
     pub global: Option<GridParams>,
-    /// Relative excess of the sweep's best cost over the grid value that sends the solve
-    /// to the grid's seed (the grid's error: its value is within a few tenths of a
+    /// Relative excess over the fine grid's value under which a seeded search stops
+    /// trying further windows (the grid's error: its value is within a few tenths of a
     /// percent of the optimum at the default cell).
     pub global_tolerance: f64,
 }
@@ -559,8 +559,13 @@ fn global_stage(
     search: &SearchParams,
     found: &[Candidate],
 ) -> (GlobalStage, Vec<Candidate>) {
+    // a coarse grid decides; a seeded search gets the fine one
+    let coarse = GridParams {
+        nodes_per_length: gp.decision_nodes_per_length,
+        ..*gp
+    };
     let corridor: Result<Corridor, eikonal::EikonalError> =
-        eikonal::value_field(problem, gp).and_then(|f| f.corridor(problem));
+        eikonal::value_field(problem, &coarse).and_then(|f| f.corridor(problem));
     let c = match corridor {
         Ok(c) => c,
         Err(e) => {
@@ -578,13 +583,29 @@ fn global_stage(
             return (stage, Vec::new());
         }
     };
-    let best = found
+    let best_c = found
         .iter()
-        .map(|c| c.shot.cost)
-        .fold(f64::INFINITY, f64::min);
-    let target = c.value.min(c.path_cost);
-    let seeded = !(best <= target * (1.0 + search.global_tolerance));
+        .min_by(|a, b| a.shot.cost.total_cmp(&b.shot.cost));
+    let best = best_c.map_or(f64::INFINITY, |c| c.shot.cost);
+    // the sweep's best flies the grid's corridor (it is the extremal the corridor leads
+    // to, whatever the grid's error in value), or costs no more than flying the
+    // corridor (a real path: two sides of a symmetric hill tie)
+    let along = best_c.is_some_and(|b| {
+        ad.converged_runs
+            .iter()
+            .find(|(q, _)| *q == b.p)
+            .is_some_and(|(_, run)| follows(&c.points, run, SAME_CORRIDOR_CELLS * c.cell_m))
+    });
+    let seeded = !(along || best <= c.path_cost);
     let mut out: Vec<Candidate> = Vec::new();
+    let c = if seeded {
+        eikonal::value_field(problem, gp)
+            .and_then(|f| f.corridor(problem))
+            .unwrap_or(c)
+    } else {
+        c
+    };
+    let target = c.value.min(c.path_cost);
     if seeded {
         // the seeded shots stop at a few times the corridor's flight time
         let len: f64 = c
@@ -793,6 +814,22 @@ fn moving_stage(
         },
     };
     (stage, out)
+}
+
+/// How close (in grid cells) every point of the corridor must be to the sweep's best
+/// extremal for the two to be the same corridor.
+const SAME_CORRIDOR_CELLS: f64 = 3.0;
+
+/// Whether every point of `corridor` lies within `tol_m` of the run's path.
+fn follows(corridor: &[(f64, f64)], run: &Run, tol_m: f64) -> bool {
+    let tol2 = tol_m * tol_m;
+    !run.nodes.is_empty()
+        && corridor.iter().all(|&(n, e)| {
+            run.nodes.iter().any(|nd| {
+                let (dn, de) = (nd.state[0] - n, nd.state[1] - e);
+                dn * dn + de * de <= tol2
+            })
+        })
 }
 
 /// An angle in (−π, π].
