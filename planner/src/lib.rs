@@ -28,6 +28,31 @@
 //! penalty scale ([`formulation::CostParams::penalty_per_m`]) so that a scenario written
 //! in feet gets its cost in feet.
 //!
+//! # The global stage
+//!
+//! A sweep over ψ0 brackets only the extremals whose miss changes sign between its
+//! points; on fields of hills the optimum may start more than 90° off the target and
+//! its miss change by 10⁸ ft per radian, so the sweep returns the extremal over the
+//! hills. For a static problem (fixed target, no moving threat, K < 1) the solve
+//! therefore also marches the eikonal |∇W| = C/V of the running cost on a grid
+//! ([`eikonal`], second-order fast marching): a coarse grid's corridor decides whether
+//! the sweep's best is the global extremal (it follows that corridor, or costs no more
+//! than flying it); if not, a finer grid's corridor seeds multiple shooting along it
+//! ([`corridor`]), whose ψ0 single shooting polishes in windows of 10⁻⁵ to 10⁻³ rad
+//! with full shots, with sweeps of wider windows around the grid's heading as the
+//! fallback. The cheapest extremal wins, so a case the sweep already solved keeps its
+//! result to the bit. A fast-marching grid, not a graph search: its second-order value
+//! is within a few tenths of a percent at 80 nodes per start–target distance, where an
+//! 8- or 16-neighbour graph's path is metrically biased by 1–8 %.
+//!
+//! With a moving threat or target the field is not static and there is no eikonal over
+//! the plane alone; a space–time grid would multiply the cost by the number of time
+//! levels. The solve instead freezes the threats at 0, ½ and 1 of the straight flight's
+//! time with the target at its straight-line intercept, takes each static field's
+//! corridor as a seed for (ψ0, H0) and refines the seeds by Levenberg-Marquardt beside
+//! the GA's candidates. This is a seed only, and it is weak: against the independent
+//! direct solutions most moving-threat cases of the random family are still missed.
+//!
 //! # What the tests found in the report's algebra
 //!
 //! Every closed form is checked against finite differences of the Hamiltonian alone
