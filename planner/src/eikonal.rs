@@ -366,7 +366,40 @@ fn solve_quadratic(terms: &[(f64, f64); 2], rhs: f64) -> Option<f64> {
     None
 }
 
+/// Largest margin [`global_corridor`] widens the region to, as a fraction of the
+/// start–target distance.
+const MAX_MARGIN: f64 = 2.0;
+
+/// The value field and its corridor, the region widened (margin doubled, up to
+/// [`MAX_MARGIN`]) while the corridor runs along the grid's edge: a field of hills at
+/// high K sends the optimum farther from the line than the default margin.
+///
+/// # Errors
+/// [`EikonalError`] as [`value_field`] and [`ValueField::corridor`].
+pub fn global_corridor(problem: &Problem, gp: &GridParams) -> Result<Corridor, EikonalError> {
+    let mut g = *gp;
+    loop {
+        let f = value_field(problem, &g)?;
+        let c = f.corridor(problem)?;
+        if !(f.near_edge(&c.points, 2.0) && g.margin < MAX_MARGIN) {
+            return Ok(c);
+        }
+        g.margin = (2.0 * g.margin.max(0.25)).min(MAX_MARGIN);
+    }
+}
+
 impl ValueField {
+    /// Whether a point of `points` lies within `cells` cells of the grid's edge.
+    #[must_use]
+    pub fn near_edge(&self, points: &[(f64, f64)], cells: f64) -> bool {
+        let d = cells * self.cell_m;
+        let n1 = self.north0_m + (self.n_north - 1) as f64 * self.cell_m;
+        let e1 = self.east0_m + (self.n_east - 1) as f64 * self.cell_m;
+        points.iter().any(|&(n, e)| {
+            n < self.north0_m + d || n > n1 - d || e < self.east0_m + d || e > e1 - d
+        })
+    }
+
     fn at(&self, i: usize, j: usize) -> f64 {
         self.values[i * self.n_east + j]
     }

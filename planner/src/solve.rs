@@ -565,7 +565,7 @@ fn global_stage(
         ..*gp
     };
     let corridor: Result<Corridor, eikonal::EikonalError> =
-        eikonal::value_field(problem, &coarse).and_then(|f| f.corridor(problem));
+        eikonal::global_corridor(problem, &coarse);
     let c = match corridor {
         Ok(c) => c,
         Err(e) => {
@@ -599,9 +599,7 @@ fn global_stage(
     let seeded = !(along || best <= c.path_cost);
     let mut out: Vec<Candidate> = Vec::new();
     let c = if seeded {
-        eikonal::value_field(problem, gp)
-            .and_then(|f| f.corridor(problem))
-            .unwrap_or(c)
+        eikonal::global_corridor(problem, gp).unwrap_or(c)
     } else {
         c
     };
@@ -750,7 +748,7 @@ fn moving_stage(
             target: crate::world::Target::fixed(tn, te),
             ..*problem
         };
-        match eikonal::value_field(&fp, gp).and_then(|f| f.corridor(&fp)) {
+        match eikonal::global_corridor(&fp, gp) {
             Ok(c) => {
                 let offset = wrap_pi(c.heading0_rad - ad.bearing);
                 let h0 = if problem.target.is_moving() {

@@ -216,7 +216,7 @@ fn alternating_hills_go_around_at_the_global_optimum() {
     assert!(old > 5.0 * cost, "sweep alone {old}, global {cost}");
 }
 
-/// A seeded random family like the reference's: 1 to 6 hills of 20–60 ft, b 5,000 to
+/// A seeded random family (50 cases) like the reference's: 1 to 6 hills of 20–60 ft, b 5,000 to
 /// 20,000 ft², between start and target and up to 120 ft either side, K 0.1–0.9, target
 /// 500–1000 ft away on any bearing. Every case has a valid path that costs no more than
 /// the direct path + 0.1 %.
@@ -224,7 +224,7 @@ fn alternating_hills_go_around_at_the_global_optimum() {
 fn random_fields_reach_the_direct_optimum() {
     let wind = Wind::calm();
     let mut failures = Vec::new();
-    for i in 0..24u64 {
+    for i in 0..50u64 {
         let mut rng = ChaCha8Rng::seed_from_u64(1000 + i);
         let dist: f64 = rng.random_range(500.0..1000.0);
         let bearing: f64 = rng.random_range(-180.0f64..180.0).to_radians();
