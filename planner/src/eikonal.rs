@@ -368,7 +368,7 @@ fn solve_quadratic(terms: &[(f64, f64); 2], rhs: f64) -> Option<f64> {
 
 /// Largest margin [`global_corridor`] widens the region to, as a fraction of the
 /// start–target distance.
-const MAX_MARGIN: f64 = 2.0;
+pub const MAX_MARGIN: f64 = 2.0;
 
 /// The value field and its corridor, the region widened (margin doubled, up to
 /// [`MAX_MARGIN`]) while the corridor runs along the grid's edge: a field of hills at
