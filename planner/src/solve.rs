@@ -3,7 +3,9 @@
 
 use std::collections::BTreeMap;
 
-use crate::formulation::Formulation;
+use crate::corridor::{self, CorridorShooting};
+use crate::eikonal::{self, Corridor, GridParams};
+pub use crate::polyline::polyline_cost;
 use crate::search::{self, Candidate, GaParams, ShootingProblem, Shot};
 use crate::shoot::{EndReason, IntegrationParams, Problem, Run};
 use crate::trajectory::{Sample, Trajectory, unwrap_near};
@@ -32,6 +34,15 @@ pub struct SearchParams {
     pub refine_candidates: usize,
     /// Iterations of Brent's method or of Levenberg-Marquardt per candidate.
     pub refine_iterations: usize,
+    /// The global stage ([`crate::eikonal`]): a coarse fast-marching grid over the region
+    /// whose corridor the sweep's best extremal must follow (or cost no more than), else
+    /// a fine grid's corridor seeds multiple shooting and narrow sweeps, and the
+    /// cheapest extremal wins. `None`: no global stage (the sweep alone).
+    pub global: Option<GridParams>,
+    /// Relative excess over the fine grid's value under which a seeded search stops
+    /// trying further windows (the grid's error: its value is within a few tenths of a
+    /// percent of the optimum at the default cell).
+    pub global_tolerance: f64,
 }
 
 impl Default for SearchParams {
@@ -46,6 +57,8 @@ impl Default for SearchParams {
             ga: GaParams::default(),
             refine_candidates: 6,
             refine_iterations: 40,
+            global: Some(GridParams::default()),
+            global_tolerance: 2e-3,
         }
     }
 }
@@ -142,6 +155,33 @@ pub struct Diagnostics {
     pub extremals: usize,
     /// Why no extremal met the target, if none did.
     pub failure: Option<SolveFailure>,
+    /// The global stage, when it ran.
+    pub global: Option<GlobalStage>,
+}
+
+/// What the global stage found and did.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct GlobalStage {
+    /// The grid's value at the start: its estimate of the global optimum.
+    pub grid_value: f64,
+    /// Cost of flying the grid's corridor (a real path: an upper bound).
+    pub corridor_cost: f64,
+    /// Cell of the grid, m.
+    pub cell_m: f64,
+    /// The grid's initial heading (−∇W at the start), rad from north toward east.
+    pub heading0_rad: f64,
+    /// The grid's initial costates λ = ∇W.
+    pub costates0: [f64; 2],
+    /// Whether the sweep's best was worse than the grid value by more than the
+    /// tolerance, so that the grid's seed was searched.
+    pub seeded: bool,
+    /// Extremals the seeded search found.
+    pub seeded_extremals: usize,
+    /// Whether the problem moves (a moving threat or target): the grid is then of the
+    /// field frozen at a few times, its value a seed, not a bound of the optimum.
+    pub moving: bool,
+    /// Why the grid could not run, if so.
+    pub error: Option<String>,
 }
 
 /// One extremal: a run from initial conditions that satisfies the necessary conditions.
@@ -185,6 +225,9 @@ struct Adapter<'p, 'a> {
     problem: &'p Problem<'a>,
     /// The problem with the sweep's coarse integration (see [`coarse_integration`]).
     coarse: Problem<'a>,
+    /// Whether the sweep may locate brackets with coarse shots (not where the residual
+    /// is so steep that the coarse integration's root falls outside the window).
+    use_coarse: bool,
     /// Whether full shots record their nodes (the refinement: a converged shot is then
     /// returned as it is, not integrated again).
     record: bool,
@@ -275,6 +318,9 @@ impl ShootingProblem for Adapter<'_, '_> {
     }
 
     fn shoot_coarse(&mut self, p: &[f64]) -> Option<Shot> {
+        if !self.use_coarse {
+            return None;
+        }
         let (heading, h0) = self.unpack(p);
         let run = self.coarse.shoot(heading, h0, false);
         Some(self.shot_of(&run, p))
@@ -365,6 +411,7 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
             integration: coarse_integration(&problem.integration),
             ..*problem
         },
+        use_coarse: true,
         record: false,
         converged_runs: Vec::new(),
         bounds,
@@ -410,6 +457,20 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
         (found, Method::Sweep, 0)
     };
     let mut found: Vec<Candidate> = found;
+    let mut global = None;
+    // K = 1 makes the eikonal degenerate (no cost away from the terrain: every detour
+    // far enough is free), and the report's K = 1 extremals are the H = 0 ones only
+    if let Some(gp) = &search.global
+        && cp.k < 1.0
+    {
+        let (stage, seeded) = if unknown_h {
+            moving_stage(&mut ad, problem, gp, search, &found)
+        } else {
+            global_stage(&mut ad, problem, gp, search, &found)
+        };
+        found.extend(seeded);
+        global = Some(stage);
+    }
     found.sort_by(|a, b| a.shot.cost.total_cmp(&b.shot.cost));
     let mut distinct: Vec<Candidate> = Vec::new();
     for c in found {
@@ -463,6 +524,7 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
         generations,
         extremals: usize::from(best.is_some()) + exts.len(),
         failure,
+        global,
     };
     Ok(Solution {
         valid: best.is_some(),
@@ -471,6 +533,308 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
         fallback,
         diagnostics,
     })
+}
+
+/// Half-widths of the windows around the grid's heading that the seeded search sweeps,
+/// rad, tried in turn until one gives an extremal as good as the grid value.
+const SEED_WINDOWS_RAD: [f64; 3] = [0.03, 0.1, 0.3];
+/// Half-widths of the windows around the corridor's multiple-shooting heading that
+/// single shooting polishes, rad.
+const POLISH_WINDOWS_RAD: [f64; 3] = [1e-5, 1e-4, 1e-3];
+/// Headings per polishing window.
+const POLISH_POINTS: usize = 7;
+/// Headings per seeded window.
+const SEED_POINTS: usize = 25;
+/// A seeded shot ends after this many times the corridor's flight time.
+const SEED_TIME_FACTOR: f64 = 3.0;
+
+/// The global stage: the grid, its corridor, and (when the sweep's best is worse than
+/// the grid value by more than the tolerance, or there is none) sweeps of narrow windows
+/// around the grid's initial heading. Returns the stage's diagnostics and the converged
+/// candidates of the seeded sweeps.
+fn global_stage(
+    ad: &mut Adapter,
+    problem: &Problem,
+    gp: &GridParams,
+    search: &SearchParams,
+    found: &[Candidate],
+) -> (GlobalStage, Vec<Candidate>) {
+    // a coarse grid decides; a seeded search gets the fine one
+    let coarse = GridParams {
+        nodes_per_length: gp.decision_nodes_per_length,
+        ..*gp
+    };
+    let corridor: Result<Corridor, eikonal::EikonalError> =
+        eikonal::global_corridor(problem, &coarse);
+    let c = match corridor {
+        Ok(c) => c,
+        Err(e) => {
+            let stage = GlobalStage {
+                grid_value: f64::NAN,
+                corridor_cost: f64::NAN,
+                cell_m: f64::NAN,
+                heading0_rad: f64::NAN,
+                costates0: [f64::NAN; 2],
+                seeded: false,
+                seeded_extremals: 0,
+                moving: false,
+                error: Some(e.to_string()),
+            };
+            return (stage, Vec::new());
+        }
+    };
+    let best_c = found
+        .iter()
+        .min_by(|a, b| a.shot.cost.total_cmp(&b.shot.cost));
+    let best = best_c.map_or(f64::INFINITY, |c| c.shot.cost);
+    // the sweep's best flies the grid's corridor (it is the extremal the corridor leads
+    // to, whatever the grid's error in value), or costs no more than flying the
+    // corridor (a real path: two sides of a symmetric hill tie)
+    let along = best_c.is_some_and(|b| {
+        ad.converged_runs
+            .iter()
+            .find(|(q, _)| *q == b.p)
+            .is_some_and(|(_, run)| follows(&c.points, run, SAME_CORRIDOR_CELLS * c.cell_m))
+    });
+    let seeded = !(along || best <= c.path_cost);
+    let mut out: Vec<Candidate> = Vec::new();
+    let c = if seeded {
+        eikonal::global_corridor(problem, gp).unwrap_or(c)
+    } else {
+        c
+    };
+    let target = c.value.min(c.path_cost);
+    if seeded {
+        // the seeded shots stop at a few times the corridor's flight time
+        let len: f64 = c
+            .points
+            .windows(2)
+            .map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1))
+            .sum();
+        let integration = IntegrationParams {
+            tf_max_s: problem
+                .integration
+                .tf_max_s
+                .min(SEED_TIME_FACTOR * len / problem.cost.airspeed_mps),
+            ..problem.integration
+        };
+        let sp = Problem {
+            integration,
+            ..*problem
+        };
+        let mut sa = Adapter {
+            problem: &sp,
+            coarse: Problem {
+                integration: coarse_integration(&integration),
+                ..sp
+            },
+            use_coarse: true,
+            record: true,
+            converged_runs: Vec::new(),
+            bounds: Vec::new(),
+            bearing: ad.bearing,
+            unknown_h: false,
+            len_scale: ad.len_scale,
+            h_scale: ad.h_scale,
+            miss_tol: ad.miss_tol,
+            h_tol: ad.h_tol,
+            shots: 0,
+            rejected: BTreeMap::new(),
+            closest: None,
+        };
+        let good = |got: &[Candidate]| {
+            got.iter()
+                .any(|g| g.shot.cost <= target * (1.0 + search.global_tolerance))
+        };
+        // multiple shooting along the corridor, its heading polished by single shooting
+        if let Some(ce) = corridor::shoot_along(problem, &c.points, &CorridorShooting::default()) {
+            let offset = wrap_pi(ce.heading0_rad - ad.bearing);
+            sa.use_coarse = false;
+            for half in POLISH_WINDOWS_RAD {
+                sa.bounds = vec![(offset - half, offset + half)];
+                let got = search::sweep_1d(&mut sa, POLISH_POINTS, search.refine_iterations);
+                let ok = good(&got);
+                out.extend(got);
+                if ok {
+                    break;
+                }
+            }
+        }
+        // else sweeps of windows around the grid's heading
+        sa.use_coarse = true;
+        if !good(&out) {
+            let offset = wrap_pi(c.heading0_rad - ad.bearing);
+            for half in SEED_WINDOWS_RAD {
+                sa.bounds = vec![(offset - half, offset + half)];
+                let got = search::sweep_1d(&mut sa, SEED_POINTS, search.refine_iterations);
+                let ok = good(&got);
+                out.extend(got);
+                if ok {
+                    break;
+                }
+            }
+        }
+        ad.shots += sa.shots;
+        for (k, v) in sa.rejected {
+            *ad.rejected.entry(k).or_insert(0) += v;
+        }
+        if ad.closest.is_none() {
+            ad.closest = sa.closest;
+        }
+        ad.converged_runs.extend(sa.converged_runs);
+    }
+    let stage = GlobalStage {
+        grid_value: c.value,
+        corridor_cost: c.path_cost,
+        cell_m: c.cell_m,
+        heading0_rad: c.heading0_rad,
+        costates0: c.costates0,
+        seeded,
+        seeded_extremals: out.len(),
+        moving: false,
+        error: None,
+    };
+    (stage, out)
+}
+
+/// Times, as fractions of the straight flight's, at which the moving threats are frozen
+/// for the moving stage's static fields.
+const FROZEN_AT: [f64; 3] = [0.0, 0.5, 1.0];
+/// Half-width of the heading bounds of a moving stage's refinement around its seed, rad.
+const MOVING_SEED_SPAN_RAD: f64 = 0.6;
+
+/// The global stage for a moving threat or target, where no static eikonal holds: the
+/// threats frozen where they are at a few times of the flight and the target at the
+/// straight-line intercept make static fields, each field's corridor gives a seed
+/// (ψ0 its heading, H0 = 0 with a fixed target, the corridor's arrival value
+/// −C (V_Tg / V) cos(ψ_f − ψ_Tg) with a moving one), and Levenberg-Marquardt refines
+/// every seed over (ψ0, H0) beside the GA's candidates. The grid value reported is the
+/// first field's: a seed, not a bound.
+fn moving_stage(
+    ad: &mut Adapter,
+    problem: &Problem,
+    gp: &GridParams,
+    search: &SearchParams,
+    found: &[Candidate],
+) -> (GlobalStage, Vec<Candidate>) {
+    let _ = found;
+    let v = problem.cost.airspeed_mps;
+    // the straight-line intercept of the target
+    let mut t_int = 0.0;
+    for _ in 0..20 {
+        let (n, e) = problem.target.position(t_int);
+        t_int = (n - problem.start_north_m).hypot(e - problem.start_east_m) / v;
+    }
+    let (tn, te) = problem.target.position(t_int);
+    let mut seeds: Vec<Vec<f64>> = Vec::new();
+    let mut first: Option<Corridor> = None;
+    let mut error = None;
+    for frac in FROZEN_AT {
+        let frozen: Vec<crate::world::Threat> = problem
+            .threats
+            .iter()
+            .map(|t| {
+                let (n, e) = t.centre(frac * t_int);
+                crate::world::Threat {
+                    north_m: n,
+                    east_m: e,
+                    speed_mps: 0.0,
+                    ..*t
+                }
+            })
+            .collect();
+        let fp = Problem {
+            threats: &frozen,
+            target: crate::world::Target::fixed(tn, te),
+            ..*problem
+        };
+        match eikonal::global_corridor(&fp, gp) {
+            Ok(c) => {
+                let offset = wrap_pi(c.heading0_rad - ad.bearing);
+                let h0 = if problem.target.is_moving() {
+                    let n = c.points.len();
+                    let (a, b) = (c.points[n.saturating_sub(3)], c.points[n - 1]);
+                    let psi_f = (b.1 - a.1).atan2(b.0 - a.0);
+                    let fl = problem.fields(tn, te, t_int);
+                    -problem.cost.a4(fl.g) * problem.target.speed_mps / v
+                        * (psi_f - problem.target.heading_rad).cos()
+                } else {
+                    0.0
+                };
+                if seeds.iter().all(|q| (q[0] - offset).abs() > 1e-2) {
+                    seeds.push(vec![offset, h0]);
+                }
+                first.get_or_insert(c);
+            }
+            Err(e) => {
+                error.get_or_insert(e.to_string());
+            }
+        }
+    }
+    let saved = ad.bounds.clone();
+    let mut out = Vec::new();
+    for seed in &seeds {
+        ad.bounds = vec![
+            (
+                seed[0] - MOVING_SEED_SPAN_RAD,
+                seed[0] + MOVING_SEED_SPAN_RAD,
+            ),
+            saved[1],
+        ];
+        let p = vec![seed[0], seed[1].clamp(saved[1].0, saved[1].1)];
+        if let Some(c) = search::refine_lm(ad, &p, search.refine_iterations) {
+            out.push(c);
+        }
+    }
+    ad.bounds = saved;
+    let stage = match first {
+        Some(c) => GlobalStage {
+            grid_value: c.value,
+            corridor_cost: c.path_cost,
+            cell_m: c.cell_m,
+            heading0_rad: c.heading0_rad,
+            costates0: c.costates0,
+            seeded: true,
+            seeded_extremals: out.len(),
+            moving: true,
+            error,
+        },
+        None => GlobalStage {
+            grid_value: f64::NAN,
+            corridor_cost: f64::NAN,
+            cell_m: f64::NAN,
+            heading0_rad: f64::NAN,
+            costates0: [f64::NAN; 2],
+            seeded: false,
+            seeded_extremals: 0,
+            moving: true,
+            error,
+        },
+    };
+    (stage, out)
+}
+
+/// How close (in grid cells) every point of the corridor must be to the sweep's best
+/// extremal for the two to be the same corridor.
+const SAME_CORRIDOR_CELLS: f64 = 3.0;
+
+/// Whether every point of `corridor` lies within `tol_m` of the run's path.
+fn follows(corridor: &[(f64, f64)], run: &Run, tol_m: f64) -> bool {
+    let tol2 = tol_m * tol_m;
+    !run.nodes.is_empty()
+        && corridor.iter().all(|&(n, e)| {
+            run.nodes.iter().any(|nd| {
+                let (dn, de) = (nd.state[0] - n, nd.state[1] - e);
+                dn * dn + de * de <= tol2
+            })
+        })
+}
+
+/// An angle in (−π, π].
+fn wrap_pi(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    let r = a.rem_euclid(t);
+    if r > std::f64::consts::PI { r - t } else { r }
 }
 
 fn to_extremal(problem: &Problem, run: Run) -> Extremal {
@@ -518,43 +882,4 @@ pub fn trajectory_of(problem: &Problem, run: &Run) -> Trajectory {
         });
     }
     Trajectory { samples }
-}
-
-/// Cost, time and threat exposure of flying any polyline at the problem's airspeed in
-/// calm air (for comparing extremals with other paths). Each leg is split into pieces
-/// of at most `step_m`; time advances by piece length / V in the simplified formulation
-/// and by the length along the terrain surface / V in the local tangent plane.
-/// Returns (cost, time s, ∫ f_T dt in m·s).
-#[must_use]
-pub fn polyline_cost(problem: &Problem, points: &[(f64, f64)], step_m: f64) -> (f64, f64, f64) {
-    let v = problem.cost.airspeed_mps;
-    let step = if step_m > 0.0 { step_m } else { 1.0 };
-    let mut t = 0.0;
-    let mut cost = 0.0;
-    let mut exposure = 0.0;
-    for w in points.windows(2) {
-        let ((n0, e0), (n1, e1)) = (w[0], w[1]);
-        let l = (n1 - n0).hypot(e1 - e0);
-        let k = (l / step).ceil().max(1.0) as usize;
-        for i in 0..k {
-            // midpoint rule on each piece
-            let s0 = i as f64 / k as f64;
-            let s1 = (i + 1) as f64 / k as f64;
-            let sm = 0.5 * (s0 + s1);
-            let (n, e) = (n0 + sm * (n1 - n0), e0 + sm * (e1 - e0));
-            let mut ds = l / k as f64;
-            if problem.formulation == Formulation::LocalTangentPlane {
-                let (na, ea) = (n0 + s0 * (n1 - n0), e0 + s0 * (e1 - e0));
-                let (nb, eb) = (n0 + s1 * (n1 - n0), e0 + s1 * (e1 - e0));
-                let dz = problem.terrain.sample(nb, eb).f - problem.terrain.sample(na, ea).f;
-                ds = (ds * ds + dz * dz).sqrt();
-            }
-            let dt = ds / v;
-            let fl = problem.fields(n, e, t + 0.5 * dt);
-            cost += problem.cost.a4(fl.g) * dt;
-            exposure += (fl.g - fl.terrain.f) * dt;
-            t += dt;
-        }
-    }
-    (cost, t, exposure)
 }
