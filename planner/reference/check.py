@@ -104,6 +104,11 @@ def check_case(job):
         paths.append(("fmm", fm["path"]))
     d = direct.solve_best(p, paths=paths)
     ok, reason = verdict(rop["valid"], rop.get("cost"), d["best"], fm["value"] if fm else None, a["tol"])
+    # The referee's own trouble is a failure too (the check could not be made), said as such.
+    if d["best"] is None:
+        ok, reason = False, f"{reason}; referee: no direct solution converged"
+    elif d["sim_miss"] > 0.5 or abs(d["sim_cost"] / d["best"] - 1.0) > 1e-4:
+        ok, reason = False, f"{reason}; referee: direct solution does not fly (simulated cost {d['sim_cost']:.6f}, miss {d['sim_miss']:.2e})"
     return {
         "name": name,
         "kind": kind,

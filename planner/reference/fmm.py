@@ -51,6 +51,8 @@ class Field:
 
         X, Y = world(A, B)
         self.c = p.running_cost(X, Y, 0.0, np.exp) * np.ones_like(X)
+        if not np.min(self.c) > 1e-9:
+            raise ValueError(f"{p.name}: the running cost vanishes on the grid (K = 1 on flat ground): no finite speed")
         # The front starts from an iso-cost curve of the straight rays from the start:
         # rho = cost of the straight flight from the start (Gauss-Legendre on the ray),
         # exact to high order near a point source, where geodesics are straight.
