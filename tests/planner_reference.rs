@@ -22,7 +22,9 @@ fn require_python() {
         .args(["-c", "import casadi, skfmm, numpy"])
         .stdin(Stdio::null())
         .output()
-        .unwrap_or_else(|e| panic!("python3 is needed for the reference check and cannot be started: {e}"));
+        .unwrap_or_else(|e| {
+            panic!("python3 is needed for the reference check and cannot be started: {e}")
+        });
     assert!(
         out.status.success(),
         "the reference check needs python3 with casadi, scikit-fmm and numpy \
@@ -33,7 +35,10 @@ fn require_python() {
 
 /// A scratch directory unique to this test process and test.
 fn scratch(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("rop-planner-reference-{}-{test}", std::process::id()));
+    let d = std::env::temp_dir().join(format!(
+        "rop-planner-reference-{}-{test}",
+        std::process::id()
+    ));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).expect("scratch directory");
     d
@@ -80,7 +85,9 @@ fn run_python(args: &[&str], limit: Duration) -> Outcome {
             let _ = child.kill();
             let _ = child.wait();
             let stdout = out_reader.join().unwrap_or_default();
-            panic!("python3 {args:?} did not finish within {limit:?}; its output so far:\n{stdout}");
+            panic!(
+                "python3 {args:?} did not finish within {limit:?}; its output so far:\n{stdout}"
+            );
         }
     };
     Outcome {
