@@ -139,6 +139,8 @@ def main(argv=None):
     ap.add_argument("--fmm-h", type=float, default=1.0, help="fast-marching cell, scenario unit")
     ap.add_argument("--rop-timeout", type=float, default=120.0)
     ap.add_argument("--fake-rop-cost-scale", type=float, default=1.0, dest="scale")
+    ap.add_argument("--kinds", default="static,moving_threat,moving_target",
+                    help="which kinds of case of the family to check (comma-separated)")
     a = ap.parse_args(argv)
     if not os.access(a.rop, os.X_OK):
         print(f"check: {a.rop} is not an executable rop binary", file=sys.stderr)
@@ -146,7 +148,12 @@ def main(argv=None):
     t0 = time.monotonic()
     cases = family.write(a.seed, a.cases, os.path.join(a.out, "cases"))
     opts = {"rop": os.path.abspath(a.rop), "out": a.out, "tol": a.tol, "fmm_h": a.fmm_h, "rop_timeout": a.rop_timeout, "scale": a.scale}
-    jobs = [(n, k, pth, opts) for n, k, pth in cases]
+    kinds = set(a.kinds.split(","))
+    unknown = kinds - {"static", "moving_threat", "moving_target"}
+    if unknown:
+        print(f"check: --kinds: unknown kind {sorted(unknown)[0]!r}", file=sys.stderr)
+        return 2
+    jobs = [(n, k, pth, opts) for n, k, pth in cases if k in kinds]
     print(f"{'case':9} {'kind':14} {'K':>5} {'hills':>5} {'rop':>10} {'direct':>10} {'fmm':>10}  verdict", flush=True)
     results = []
     with multiprocessing.Pool(max(1, a.jobs)) as pool:
