@@ -1266,22 +1266,45 @@ fn a_replan_typed_on_the_ground_is_planned_aboard_and_its_segment_comes_back() {
     // The ground bridge reads the commands, besides the ground station itself (they have
     // no history: one typed before the bridge subscribed would be gone).
     wait_subscribers(&ground, &rop_contracts::names::GCS_COMMANDS, 2);
-    gcs.child
-        .stdin
-        .as_mut()
-        .expect("stdin")
-        .write_all(b"replan 1\nstatus\n")
-        .expect("typed");
+    // What the ground station logs, read as it comes: `status` is typed again until it
+    // names the datalink (it may be typed before the station has heard its bridge).
+    let log = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+    let reader = {
+        let mut err = gcs.child.stderr.take().expect("stderr");
+        let log = std::sync::Arc::clone(&log);
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            while let Ok(n) = std::io::Read::read(&mut err, &mut buf) {
+                if n == 0 {
+                    break;
+                }
+                log.lock()
+                    .expect("log")
+                    .push_str(&String::from_utf8_lossy(&buf[..n]));
+            }
+        })
+    };
+    let stdin = gcs.child.stdin.as_mut().expect("stdin");
+    stdin.write_all(b"replan 1\n").expect("typed");
+    let want = format!("datalink={air_s} ");
+    let clock = rop_bus::clock::Monotonic::start();
+    while !log.lock().expect("log").contains(&want) {
+        assert!(
+            clock.elapsed() < Duration::from_secs(60),
+            "the ground station never named the datalink: {}",
+            log.lock().expect("log")
+        );
+        stdin.write_all(b"status\n").expect("typed");
+        rop_bus::clock::sleep(Duration::from_millis(250));
+    }
     let done = flight.wait(LIMIT).ok("rop run");
     let summary: serde_json::Value = serde_json::from_str(&done.stdout).expect("summary");
     term(gcs.pid());
-    let station = gcs.wait(LIMIT).ok("ground gcs");
+    gcs.wait(LIMIT).ok("ground gcs");
+    reader.join().expect("the log reader");
     // `status` named the datalink to the aircraft's bridge.
-    assert!(
-        station.stderr.contains(&format!("datalink={air_s} ")),
-        "{}",
-        station.stderr
-    );
+    let station = log.lock().expect("log").clone();
+    assert!(station.contains(&want), "{station}");
     term(bridge_g.pid());
     bridge_g.wait(LIMIT).ok("ground bridge");
 
