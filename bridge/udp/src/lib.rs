@@ -27,9 +27,9 @@
 //! and `--report FILE`).
 //!
 //! The link itself is supervised: the sending thread sends the peer a keepalive every
-//! `--keepalive-s` (this side's [`LinkStatus`] as a sample of [`LINK_STATUS`], so the peer
+//! `--keepalive-s` (this side's `LinkStatus` as a sample of `LINK_STATUS`, so the peer
 //! learns whether it is heard, and the echo of the peer's last keepalive, for the round
-//! trip); the receiving side's [`LinkMonitor`] calls the link lost after
+//! trip); the receiving side's `LinkMonitor` calls the link lost after
 //! `--link-timeout-s` without a valid datagram and restored at the next, logs both, and
 //! publishes the status on this host's bus (not in lockstep). `--rate` thins a service
 //! for a narrow link and numbers the samples kept anew.

@@ -558,7 +558,7 @@ fn is_power_of_ten(mut n: u64) -> bool {
     n == 1
 }
 
-/// What a process reports of one of its inputs (see [`rop_procs::input_report`]).
+/// What a process reports of one of its inputs (see `rop_procs`'s `input_report`).
 pub trait InputStats {
     /// Service name.
     fn topic(&self) -> &'static str;

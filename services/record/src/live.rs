@@ -207,7 +207,7 @@ impl Pending {
 }
 
 /// A type-erased passive subscriber (no event listener: publishers make no system call for
-/// it); what the recorder reads with. See [`super::passive`].
+/// it); what the recorder reads with. See [`rop_bus::passive`].
 pub trait Drain {
     /// Service name.
     fn name(&self) -> &'static str;

@@ -5,7 +5,7 @@
 //! code no variant has. A process that acted on such a sample would corrupt its state (a
 //! NaN command poisons the adaptive autopilot's network weights for good) or panic (a map
 //! whose `rows × cols` is larger than the map). So every flight process takes its inputs
-//! through [`rop_bus::bus::Subscriber::take_before`], which refuses a sample that fails its
+//! through `rop_bus::bus::Subscriber::take_before`, which refuses a sample that fails its
 //! type's check, counts it and logs the first (then the 10th, 100th, ...): the sample is
 //! treated as never received. The checks are of what the type itself defines (finite
 //! numbers, counts within the arrays, known codes); ranges that depend on the scenario

@@ -3,7 +3,7 @@
 //! Each message is `#[repr(C)]`, [`ZeroCopySend`] with an explicit versioned iceoryx2 type
 //! name, and [`bytemuck::Pod`]: the `Pod` derive proves at compile time that a type has no
 //! padding, so its bytes are fully defined. That is what makes logs byte-identical between
-//! runs, lets the recorder hash samples, and lets the wire codec ([`rop_bench::wire`]) move them
+//! runs, lets the recorder hash samples, and lets the wire codec (`rop_bench::wire`) move them
 //! without a serializer. `serde` is derived for JSON (echo, recording, summaries).
 //!
 //! One file per direction of flow:
