@@ -129,3 +129,50 @@ mod tests {
         assert_eq!(p.misses(), 1);
     }
 }
+
+/// The longest duration an option may give, s (about 31.7 years): anything longer is a
+/// typing error, and `Duration::from_secs_f64` panics on values it cannot hold.
+pub const MAX_OPTION_SECONDS: f64 = 1e9;
+
+/// Parses a command-line duration in seconds (a clap `value_parser`): finite, at least 0,
+/// at most [`MAX_OPTION_SECONDS`]; the error says what was given and what is allowed.
+pub fn parse_seconds(text: &str) -> Result<f64, String> {
+    let s: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number of seconds"))?;
+    if !s.is_finite() || !(0.0..=MAX_OPTION_SECONDS).contains(&s) {
+        return Err(format!(
+            "{text:?} s is out of range: a duration is between 0 and {MAX_OPTION_SECONDS:e} s"
+        ));
+    }
+    Ok(s)
+}
+
+/// As [`parse_seconds`], and more than zero (a period or an interval).
+pub fn parse_period(text: &str) -> Result<f64, String> {
+    let s = parse_seconds(text)?;
+    if s <= 0.0 {
+        return Err(format!("{text:?} s: a period must be more than 0 s"));
+    }
+    Ok(s)
+}
+
+#[cfg(test)]
+mod option_tests {
+    use super::*;
+
+    #[test]
+    fn durations_on_the_command_line_are_finite_and_in_range() {
+        assert_eq!(parse_seconds("2.5"), Ok(2.5));
+        assert_eq!(parse_seconds("0"), Ok(0.0));
+        for bad in ["-1", "1e20", "inf", "nan", "NaN", "-0.001", "x", ""] {
+            let e = parse_seconds(bad).unwrap_err();
+            assert!(e.contains(&format!("{bad:?}")), "{bad}: {e}");
+        }
+        assert!(parse_period("0").unwrap_err().contains("more than 0"));
+        assert_eq!(parse_period("0.25"), Ok(0.25));
+        // Whatever passes converts without a panic.
+        let _ = Duration::from_secs_f64(parse_seconds("1e9").unwrap());
+    }
+}

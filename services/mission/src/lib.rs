@@ -8,6 +8,8 @@
 //!   refused with the file, the line where toml places it, and the problem.
 //! - **Planning problems** (`rop plan`, `config/scenarios/plans/`): [`plan`] parses one into
 //!   the planner's SI inputs.
+//! - [`interp`]: the trajectory interpolator's algorithm, a pure state machine with its
+//!   own types (the `rop interp` process adapts the bus to it).
 //! - [`dem`]: the one DEM loader both use; [`world`]: terrain plus the world database's
 //!   obstacles; [`command`]: the ground station's console commands; [`toml_values`]:
 //!   lines and non-finite floats of a TOML text, for messages.
@@ -19,6 +21,7 @@
 
 pub mod command;
 pub mod dem;
+pub mod interp;
 pub mod plan;
 pub mod scenario;
 pub mod schema;

@@ -6,7 +6,9 @@
 //! fell silent is logged, `status` shows each, and the report keeps their last states
 //! ([`rop_bus::link::LinkBoard`]).
 
-use std::io::BufRead;
+use std::io::{BufRead, Write};
+
+use anyhow::Context as _;
 
 use serde_json::json;
 use sha2::{Digest, Sha256};
@@ -33,6 +35,11 @@ pub struct GcsArgs {
     #[arg(long)]
     pub interactive: bool,
 }
+
+/// Plans kept for the report (the last ones; every plan counts for validity).
+const MAX_PLANS: usize = 256;
+/// States kept waiting for their command (100 s at the plant's 10 ms).
+const MAX_FLOWN: usize = 10_000;
 
 const HELP: &str = "commands: replan N | trajUpload | trajGo | popup ID NORTH_M EAST_M HEIGHT_M B_M2 | remove ID | move ID NORTH_M EAST_M | status | shutdown | help";
 
@@ -118,11 +125,29 @@ pub fn run(args: GcsArgs) -> anyhow::Result<()> {
     let mut hash = Hash(Sha256::new(), 0);
     let mut obstacles: std::collections::BTreeMap<u32, Obstacle> = Default::default();
     let mut seen_obstacles: std::collections::BTreeMap<u32, Obstacle> = Default::default();
-    let mut plans: Vec<PlannedSegment> = Vec::new();
+    // The last MAX_PLANS plans for the report; every plan's validity, by request id.
+    let mut plans: std::collections::VecDeque<PlannedSegment> = Default::default();
+    let mut plan_valid: std::collections::BTreeMap<u64, bool> = Default::default();
+    let mut plans_dropped = 0u64;
+    // States waiting for the command of the same time (bounded: a state whose command
+    // never comes is dropped, and counted, once MAX_FLOWN wait).
     let mut flown: std::collections::VecDeque<ExtMan0> = Default::default();
-    let mut history = String::from(
-        "t_s,maneuver,source,cmd_north_m,cmd_east_m,cmd_alt_m,cmd_heading_deg,north_m,east_m,alt_m,heading_deg,airspeed_mps,cross_track_m\n",
-    );
+    let mut unmatched_states = 0u64;
+    // history.csv is written as the flight goes (nothing of it is kept in memory).
+    let mut history = match &ctx.args.out {
+        Some(dir) => {
+            std::fs::create_dir_all(dir)?;
+            let path = dir.join("history.csv");
+            let f = std::fs::File::create(&path)
+                .with_context(|| format!("creating {}", path.display()))?;
+            let mut w = std::io::BufWriter::new(f);
+            w.write_all(
+                b"t_s,maneuver,source,cmd_north_m,cmd_east_m,cmd_alt_m,cmd_heading_deg,north_m,east_m,alt_m,heading_deg,airspeed_mps,cross_track_m\n",
+            )?;
+            Some((w, path))
+        }
+        None => None,
+    };
     let (mut xt_sum2, mut xt_n, mut xt_max) = (0.0f64, 0u64, 0.0f64);
     let mut min_margin = f64::INFINITY;
     let mut final_miss = f64::INFINITY;
@@ -160,9 +185,20 @@ pub fn run(args: GcsArgs) -> anyhow::Result<()> {
             }
         }
         take(&mut s_seg, &tick, realtime, &mut segs, &mut hash)?;
-        plans.extend(segs.iter().map(|(_, p)| *p));
+        for (_, p) in &segs {
+            plan_valid.insert(p.request_id, p.valid == 1);
+            if plans.len() == MAX_PLANS {
+                plans.pop_front();
+                plans_dropped += 1;
+            }
+            plans.push_back(*p);
+        }
         take(&mut s_e0, &tick, realtime, &mut e0, &mut hash)?;
         for (_, s) in &e0 {
+            if flown.len() == MAX_FLOWN {
+                flown.pop_front();
+                unmatched_states += 1;
+            }
             flown.push_back(*s);
             last_state = Some(*s);
             let (n, e) = (s.pos_ned_m[0], s.pos_ned_m[1]);
@@ -188,22 +224,26 @@ pub fn run(args: GcsArgs) -> anyhow::Result<()> {
             if c.source == CommandSource::Planner as u32 {
                 followed.insert(c.plan_id);
             }
-            history.push_str(&format!(
-                "{:.3},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{}\n",
-                c.time_s,
-                c.maneuver,
-                c.source,
-                c.pos_ned_m[0],
-                c.pos_ned_m[1],
-                c.alt_m,
-                c.heading_rad.to_degrees(),
-                f.pos_ned_m[0],
-                f.pos_ned_m[1],
-                f.alt_m,
-                f.euler_rad[2].to_degrees(),
-                f.airspeed_mps,
-                xt.map(|x| format!("{x:.3}")).unwrap_or_default()
-            ));
+            if let Some((w, path)) = &mut history {
+                writeln!(
+                    w,
+                    "{:.3},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{}",
+                    c.time_s,
+                    c.maneuver,
+                    c.source,
+                    c.pos_ned_m[0],
+                    c.pos_ned_m[1],
+                    c.alt_m,
+                    c.heading_rad.to_degrees(),
+                    f.pos_ned_m[0],
+                    f.pos_ned_m[1],
+                    f.alt_m,
+                    f.euler_rad[2].to_degrees(),
+                    f.airspeed_mps,
+                    xt.map(|x| format!("{x:.3}")).unwrap_or_default()
+                )
+                .with_context(|| format!("writing {}", path.display()))?;
+            }
             if !completed && c.maneuver >= n_segments {
                 completed = true;
                 let m = GcsCommand {
@@ -319,19 +359,19 @@ pub fn run(args: GcsArgs) -> anyhow::Result<()> {
         ctx.beat.tick(&tick, ticker.deadline_misses())?;
         ticker.done()?;
     }
-    let valid = plans
+    let valid = plan_valid
         .iter()
-        .filter(|p| followed.contains(&p.request_id))
-        .all(|p| p.valid == 1);
+        .filter(|(id, _)| followed.contains(id))
+        .all(|(_, v)| *v);
     let digest: String = hash
         .0
         .finalize()
         .iter()
         .map(|b| format!("{b:02x}"))
         .collect();
-    if let Some(dir) = &ctx.args.out {
-        std::fs::create_dir_all(dir)?;
-        std::fs::write(dir.join("history.csv"), &history)?;
+    if let Some((mut w, path)) = history {
+        w.flush()
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     let plans_json: Vec<_> = plans
         .iter()
@@ -356,6 +396,9 @@ pub fn run(args: GcsArgs) -> anyhow::Result<()> {
             "deadline_misses": ticker.deadline_misses(),
             "commands": issued,
             "plans": plans_json,
+            "plans_received": plans_dropped + plans.len() as u64,
+            "plans_not_in_report": plans_dropped,
+            "states_without_command": unmatched_states,
             "obstacles": seen_obstacles.values().collect::<Vec<_>>(),
             "links": links.to_json(),
         }),

@@ -70,10 +70,10 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     pub await_slots: u32,
     /// Real time: look for new services this often, s.
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = 0.2, value_parser = rop_bus::clock::parse_period)]
     pub discover_every_s: f64,
     /// Real time: stop after this many seconds (default: until SIGINT/SIGTERM).
-    #[arg(long)]
+    #[arg(long, value_parser = rop_bus::clock::parse_seconds)]
     pub duration_s: Option<f64>,
     /// Node name of the recorder.
     #[arg(long, default_value = "record")]

@@ -59,7 +59,7 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = WaitMode::Hybrid)]
     pub mode: WaitMode,
     /// How long the master waits for the participants to join, s.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, value_parser = rop_bus::clock::parse_seconds)]
     pub join_timeout_s: f64,
 }
 

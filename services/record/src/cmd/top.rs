@@ -32,7 +32,7 @@ pub struct Args {
     #[arg(long)]
     pub run: String,
     /// Refresh interval, s.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = rop_bus::clock::parse_period)]
     pub interval_s: f64,
     /// Sample one interval, print once, exit.
     #[arg(long)]
