@@ -1,5 +1,6 @@
-//! Multiple shooting of the pseudo-3-D extremal along the global stage's corridor, for
-//! the static problem (H ≡ 0) where single shooting is too sensitive to converge.
+//! Multiple shooting of the pseudo-3-D extremal along the global stage's corridor, where
+//! single shooting is too sensitive to converge: the static problem (H ≡ 0) and the
+//! moving one (a moving threat or target: H carried and free).
 //!
 //! A detour around a field of hills can start more than 90° away from the target and
 //! turn through 180°: the miss then changes by millions of feet per radian of initial
@@ -12,6 +13,11 @@
 //! V; Levenberg-Marquardt solves them with a forward-difference Jacobian built segment
 //! by segment. The ψ0 found is then polished by the caller's single shooting, which
 //! checks every necessary condition along the whole run.
+//!
+//! With a moving threat or target H is not constant (Ḣ = K g_t) and H0 is unknown:
+//! every node then carries (x, y, ψ, H), the unknowns at the start are (ψ0, H0), and the
+//! last segment must end at the target's position at T with H(T) = H_f, its terminal
+//! value (0 for a fixed target): 4M − 1 unknowns and residuals.
 
 use crate::formulation;
 use crate::linalg::solve_dense;
@@ -52,24 +58,54 @@ pub struct CorridorExtremal {
     pub residual: f64,
 }
 
-/// (x, y, ψ internal) integrated over `tau` seconds with H = 0, RK4 in `n` steps.
-fn segment(problem: &Problem, t0: f64, y0: [f64; 3], tau: f64, n: usize) -> [f64; 3] {
-    let rate = |t: f64, y: &[f64; 3]| -> [f64; 3] {
+/// A converged multiple-shooting solution of a moving problem: its initial heading,
+/// initial Hamiltonian and final time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MovingCorridorExtremal {
+    /// Initial heading, rad from north toward east.
+    pub heading0_rad: f64,
+    /// Initial Hamiltonian H0.
+    pub h0: f64,
+    /// Final time, s.
+    pub tf_s: f64,
+    /// The largest scaled residual at the end (jumps, terminal miss and H(t_f) − H_f).
+    pub residual: f64,
+}
+
+/// (x, y, ψ internal, H) integrated over `tau` seconds from t0, RK4 in `n` steps; with
+/// `carry_h` false H stays 0 (the static problem).
+fn segment(
+    problem: &Problem,
+    t0: f64,
+    y0: [f64; 4],
+    tau: f64,
+    n: usize,
+    carry_h: bool,
+) -> [f64; 4] {
+    let rate = |t: f64, y: &[f64; 4]| -> [f64; 4] {
         let fl = problem.fields(y[0], y[1], t);
-        let r = formulation::rates(problem.formulation, &problem.cost, &fl, y[2], 0.0, [0.0; 2]);
-        [r.north_dot, r.east_dot, r.psi_dot]
+        let h = if carry_h { y[3] } else { 0.0 };
+        let r = formulation::rates(problem.formulation, &problem.cost, &fl, y[2], h, [0.0; 2]);
+        let hd = if carry_h { r.h_dot } else { 0.0 };
+        [r.north_dot, r.east_dot, r.psi_dot, hd]
     };
     let h = tau / n as f64;
     let mut y = y0;
     let mut t = t0;
-    let add =
-        |y: &[f64; 3], a: f64, k: &[f64; 3]| [y[0] + a * k[0], y[1] + a * k[1], y[2] + a * k[2]];
+    let add = |y: &[f64; 4], a: f64, k: &[f64; 4]| {
+        [
+            y[0] + a * k[0],
+            y[1] + a * k[1],
+            y[2] + a * k[2],
+            y[3] + a * k[3],
+        ]
+    };
     for _ in 0..n {
         let k1 = rate(t, &y);
         let k2 = rate(t + 0.5 * h, &add(&y, 0.5 * h, &k1));
         let k3 = rate(t + 0.5 * h, &add(&y, 0.5 * h, &k2));
         let k4 = rate(t + h, &add(&y, h, &k3));
-        for i in 0..3 {
+        for i in 0..4 {
             y[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }
         t += h;
@@ -123,6 +159,44 @@ pub fn shoot_along(
     corridor: &[(f64, f64)],
     cs: &CorridorShooting,
 ) -> Option<CorridorExtremal> {
+    let (psi0, _, tf_s, residual) = multiple_shooting(problem, corridor, cs, false)?;
+    Some(CorridorExtremal {
+        heading0_rad: problem.formulation.heading_from_internal(psi0),
+        tf_s,
+        residual,
+    })
+}
+
+/// Multiple shooting along `corridor` (start first, its end last) for a moving problem
+/// (a moving threat or target): every node also carries H, whose rate is K g_t; the
+/// end is the target's position at the final time, where H must equal its terminal
+/// value H_f (0 for a fixed target). The nodes' H is seeded by integrating K g_t back
+/// from H_f along the corridor flown at V. `None` if it does not converge.
+#[must_use]
+pub fn shoot_along_moving(
+    problem: &Problem,
+    corridor: &[(f64, f64)],
+    cs: &CorridorShooting,
+) -> Option<MovingCorridorExtremal> {
+    let (psi0, h0, tf_s, residual) = multiple_shooting(problem, corridor, cs, true)?;
+    Some(MovingCorridorExtremal {
+        heading0_rad: problem.formulation.heading_from_internal(psi0),
+        h0,
+        tf_s,
+        residual,
+    })
+}
+
+/// The multiple shooting of [`shoot_along`] (`carry_h` false: nodes (x, y, ψ), H ≡ 0)
+/// and [`shoot_along_moving`] (`carry_h`: nodes (x, y, ψ, H)). Returns (ψ0 internal,
+/// H0, T, largest residual).
+#[allow(clippy::too_many_lines)]
+fn multiple_shooting(
+    problem: &Problem,
+    corridor: &[(f64, f64)],
+    cs: &CorridorShooting,
+    carry_h: bool,
+) -> Option<(f64, f64, f64, f64)> {
     if corridor.len() < 2 {
         return None;
     }
@@ -135,32 +209,89 @@ pub fn shoot_along(
     let m = ((t_guess / cs.max_segment_s).ceil() as usize).clamp(cs.segments.0, cs.segments.1);
     let (nodes, _) = resample(corridor, m);
     let form = problem.formulation;
-    // unknowns: [ψ0, (x, y, ψ)_1 .. (x, y, ψ)_{m−1}, T]
-    let nu = 3 * m - 1;
+    // states per node, unknowns at the start (ψ0, and H0 when carried)
+    let ns = if carry_h { 4 } else { 3 };
+    let n0 = ns - 2;
+    // unknowns: [ψ0, (H0), (x, y, ψ, (H))_1 .. _{m−1}, T]
+    let nu = n0 + ns * (m - 1) + 1;
+    let off = |k: usize| n0 + ns * (k - 1);
+    let h_scale = problem
+        .cost
+        .a4(problem
+            .fields(problem.start_north_m, problem.start_east_m, 0.0)
+            .g)
+        .abs()
+        .max(1e-6);
+    let final_h = |y: &[f64; 4], t: f64| -> f64 {
+        let fl = problem.fields(y[0], y[1], t);
+        formulation::final_hamiltonian(
+            form,
+            &problem.cost,
+            &fl,
+            y[2],
+            problem.target.speed_mps,
+            problem.target.heading_rad,
+        )
+    };
     let mut p = vec![0.0; nu];
     p[0] = form.internal_from_heading(nodes[0].2);
     for k in 1..m {
         let (x, y, h) = nodes[k];
-        p[3 * k - 2] = x;
-        p[3 * k - 1] = y;
-        p[3 * k] = form.internal_from_heading(h);
+        p[off(k)] = x;
+        p[off(k) + 1] = y;
+        p[off(k) + 2] = form.internal_from_heading(h);
     }
     p[nu - 1] = t_guess;
+    if carry_h {
+        // H back from H_f: H_k = H_{k+1} − ∫ K g_t dt over the corridor flown at V
+        let dt = t_guess / m as f64;
+        let hdot = |k: usize| {
+            let (x, y, _) = nodes[k];
+            problem.cost.kg() * problem.fields(x, y, k as f64 * dt).gt
+        };
+        let (xe, ye, he) = nodes[m];
+        let mut hk = final_h(&[xe, ye, form.internal_from_heading(he), 0.0], t_guess);
+        let mut hs = vec![0.0; m + 1];
+        hs[m] = hk;
+        for k in (0..m).rev() {
+            hk -= 0.5 * (hdot(k) + hdot(k + 1)) * dt;
+            hs[k] = hk;
+        }
+        p[1] = hs[0];
+        for k in 1..m {
+            p[off(k) + 3] = hs[k];
+        }
+    }
     let len_scale = length.max(1e-9);
     let steps = |tau: f64| ((tau * cs.steps_per_s).ceil() as usize).max(2);
     let start = [problem.start_north_m, problem.start_east_m];
-    let target = [problem.target.north_m, problem.target.east_m];
-    let node_state = |p: &[f64], k: usize| -> [f64; 3] {
+    let node_state = |p: &[f64], k: usize| -> [f64; 4] {
         if k == 0 {
-            [start[0], start[1], p[0]]
+            [start[0], start[1], p[0], if carry_h { p[1] } else { 0.0 }]
         } else {
-            [p[3 * k - 2], p[3 * k - 1], p[3 * k]]
+            let o = off(k);
+            [
+                p[o],
+                p[o + 1],
+                p[o + 2],
+                if carry_h { p[o + 3] } else { 0.0 },
+            ]
         }
     };
-    // residual of segment k (3 rows, the last segment 2), scaled
-    let seg_res = |p: &[f64], k: usize| -> [f64; 3] {
-        let tau = p[nu - 1] / m as f64;
-        let y1 = segment(problem, k as f64 * tau, node_state(p, k), tau, steps(tau));
+    // rows of segment k's residual: the jumps, or at the last the miss (and H's)
+    let nrow = |k: usize| if k + 1 < m { ns } else { ns - 1 };
+    // residual of segment k, scaled
+    let seg_res = |p: &[f64], k: usize| -> [f64; 4] {
+        let tf = p[nu - 1];
+        let tau = tf / m as f64;
+        let y1 = segment(
+            problem,
+            k as f64 * tau,
+            node_state(p, k),
+            tau,
+            steps(tau),
+            carry_h,
+        );
         if k + 1 < m {
             let nx = node_state(p, k + 1);
             let dpsi = y1[2] - nx[2];
@@ -170,24 +301,43 @@ pub fn shoot_along(
                 (y1[0] - nx[0]) / len_scale,
                 (y1[1] - nx[1]) / len_scale,
                 dpsi,
+                if carry_h {
+                    (y1[3] - nx[3]) / h_scale
+                } else {
+                    0.0
+                },
+            ]
+        } else if carry_h {
+            let (tn, te) = problem.target.position(tf);
+            [
+                (y1[0] - tn) / len_scale,
+                (y1[1] - te) / len_scale,
+                (y1[3] - final_h(&y1, tf)) / h_scale,
+                0.0,
             ]
         } else {
             [
-                (y1[0] - target[0]) / len_scale,
-                (y1[1] - target[1]) / len_scale,
+                (y1[0] - problem.target.north_m) / len_scale,
+                (y1[1] - problem.target.east_m) / len_scale,
+                0.0,
                 0.0,
             ]
         }
     };
-    let rows = 3 * m - 1;
+    let rows = ns * m - 1;
     let residual = |p: &[f64]| -> Option<Vec<f64>> {
         let mut r = Vec::with_capacity(rows);
         for k in 0..m {
             let s = seg_res(p, k);
-            let n = if k + 1 < m { 3 } else { 2 };
-            r.extend_from_slice(&s[..n]);
+            r.extend_from_slice(&s[..nrow(k)]);
         }
         r.iter().all(|v| v.is_finite()).then_some(r)
+    };
+    // forward-difference step of each state of a node: x, y by the length, ψ, H by H's scale
+    let step_of = |i: usize| match i {
+        0 | 1 => 1e-7 * len_scale,
+        2 => 1e-7,
+        _ => 1e-7 * h_scale,
     };
     let norm2 = |r: &[f64]| r.iter().map(|v| v * v).sum::<f64>();
     let mut r = residual(&p)?;
@@ -200,40 +350,40 @@ pub fn shoot_along(
         }
         // Jacobian, rows × nu, segment by segment
         let mut jac = vec![0.0; rows * nu];
-        let row0 = |k: usize| 3 * k;
+        let row0 = |k: usize| ns * k;
         for k in 0..m {
             let base = seg_res(&p, k);
-            let nrow = if k + 1 < m { 3 } else { 2 };
-            let cols: Vec<usize> = if k == 0 {
-                vec![0]
+            let nr = nrow(k);
+            // (column, step) of the unknowns of node k
+            let cols: Vec<(usize, f64)> = if k == 0 {
+                (0..n0).map(|i| (i, step_of(i + 2))).collect()
             } else {
-                vec![3 * k - 2, 3 * k - 1, 3 * k]
+                (0..ns).map(|i| (off(k) + i, step_of(i))).collect()
             };
-            for &c in &cols {
-                let hstep = if c == 0 || (c % 3 == 0) {
-                    1e-7
-                } else {
-                    1e-7 * len_scale
-                };
+            for &(c, hstep) in &cols {
                 let mut q = p.clone();
                 q[c] += hstep;
                 let s = seg_res(&q, k);
-                for i in 0..nrow {
+                for i in 0..nr {
                     jac[(row0(k) + i) * nu + c] = (s[i] - base[i]) / hstep;
                 }
             }
-            // the next node enters segment k's residual with −1 (x, y scaled, ψ)
+            // the next node enters segment k's residual with −1 (x, y, H scaled, ψ)
             if k + 1 < m {
-                jac[row0(k) * nu + 3 * (k + 1) - 2] = -1.0 / len_scale;
-                jac[(row0(k) + 1) * nu + 3 * (k + 1) - 1] = -1.0 / len_scale;
-                jac[(row0(k) + 2) * nu + 3 * (k + 1)] = -1.0;
+                let o = off(k + 1);
+                jac[row0(k) * nu + o] = -1.0 / len_scale;
+                jac[(row0(k) + 1) * nu + o + 1] = -1.0 / len_scale;
+                jac[(row0(k) + 2) * nu + o + 2] = -1.0;
+                if carry_h {
+                    jac[(row0(k) + 3) * nu + o + 3] = -1.0 / h_scale;
+                }
             }
             // T
             let ht = 1e-7 * p[nu - 1].max(1e-3);
             let mut q = p.clone();
             q[nu - 1] += ht;
             let s = seg_res(&q, k);
-            for i in 0..nrow {
+            for i in 0..nr {
                 jac[(row0(k) + i) * nu + nu - 1] = (s[i] - base[i]) / ht;
             }
         }
@@ -286,9 +436,6 @@ pub fn shoot_along(
         }
     }
     let worst = r.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-    (f.sqrt() < 1e-6).then(|| CorridorExtremal {
-        heading0_rad: form.heading_from_internal(p[0]),
-        tf_s: p[nu - 1],
-        residual: worst,
-    })
+    let h0 = if carry_h { p[1] } else { 0.0 };
+    (f.sqrt() < 1e-6).then_some((p[0], h0, p[nu - 1], worst))
 }

@@ -111,7 +111,7 @@ pub enum EikonalError {
 }
 
 #[derive(Clone, Copy, PartialEq)]
-struct Trial(f64, usize);
+pub(crate) struct Trial(pub(crate) f64, pub(crate) usize);
 
 impl Eq for Trial {}
 
@@ -128,9 +128,9 @@ impl Ord for Trial {
     }
 }
 
-const FAR: u8 = 0;
-const TRIAL: u8 = 1;
-const KNOWN: u8 = 2;
+pub(crate) const FAR: u8 = 0;
+pub(crate) const TRIAL: u8 = 1;
+pub(crate) const KNOWN: u8 = 2;
 
 /// The slowness C/V at a point, with the penalty at t = 0.
 fn slowness(problem: &Problem, north_m: f64, east_m: f64) -> f64 {
@@ -275,7 +275,7 @@ pub fn value_field(problem: &Problem, gp: &GridParams) -> Result<ValueField, Eik
     })
 }
 
-fn neighbours(idx: usize, nn: usize, ne: usize) -> [Option<usize>; 4] {
+pub(crate) fn neighbours(idx: usize, nn: usize, ne: usize) -> [Option<usize>; 4] {
     let (i, j) = (idx / ne, idx % ne);
     [
         (i > 0).then(|| idx - ne),
@@ -287,7 +287,15 @@ fn neighbours(idx: usize, nn: usize, ne: usize) -> [Option<usize>; 4] {
 
 /// The upwind value at node `idx` from its known neighbours: second order along an
 /// axis where the next node out is known and not larger, first order otherwise.
-fn update(idx: usize, w: &[f64], state: &[u8], s: &[f64], nn: usize, ne: usize, h: f64) -> f64 {
+pub(crate) fn update(
+    idx: usize,
+    w: &[f64],
+    state: &[u8],
+    s: &[f64],
+    nn: usize,
+    ne: usize,
+    h: f64,
+) -> f64 {
     let (i, j) = (idx / ne, idx % ne);
     // per axis: (coefficient, value) of the better side
     let mut terms: [(f64, f64); 2] = [(0.0, f64::INFINITY); 2];

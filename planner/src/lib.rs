@@ -17,8 +17,9 @@
 //!   independent of the equations.
 //! - [`eikonal`]: the global stage, fast marching on the static problem's eikonal: the
 //!   grid's value (the global optimum's estimate), the corridor, the seed heading and
-//!   costates; [`corridor`]: multiple shooting along that corridor where single
-//!   shooting is too sensitive.
+//!   costates; [`arrival`]: its time-dependent forward march for moving threats and
+//!   targets; [`corridor`]: multiple shooting along a corridor where single shooting is
+//!   too sensitive.
 //! - [`mod@solve`]: the whole solve, its result and diagnostics; [`summary`]: what a
 //!   command line reports of it (every extremal, the chosen one, the gap to the grid).
 //! - [`trajectory`]: samples, evaluation at any time, resampling, smoothing.
@@ -46,12 +47,21 @@
 //! 8- or 16-neighbour graph's path is metrically biased by 1–8 %.
 //!
 //! With a moving threat or target the field is not static and there is no eikonal over
-//! the plane alone; a space–time grid would multiply the cost by the number of time
-//! levels. The solve instead freezes the threats at 0, ½ and 1 of the straight flight's
-//! time with the target at its straight-line intercept, takes each static field's
-//! corridor as a seed for (ψ0, H0) and refines the seeds by Levenberg-Marquardt beside
-//! the GA's candidates. This is a seed only, and it is weak: against the independent
-//! direct solutions most moving-threat cases of the random family are still missed.
+//! the plane alone. A space–time grid would multiply the work by its number of time
+//! levels and, at constant airspeed, still needs a time per node only: the time a path
+//! reaches a point is its length over V. So the solve marches *forward* from the start
+//! with the time carried by the front ([`arrival`]): every node sees the threats where
+//! they are when the front gets there, and a moving target is met where the front's time
+//! equals the target's (the roots of τ(p(t)) = t along its track). The front is the
+//! cheapest path to each point, not the exact space–time optimum, so its corridors (to
+//! the target, or to each meeting point) are tried beside those of static fields with
+//! the threats frozen at 0, ½ and 1 of the straight flight. Each corridor seeds multiple
+//! shooting that carries H (Ḣ = K g_t) and the free final time
+//! ([`corridor::shoot_along_moving`]): single shooting over (ψ0, H0) is as sensitive here
+//! as in the static case, and the GA over (ψ0, H0) settles on the straight extremal
+//! through the threat. Levenberg-Marquardt on single shots then turns each
+//! multiple-shooting solution into an extremal that meets every condition; these join
+//! the GA's candidates and the cheapest wins.
 //!
 //! # What the tests found in the report's algebra
 //!
@@ -94,6 +104,7 @@
 #![forbid(unsafe_code)]
 
 pub mod airframe;
+pub mod arrival;
 pub mod cases;
 pub mod corridor;
 pub mod eikonal;

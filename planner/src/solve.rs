@@ -3,6 +3,7 @@
 
 use std::collections::BTreeMap;
 
+use crate::arrival;
 use crate::corridor::{self, CorridorShooting};
 use crate::eikonal::{self, Corridor, GridParams};
 pub use crate::polyline::polyline_cost;
@@ -703,13 +704,17 @@ const FROZEN_AT: [f64; 3] = [0.0, 0.5, 1.0];
 /// Half-width of the heading bounds of a moving stage's refinement around its seed, rad.
 const MOVING_SEED_SPAN_RAD: f64 = 0.6;
 
-/// The global stage for a moving threat or target, where no static eikonal holds: the
-/// threats frozen where they are at a few times of the flight and the target at the
-/// straight-line intercept make static fields, each field's corridor gives a seed
-/// (ψ0 its heading, H0 = 0 with a fixed target, the corridor's arrival value
-/// −C (V_Tg / V) cos(ψ_f − ψ_Tg) with a moving one), and Levenberg-Marquardt refines
-/// every seed over (ψ0, H0) beside the GA's candidates. The grid value reported is the
-/// first field's: a seed, not a bound.
+/// The global stage for a moving threat or target, where no static eikonal holds.
+/// Corridors come from the time-dependent forward march ([`arrival`]: to the target, or
+/// to each point where its front meets a moving target) and from static fields with the
+/// threats frozen where they are at a few times of the straight flight and the target at
+/// its straight-line intercept. Multiple shooting carrying H ([`corridor::shoot_along_moving`])
+/// along each corridor gives (ψ0, H0), which Levenberg-Marquardt on single shots refines
+/// into an extremal; the frozen fields' corridor headings (H0 = 0 with a fixed target,
+/// the corridor's arrival value −C (V_Tg / V) cos(ψ_f − ψ_Tg) with a moving one) are
+/// refined too. The extremals join the GA's; the cheapest wins. The value reported is
+/// the forward march's: an estimate, not a bound.
+#[allow(clippy::too_many_lines)]
 fn moving_stage(
     ad: &mut Adapter,
     problem: &Problem,
@@ -719,16 +724,40 @@ fn moving_stage(
 ) -> (GlobalStage, Vec<Candidate>) {
     let _ = found;
     let v = problem.cost.airspeed_mps;
-    // the straight-line intercept of the target
-    let mut t_int = 0.0;
-    for _ in 0..20 {
-        let (n, e) = problem.target.position(t_int);
-        t_int = (n - problem.start_north_m).hypot(e - problem.start_east_m) / v;
-    }
+    let t_int = arrival::straight_intercept_s(problem);
     let (tn, te) = problem.target.position(t_int);
-    let mut seeds: Vec<Vec<f64>> = Vec::new();
-    let mut first: Option<Corridor> = None;
+    let mut corridors: Vec<Vec<(f64, f64)>> = Vec::new();
     let mut error = None;
+    let mut stage = GlobalStage {
+        grid_value: f64::NAN,
+        corridor_cost: f64::NAN,
+        cell_m: f64::NAN,
+        heading0_rad: f64::NAN,
+        costates0: [f64::NAN; 2],
+        seeded: true,
+        seeded_extremals: 0,
+        moving: true,
+        error: None,
+    };
+    match arrival::arrival_corridors(problem, gp) {
+        Ok(cs) => {
+            if let Some(c) = cs.first() {
+                let (cost, _, _) = polyline_cost(problem, &c.points, c.cell_m);
+                let (a, b) = (c.points[0], c.points[1.min(c.points.len() - 1)]);
+                let heading = (b.1 - a.1).atan2(b.0 - a.0);
+                let fl = problem.fields(problem.start_north_m, problem.start_east_m, 0.0);
+                let l = problem.cost.a4(fl.g) / v;
+                stage.grid_value = c.value;
+                stage.corridor_cost = cost;
+                stage.cell_m = c.cell_m;
+                stage.heading0_rad = heading;
+                stage.costates0 = [-l * heading.cos(), -l * heading.sin()];
+            }
+            corridors.extend(cs.into_iter().map(|c| c.points));
+        }
+        Err(e) => error = Some(e.to_string()),
+    }
+    let mut seeds: Vec<Vec<f64>> = Vec::new();
     for frac in FROZEN_AT {
         let frozen: Vec<crate::world::Threat> = problem
             .threats
@@ -764,16 +793,43 @@ fn moving_stage(
                 if seeds.iter().all(|q| (q[0] - offset).abs() > 1e-2) {
                     seeds.push(vec![offset, h0]);
                 }
-                first.get_or_insert(c);
+                if stage.grid_value.is_nan() {
+                    stage.grid_value = c.value;
+                    stage.corridor_cost = c.path_cost;
+                    stage.cell_m = c.cell_m;
+                    stage.heading0_rad = c.heading0_rad;
+                    stage.costates0 = c.costates0;
+                }
+                if corridors
+                    .iter()
+                    .all(|q| !same_corridor(q, &c.points, 2.0 * c.cell_m))
+                {
+                    corridors.push(c.points);
+                }
             }
             Err(e) => {
                 error.get_or_insert(e.to_string());
             }
         }
     }
+    // multiple shooting along each corridor: its (ψ0, H0) seeds the refinement first
+    let cs = CorridorShooting::default();
+    let mut shot_seeds: Vec<Vec<f64>> = Vec::new();
+    for pts in &corridors {
+        if let Some(me) = corridor::shoot_along_moving(problem, pts, &cs) {
+            let offset = wrap_pi(me.heading0_rad - ad.bearing);
+            if shot_seeds
+                .iter()
+                .all(|q| (q[0] - offset).abs() > 1e-6 || (q[1] - me.h0).abs() > 1e-6 * ad.h_scale)
+            {
+                shot_seeds.push(vec![offset, me.h0]);
+            }
+        }
+    }
+    shot_seeds.extend(seeds);
     let saved = ad.bounds.clone();
     let mut out = Vec::new();
-    for seed in &seeds {
+    for seed in &shot_seeds {
         ad.bounds = vec![
             (
                 seed[0] - MOVING_SEED_SPAN_RAD,
@@ -787,31 +843,26 @@ fn moving_stage(
         }
     }
     ad.bounds = saved;
-    let stage = match first {
-        Some(c) => GlobalStage {
-            grid_value: c.value,
-            corridor_cost: c.path_cost,
-            cell_m: c.cell_m,
-            heading0_rad: c.heading0_rad,
-            costates0: c.costates0,
-            seeded: true,
-            seeded_extremals: out.len(),
-            moving: true,
-            error,
-        },
-        None => GlobalStage {
-            grid_value: f64::NAN,
-            corridor_cost: f64::NAN,
-            cell_m: f64::NAN,
-            heading0_rad: f64::NAN,
-            costates0: [f64::NAN; 2],
-            seeded: false,
-            seeded_extremals: 0,
-            moving: true,
-            error,
-        },
-    };
+    stage.error = error;
+    stage.seeded = !corridors.is_empty() || !shot_seeds.is_empty();
+    stage.seeded_extremals = out.len();
     (stage, out)
+}
+
+/// Whether two corridors lie within `tol_m` of each other, point by point at equal
+/// fractions of their lengths (a coarse test for the same corridor).
+fn same_corridor(a: &[(f64, f64)], b: &[(f64, f64)], tol_m: f64) -> bool {
+    let at = |p: &[(f64, f64)], f: f64| {
+        let i = ((p.len() - 1) as f64 * f).round() as usize;
+        p[i.min(p.len() - 1)]
+    };
+    !a.is_empty()
+        && !b.is_empty()
+        && (0..=10).all(|k| {
+            let f = f64::from(k) / 10.0;
+            let (p, q) = (at(a, f), at(b, f));
+            (p.0 - q.0).hypot(p.1 - q.1) <= tol_m
+        })
 }
 
 /// How close (in grid cells) every point of the corridor must be to the sweep's best
