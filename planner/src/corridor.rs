@@ -159,7 +159,7 @@ pub fn shoot_along(
     corridor: &[(f64, f64)],
     cs: &CorridorShooting,
 ) -> Option<CorridorExtremal> {
-    let (psi0, _, tf_s, residual) = multiple_shooting(problem, corridor, cs, false)?;
+    let (psi0, _, tf_s, residual) = multiple_shooting(problem, corridor, cs, None)?;
     Some(CorridorExtremal {
         heading0_rad: problem.formulation.heading_from_internal(psi0),
         tf_s,
@@ -178,7 +178,10 @@ pub fn shoot_along_moving(
     corridor: &[(f64, f64)],
     cs: &CorridorShooting,
 ) -> Option<MovingCorridorExtremal> {
-    let (psi0, h0, tf_s, residual) = multiple_shooting(problem, corridor, cs, true)?;
+    // H seeded along the corridor first; where that fails (a fast threat makes the
+    // corridor's K g_t far from the extremal's), H constant at H_f
+    let (psi0, h0, tf_s, residual) = multiple_shooting(problem, corridor, cs, Some(HSeed::Carried))
+        .or_else(|| multiple_shooting(problem, corridor, cs, Some(HSeed::Constant)))?;
     Some(MovingCorridorExtremal {
         heading0_rad: problem.formulation.heading_from_internal(psi0),
         h0,
@@ -187,16 +190,31 @@ pub fn shoot_along_moving(
     })
 }
 
-/// The multiple shooting of [`shoot_along`] (`carry_h` false: nodes (x, y, ψ), H ≡ 0)
-/// and [`shoot_along_moving`] (`carry_h`: nodes (x, y, ψ, H)). Returns (ψ0 internal,
-/// H0, T, largest residual).
+/// How the nodes' H is seeded in [`shoot_along_moving`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum HSeed {
+    /// H_f at the end, K g_t integrated back along the corridor, kept where
+    /// A4 − H ≥ A4 / 4 (Legendre-Clebsch with a margin).
+    Carried,
+    /// H_f everywhere.
+    Constant,
+}
+
+/// Iterations without the residual norm halving after which a moving problem's
+/// multiple shooting gives up (it has settled on a minimum of the norm that is not a root).
+const MOVING_STALL_ITERATIONS: usize = 6;
+
+/// The multiple shooting of [`shoot_along`] (`h_seed` `None`: nodes (x, y, ψ), H ≡ 0)
+/// and [`shoot_along_moving`] (nodes (x, y, ψ, H), H seeded as `h_seed` says). Returns
+/// (ψ0 internal, H0, T, largest residual).
 #[allow(clippy::too_many_lines)]
 fn multiple_shooting(
     problem: &Problem,
     corridor: &[(f64, f64)],
     cs: &CorridorShooting,
-    carry_h: bool,
+    h_seed: Option<HSeed>,
 ) -> Option<(f64, f64, f64, f64)> {
+    let carry_h = h_seed.is_some();
     if corridor.len() < 2 {
         return None;
     }
@@ -250,12 +268,16 @@ fn multiple_shooting(
             problem.cost.kg() * problem.fields(x, y, k as f64 * dt).gt
         };
         let (xe, ye, he) = nodes[m];
-        let mut hk = final_h(&[xe, ye, form.internal_from_heading(he), 0.0], t_guess);
-        let mut hs = vec![0.0; m + 1];
-        hs[m] = hk;
-        for k in (0..m).rev() {
-            hk -= 0.5 * (hdot(k) + hdot(k + 1)) * dt;
-            hs[k] = hk;
+        let hf = final_h(&[xe, ye, form.internal_from_heading(he), 0.0], t_guess);
+        let mut hk = hf;
+        let mut hs = vec![hf; m + 1];
+        if h_seed == Some(HSeed::Carried) {
+            for k in (0..m).rev() {
+                hk -= 0.5 * (hdot(k) + hdot(k + 1)) * dt;
+                let (x, y, _) = nodes[k];
+                let a4 = problem.cost.a4(problem.fields(x, y, k as f64 * dt).g);
+                hs[k] = hk.min(0.75 * a4);
+            }
         }
         p[1] = hs[0];
         for k in 1..m {
@@ -344,8 +366,16 @@ fn multiple_shooting(
     let mut f = norm2(&r);
     let mut mu = 1e-3;
     let tol = 1e-9;
-    for _ in 0..cs.iterations {
+    let mut history: Vec<f64> = Vec::new();
+    for it in 0..cs.iterations {
         if f.sqrt() < tol {
+            break;
+        }
+        history.push(f);
+        if carry_h
+            && it >= MOVING_STALL_ITERATIONS
+            && f > 0.25 * history[it - MOVING_STALL_ITERATIONS]
+        {
             break;
         }
         // Jacobian, rows × nu, segment by segment

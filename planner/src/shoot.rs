@@ -230,6 +230,16 @@ impl<'a> Problem<'a> {
     /// Integrates one extremal from heading ψ0 (rad, north toward east) and H0.
     #[must_use]
     pub fn shoot(&self, heading0_rad: f64, h0: f64, record: bool) -> Run {
+        self.shoot_beyond(heading0_rad, h0, record, 0.0)
+    }
+
+    /// [`Problem::shoot`] that flies on past every closest approach before `t_min_s`
+    /// (0: none is passed). A detour that first flies past the target at a distance (to
+    /// let a threat go by) has its first closest approach far from the target; refining
+    /// such an extremal from a seed that already meets the target at a known time needs
+    /// the approach at its end.
+    #[must_use]
+    pub fn shoot_beyond(&self, heading0_rad: f64, h0: f64, record: bool, t_min_s: f64) -> Run {
         let ip = &self.integration;
         let psi0 = self.formulation.internal_from_heading(heading0_rad);
         let fl0 = self.fields(self.start_north_m, self.start_east_m, 0.0);
@@ -304,7 +314,7 @@ impl<'a> Problem<'a> {
             let (r1, dy1, lam1) = self.eval(calm, t1, &y1);
             run.steps += 1;
             let rr1 = self.range_rate(tv, t1, [y1[IX], y1[IY]], [dy1[IX], dy1[IY]]);
-            if rr < 0.0 && rr1 >= 0.0 {
+            if rr < 0.0 && rr1 >= 0.0 && t1 >= t_min_s {
                 // closest approach inside [t, t1]
                 let (tc, yc, dyc) = self.locate(tv, t, &y, &dy, h, &y1, &dy1);
                 let (rc, dyc2, lamc) = self.eval(calm, tc, &yc);

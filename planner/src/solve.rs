@@ -234,6 +234,9 @@ struct Adapter<'p, 'a> {
     record: bool,
     /// Converged recorded runs, by unknowns.
     converged_runs: Vec<(Vec<f64>, Run)>,
+    /// Closest approaches before this time are flown past, s (0: none; see
+    /// [`Problem::shoot_beyond`]).
+    min_approach_s: f64,
     bounds: Vec<(f64, f64)>,
     bearing: f64,
     unknown_h: bool,
@@ -310,7 +313,9 @@ impl ShootingProblem for Adapter<'_, '_> {
 
     fn shoot(&mut self, p: &[f64]) -> Shot {
         let (heading, h0) = self.unpack(p);
-        let run = self.problem.shoot(heading, h0, self.record);
+        let run = self
+            .problem
+            .shoot_beyond(heading, h0, self.record, self.min_approach_s);
         let shot = self.shot_of(&run, p);
         if self.record && self.converged(&shot) {
             self.converged_runs.push((p.to_vec(), run));
@@ -323,7 +328,9 @@ impl ShootingProblem for Adapter<'_, '_> {
             return None;
         }
         let (heading, h0) = self.unpack(p);
-        let run = self.coarse.shoot(heading, h0, false);
+        let run = self
+            .coarse
+            .shoot_beyond(heading, h0, false, self.min_approach_s);
         Some(self.shot_of(&run, p))
     }
 
@@ -415,6 +422,7 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
         use_coarse: true,
         record: false,
         converged_runs: Vec::new(),
+        min_approach_s: 0.0,
         bounds,
         bearing: de.atan2(dn),
         unknown_h,
@@ -632,6 +640,7 @@ fn global_stage(
             use_coarse: true,
             record: true,
             converged_runs: Vec::new(),
+            min_approach_s: 0.0,
             bounds: Vec::new(),
             bearing: ad.bearing,
             unknown_h: false,
@@ -703,6 +712,9 @@ fn global_stage(
 const FROZEN_AT: [f64; 3] = [0.0, 0.5, 1.0];
 /// Half-width of the heading bounds of a moving stage's refinement around its seed, rad.
 const MOVING_SEED_SPAN_RAD: f64 = 0.6;
+/// Closest approaches before this fraction of a multiple-shooting seed's final time are
+/// flown past by the shots refining it.
+const MIN_APPROACH_FRACTION: f64 = 0.5;
 
 /// The global stage for a moving threat or target, where no static eikonal holds.
 /// Corridors come from the time-dependent forward march ([`arrival`]: to the target, or
@@ -812,24 +824,90 @@ fn moving_stage(
             }
         }
     }
+    // the straight line to the target (or its straight-line intercept) and detours to
+    // either side: the other ways around a threat than the march's front took
+    let end = (tn, te);
+    let dist = (tn - problem.start_north_m).hypot(te - problem.start_east_m);
+    for frac in DETOUR_FRACTIONS {
+        let pts = detour(problem, end, frac * dist);
+        if corridors
+            .iter()
+            .all(|q| !same_corridor(q, &pts, 0.02 * dist))
+        {
+            corridors.push(pts);
+        }
+    }
     // multiple shooting along each corridor: its (ψ0, H0) seeds the refinement first
     let cs = CorridorShooting::default();
-    let mut shot_seeds: Vec<Vec<f64>> = Vec::new();
+    let mut shot_seeds: Vec<(Vec<f64>, f64)> = Vec::new();
     for pts in &corridors {
         if let Some(me) = corridor::shoot_along_moving(problem, pts, &cs) {
             let offset = wrap_pi(me.heading0_rad - ad.bearing);
-            if shot_seeds
-                .iter()
-                .all(|q| (q[0] - offset).abs() > 1e-6 || (q[1] - me.h0).abs() > 1e-6 * ad.h_scale)
-            {
-                shot_seeds.push(vec![offset, me.h0]);
+            if shot_seeds.iter().all(|(q, _)| {
+                (q[0] - offset).abs() > 1e-6 || (q[1] - me.h0).abs() > 1e-6 * ad.h_scale
+            }) {
+                shot_seeds.push((vec![offset, me.h0], me.tf_s));
             }
         }
     }
-    shot_seeds.extend(seeds);
     let saved = ad.bounds.clone();
     let mut out = Vec::new();
-    for seed in &shot_seeds {
+    // the multiple-shooting seeds already meet the target: their shots fly past the
+    // closest approaches far from it and end at a few times the longest seed's time
+    let tf_seed = shot_seeds.iter().map(|s| s.1).fold(t_int, f64::max);
+    let integration = IntegrationParams {
+        tf_max_s: problem.integration.tf_max_s.min(SEED_TIME_FACTOR * tf_seed),
+        ..problem.integration
+    };
+    let sp = Problem {
+        integration,
+        ..*problem
+    };
+    let mut sa = Adapter {
+        problem: &sp,
+        coarse: Problem {
+            integration: coarse_integration(&integration),
+            ..sp
+        },
+        use_coarse: false,
+        record: true,
+        converged_runs: Vec::new(),
+        min_approach_s: 0.0,
+        bounds: saved.clone(),
+        bearing: ad.bearing,
+        unknown_h: true,
+        len_scale: ad.len_scale,
+        h_scale: ad.h_scale,
+        miss_tol: ad.miss_tol,
+        h_tol: ad.h_tol,
+        shots: 0,
+        rejected: BTreeMap::new(),
+        closest: None,
+    };
+    for (seed, tf) in &shot_seeds {
+        sa.min_approach_s = MIN_APPROACH_FRACTION * tf;
+        sa.bounds = vec![
+            (
+                seed[0] - MOVING_SEED_SPAN_RAD,
+                seed[0] + MOVING_SEED_SPAN_RAD,
+            ),
+            saved[1],
+        ];
+        let p = vec![seed[0], seed[1].clamp(saved[1].0, saved[1].1)];
+        if let Some(c) = search::refine_lm(&mut sa, &p, search.refine_iterations) {
+            out.push(c);
+        }
+    }
+    ad.shots += sa.shots;
+    for (k, v) in sa.rejected {
+        *ad.rejected.entry(k).or_insert(0) += v;
+    }
+    if ad.closest.is_none() {
+        ad.closest = sa.closest;
+    }
+    ad.converged_runs.extend(sa.converged_runs);
+    // the frozen fields' headings, refined as they are
+    for seed in &seeds {
         ad.bounds = vec![
             (
                 seed[0] - MOVING_SEED_SPAN_RAD,
@@ -844,9 +922,32 @@ fn moving_stage(
     }
     ad.bounds = saved;
     stage.error = error;
-    stage.seeded = !corridors.is_empty() || !shot_seeds.is_empty();
+    stage.seeded = !corridors.is_empty();
     stage.seeded_extremals = out.len();
     (stage, out)
+}
+
+/// Sideways offsets of the moving stage's detour corridors (half-sine bulges of the
+/// straight line), as fractions of the start–end distance; positive to the left.
+const DETOUR_FRACTIONS: [f64; 7] = [0.0, 0.1, -0.1, 0.25, -0.25, 0.5, -0.5];
+/// Points of a detour corridor.
+const DETOUR_POINTS: usize = 64;
+
+/// The straight line from the start to `end` bulged sideways by `offset_m` (a half
+/// sine, positive to the left).
+fn detour(problem: &Problem, end: (f64, f64), offset_m: f64) -> Vec<(f64, f64)> {
+    let (sn, se) = (problem.start_north_m, problem.start_east_m);
+    let (dn, de) = (end.0 - sn, end.1 - se);
+    let l = dn.hypot(de).max(1e-9);
+    // left of the course: (−sin ψ, cos ψ) with heading ψ from north toward east
+    let (ln, le) = (-de / l, dn / l);
+    (0..=DETOUR_POINTS)
+        .map(|k| {
+            let f = k as f64 / DETOUR_POINTS as f64;
+            let b = offset_m * (std::f64::consts::PI * f).sin();
+            (sn + f * dn + b * ln, se + f * de + b * le)
+        })
+        .collect()
 }
 
 /// Whether two corridors lie within `tol_m` of each other, point by point at equal
