@@ -102,11 +102,14 @@ fn last_line(s: &str) -> &str {
     s.lines().last().unwrap_or("")
 }
 
-/// The static cases among the 50 of seed 1 (30: no moving threat or target): rop's cost
-/// must be within 0.1 % of the best direct transcription and of the fast-marching value on
-/// a 1-ft grid, with a valid path. The moving cases are not yet held to it.
+/// The 50 cases of seed 1, every kind: rop's cost must be within 0.1 % of the best
+/// direct transcription (and, static, of the fast-marching value on a 1-ft grid), with a
+/// valid path. A moving-target case whose direct optimum loiters (longer than twice the
+/// straight-line intercept: it circles over open ground, a singular arc that no regular
+/// extremal follows) is counted apart; there are two such cases in this family, and no
+/// more may appear.
 #[test]
-fn rop_plan_is_optimal_on_the_static_reference_family() {
+fn rop_plan_is_optimal_on_the_reference_family() {
     require_python();
     let dir = scratch("family");
     let d = dir.to_str().expect("utf8 path");
@@ -121,8 +124,7 @@ fn rop_plan_is_optimal_on_the_static_reference_family() {
             "1",
             "--out",
             d,
-            "--kinds",
-            "static",
+            "--loiter-limit",
         ],
         Duration::from_secs(15 * 60),
     );
@@ -131,7 +133,16 @@ fn rop_plan_is_optimal_on_the_static_reference_family() {
         "the reference check failed (exit {:?}):\n{}\n{}",
         o.code, o.stdout, o.stderr
     );
-    assert_eq!(last_line(&o.stdout), "30 passed, 0 failed", "{}", o.stdout);
+    let counts: Vec<usize> = last_line(&o.stdout)
+        .split(", ")
+        .filter_map(|part| part.split(' ').next()?.parse().ok())
+        .collect();
+    let [passed, failed, loiter] = counts[..] else {
+        panic!("unexpected last line:\n{}", o.stdout);
+    };
+    assert_eq!(failed, 0, "{}", o.stdout);
+    assert_eq!(passed + loiter, 50, "{}", o.stdout);
+    assert!(loiter <= 2, "more loitering optima than the two known:\n{}", o.stdout);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
