@@ -190,6 +190,15 @@ pub fn shoot_along_moving(
     })
 }
 
+/// The static problem's Jacobian segments are integrated on this many times fewer steps
+/// than the residual's (it only steers the steps; the residual decides convergence).
+/// The moving problem keeps full steps and a fresh Jacobian per step: its detours
+/// around a threat converged less often with either.
+const JACOBIAN_STEP_RATIO: usize = 2;
+/// A step of the static problem that leaves at most this fraction of the squared
+/// residual norm keeps the Jacobian for the next one.
+const CHORD_RATIO: f64 = 0.1;
+
 /// How the nodes' H is seeded in [`shoot_along_moving`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum HSeed {
@@ -302,18 +311,16 @@ fn multiple_shooting(
     };
     // rows of segment k's residual: the jumps, or at the last the miss (and H's)
     let nrow = |k: usize| if k + 1 < m { ns } else { ns - 1 };
-    // residual of segment k, scaled
-    let seg_res = |p: &[f64], k: usize| -> [f64; 4] {
+    // residual of segment k, scaled, on full steps or (the Jacobian's) half as many
+    let seg_res_with = |p: &[f64], k: usize, coarse: bool| -> [f64; 4] {
         let tf = p[nu - 1];
         let tau = tf / m as f64;
-        let y1 = segment(
-            problem,
-            k as f64 * tau,
-            node_state(p, k),
-            tau,
-            steps(tau),
-            carry_h,
-        );
+        let n = if coarse && !carry_h {
+            steps(tau).div_ceil(JACOBIAN_STEP_RATIO).max(2)
+        } else {
+            steps(tau)
+        };
+        let y1 = segment(problem, k as f64 * tau, node_state(p, k), tau, n, carry_h);
         if k + 1 < m {
             let nx = node_state(p, k + 1);
             let dpsi = y1[2] - nx[2];
@@ -346,6 +353,8 @@ fn multiple_shooting(
             ]
         }
     };
+    let seg_res = |p: &[f64], k: usize| seg_res_with(p, k, false);
+    let seg_coarse = |p: &[f64], k: usize| seg_res_with(p, k, true);
     let rows = ns * m - 1;
     let residual = |p: &[f64]| -> Option<Vec<f64>> {
         let mut r = Vec::with_capacity(rows);
@@ -365,8 +374,11 @@ fn multiple_shooting(
     let mut r = residual(&p)?;
     let mut f = norm2(&r);
     let mut mu = 1e-3;
-    let tol = 1e-9;
+    let tol = 1e-8;
     let mut history: Vec<f64> = Vec::new();
+    let row0 = |k: usize| ns * k;
+    // the Jacobian and JᵀJ, kept across steps that reduce the norm well (chord steps)
+    let mut cached: Option<(Vec<f64>, Vec<f64>)> = None;
     for it in 0..cs.iterations {
         if f.sqrt() < tol {
             break;
@@ -378,61 +390,74 @@ fn multiple_shooting(
         {
             break;
         }
-        // Jacobian, rows × nu, segment by segment
-        let mut jac = vec![0.0; rows * nu];
-        let row0 = |k: usize| ns * k;
-        for k in 0..m {
-            let base = seg_res(&p, k);
-            let nr = nrow(k);
-            // (column, step) of the unknowns of node k
-            let cols: Vec<(usize, f64)> = if k == 0 {
-                (0..n0).map(|i| (i, step_of(i + 2))).collect()
-            } else {
-                (0..ns).map(|i| (off(k) + i, step_of(i))).collect()
-            };
-            for &(c, hstep) in &cols {
+        let fresh = cached.is_none();
+        if fresh {
+            // Jacobian, rows × nu, segment by segment, on the coarser steps
+            let mut jac = vec![0.0; rows * nu];
+            for k in 0..m {
+                let base = seg_coarse(&p, k);
+                let nr = nrow(k);
+                // (column, step) of the unknowns of node k
+                let cols: Vec<(usize, f64)> = if k == 0 {
+                    (0..n0).map(|i| (i, step_of(i + 2))).collect()
+                } else {
+                    (0..ns).map(|i| (off(k) + i, step_of(i))).collect()
+                };
+                for &(c, hstep) in &cols {
+                    let mut q = p.clone();
+                    q[c] += hstep;
+                    let s = seg_coarse(&q, k);
+                    for i in 0..nr {
+                        jac[(row0(k) + i) * nu + c] = (s[i] - base[i]) / hstep;
+                    }
+                }
+                // the next node enters segment k's residual with −1 (x, y, H scaled, ψ)
+                if k + 1 < m {
+                    let o = off(k + 1);
+                    jac[row0(k) * nu + o] = -1.0 / len_scale;
+                    jac[(row0(k) + 1) * nu + o + 1] = -1.0 / len_scale;
+                    jac[(row0(k) + 2) * nu + o + 2] = -1.0;
+                    if carry_h {
+                        jac[(row0(k) + 3) * nu + o + 3] = -1.0 / h_scale;
+                    }
+                }
+                // T
+                let ht = 1e-7 * p[nu - 1].max(1e-3);
                 let mut q = p.clone();
-                q[c] += hstep;
-                let s = seg_res(&q, k);
+                q[nu - 1] += ht;
+                let s = seg_coarse(&q, k);
                 for i in 0..nr {
-                    jac[(row0(k) + i) * nu + c] = (s[i] - base[i]) / hstep;
+                    jac[(row0(k) + i) * nu + nu - 1] = (s[i] - base[i]) / ht;
                 }
             }
-            // the next node enters segment k's residual with −1 (x, y, H scaled, ψ)
-            if k + 1 < m {
-                let o = off(k + 1);
-                jac[row0(k) * nu + o] = -1.0 / len_scale;
-                jac[(row0(k) + 1) * nu + o + 1] = -1.0 / len_scale;
-                jac[(row0(k) + 2) * nu + o + 2] = -1.0;
-                if carry_h {
-                    jac[(row0(k) + 3) * nu + o + 3] = -1.0 / h_scale;
+            let mut a = vec![0.0; nu * nu];
+            for i in 0..rows {
+                let row = &jac[i * nu..(i + 1) * nu];
+                for (c1, &j1) in row.iter().enumerate() {
+                    if j1 == 0.0 {
+                        continue;
+                    }
+                    for (c2, &j2) in row.iter().enumerate() {
+                        a[c1 * nu + c2] += j1 * j2;
+                    }
                 }
             }
-            // T
-            let ht = 1e-7 * p[nu - 1].max(1e-3);
-            let mut q = p.clone();
-            q[nu - 1] += ht;
-            let s = seg_res(&q, k);
-            for i in 0..nr {
-                jac[(row0(k) + i) * nu + nu - 1] = (s[i] - base[i]) / ht;
-            }
+            cached = Some((jac, a));
         }
+        let Some((jac, a)) = cached.as_ref() else {
+            break;
+        };
         // (JᵀJ + μ diag) Δ = −Jᵀ r, retried with more damping until the norm drops
-        let mut a = vec![0.0; nu * nu];
         let mut g = vec![0.0; nu];
         for i in 0..rows {
-            let row = &jac[i * nu..(i + 1) * nu];
-            for (c1, &j1) in row.iter().enumerate() {
-                if j1 == 0.0 {
-                    continue;
-                }
-                g[c1] -= j1 * r[i];
-                for (c2, &j2) in row.iter().enumerate() {
-                    a[c1 * nu + c2] += j1 * j2;
+            for (c1, &j1) in jac[i * nu..(i + 1) * nu].iter().enumerate() {
+                if j1 != 0.0 {
+                    g[c1] -= j1 * r[i];
                 }
             }
         }
-        let mut accepted = false;
+        let mu_before = mu;
+        let mut accepted = None;
         for _ in 0..8 {
             let mut am = a.clone();
             for c in 0..nu {
@@ -451,18 +476,26 @@ fn multiple_shooting(
             if let Some(rq) = residual(&q) {
                 let fq = norm2(&rq);
                 if fq < f {
+                    accepted = Some(fq / f);
                     p = q;
                     r = rq;
                     f = fq;
                     mu = (mu * 0.3).max(1e-12);
-                    accepted = true;
                     break;
                 }
             }
             mu *= 10.0;
         }
-        if !accepted {
-            break;
+        match accepted {
+            // a good reduction keeps the Jacobian for the next step
+            Some(ratio) if ratio <= CHORD_RATIO && !carry_h => {}
+            Some(_) => cached = None,
+            None if fresh => break,
+            // a kept Jacobian that gives no step: a fresh one, from the same damping
+            None => {
+                cached = None;
+                mu = mu_before;
+            }
         }
     }
     let worst = r.iter().fold(0.0f64, |a, v| a.max(v.abs()));

@@ -122,9 +122,13 @@ impl PartialOrd for Trial {
 }
 
 impl Ord for Trial {
-    // a min-heap on the value
+    // a min-heap on the value; values are ≥ 0 (or +∞), whose bits order as the numbers
     fn cmp(&self, other: &Self) -> Ordering {
-        other.0.total_cmp(&self.0).then(other.1.cmp(&self.1))
+        other
+            .0
+            .to_bits()
+            .cmp(&self.0.to_bits())
+            .then(other.1.cmp(&self.1))
     }
 }
 
@@ -134,14 +138,17 @@ pub(crate) const KNOWN: u8 = 2;
 
 /// The slowness C/V at a point, with the penalty at t = 0.
 fn slowness(problem: &Problem, north_m: f64, east_m: f64) -> f64 {
-    let fl = problem.fields(north_m, east_m, 0.0);
-    let c = problem.cost.a4(fl.g);
-    let slope = match problem.formulation {
-        Formulation::Simplified => 1.0,
-        Formulation::LocalTangentPlane => {
-            (1.0 + fl.terrain.fx * fl.terrain.fx + fl.terrain.fy * fl.terrain.fy).sqrt()
-        }
-    };
+    if problem.formulation == Formulation::Simplified {
+        // the height alone (no derivatives, no wind): the same g as `fields`
+        let th = crate::world::threats_sample(problem.threats, north_m, east_m, 0.0);
+        let g = problem.terrain.height(north_m, east_m) + th.f;
+        return problem.cost.a4(g) / problem.cost.airspeed_mps;
+    }
+    // the terrain and threats of `fields`, without the wind the slowness ignores
+    let terrain = problem.terrain.sample(north_m, east_m);
+    let th = crate::world::threats_sample(problem.threats, north_m, east_m, 0.0);
+    let c = problem.cost.a4(terrain.f + th.f);
+    let slope = (1.0 + terrain.fx * terrain.fx + terrain.fy * terrain.fy).sqrt();
     c * slope / problem.cost.airspeed_mps
 }
 
@@ -301,33 +308,39 @@ pub(crate) fn update(
     let mut terms: [(f64, f64); 2] = [(0.0, f64::INFINITY); 2];
     let mut first: [f64; 2] = [f64::INFINITY; 2];
     for (axis, term) in terms.iter_mut().enumerate() {
-        // the known neighbour with the smaller value along this axis
-        let mut side: Option<(i64, i64, f64)> = None;
-        for dir in [-1i64, 1] {
-            let (ci, cj) = if axis == 0 {
-                (i as i64 + dir, j as i64)
-            } else {
-                (i as i64, j as i64 + dir)
-            };
-            if ci < 0 || cj < 0 || ci >= nn as i64 || cj >= ne as i64 {
-                continue;
-            }
-            let c1 = ci as usize * ne + cj as usize;
-            if state[c1] == KNOWN && side.is_none_or(|(_, _, t)| w[c1] < t) {
-                side = Some((ci, cj, w[c1]));
+        // (stride, position along the axis, nodes along it)
+        let (stride, pos, len) = if axis == 0 { (ne, i, nn) } else { (1, j, ne) };
+        // the known neighbour with the smaller value along this axis (the lower side
+        // first, the upper only if strictly smaller)
+        let mut side: Option<(usize, bool, f64)> = None;
+        if pos > 0 {
+            let c = idx - stride;
+            if state[c] == KNOWN {
+                side = Some((c, true, w[c]));
             }
         }
-        let Some((ci, cj, t1)) = side else {
+        if pos + 1 < len {
+            let c = idx + stride;
+            if state[c] == KNOWN && side.is_none_or(|(_, _, t)| w[c] < t) {
+                side = Some((c, false, w[c]));
+            }
+        }
+        let Some((_, lower, t1)) = side else {
             continue;
         };
         first[axis] = t1;
-        let (di, dj) = (2 * ci - i as i64, 2 * cj - j as i64);
         *term = (1.0, t1);
-        if di >= 0 && dj >= 0 && di < nn as i64 && dj < ne as i64 {
-            let c2 = di as usize * ne + dj as usize;
-            if state[c2] == KNOWN && w[c2] <= t1 {
-                *term = (2.25, (4.0 * t1 - w[c2]) / 3.0);
-            }
+        // the next node out on the same side
+        let c2 = if lower {
+            (pos >= 2).then(|| idx - 2 * stride)
+        } else {
+            (pos + 2 < len).then(|| idx + 2 * stride)
+        };
+        if let Some(c2) = c2
+            && state[c2] == KNOWN
+            && w[c2] <= t1
+        {
+            *term = (2.25, (4.0 * t1 - w[c2]) / 3.0);
         }
     }
     let rhs = s[idx] * s[idx] * h * h;
@@ -494,6 +507,16 @@ impl ValueField {
         // defined); the best of the circle's angles is refined by a parabola through it
         // and its neighbours
         let r = 1.5 * h;
+        let n = CIRCLE_ANGLES;
+        let da = std::f64::consts::TAU / n as f64;
+        // the circle's directions, once
+        let dirs: Vec<(f64, f64)> = (0..n)
+            .map(|k| {
+                let a = k as f64 * da;
+                (a.cos(), a.sin())
+            })
+            .collect();
+        let mut scores = vec![f64::INFINITY; n];
         let max_steps = 4 * (self.n_north + self.n_east);
         let mut first_heading = None;
         let mut last = f64::INFINITY;
@@ -501,13 +524,9 @@ impl ValueField {
             if (pn - tn).hypot(pe - te) <= 2.0 * r {
                 break;
             }
-            let score = |a: f64| -> f64 {
-                self.value(pn + r * a.cos(), pe + r * a.sin())
-                    .unwrap_or(f64::INFINITY)
-            };
-            let n = CIRCLE_ANGLES;
-            let da = std::f64::consts::TAU / n as f64;
-            let scores: Vec<f64> = (0..n).map(|k| score(k as f64 * da)).collect();
+            for (s, &(c, si)) in scores.iter_mut().zip(&dirs) {
+                *s = self.value(pn + r * c, pe + r * si).unwrap_or(f64::INFINITY);
+            }
             let Some(kb) = (0..n).min_by(|&a, &b| scores[a].total_cmp(&scores[b])) else {
                 break;
             };

@@ -68,6 +68,12 @@ pub trait Terrain {
     /// Height and derivatives at a point of the local frame (metres).
     fn sample(&self, north_m: f64, east_m: f64) -> TerrainSample;
 
+    /// The height alone, m: `sample(..).f`, which a field may compute more cheaply
+    /// (the global stage's grid needs no derivatives in the simplified formulation).
+    fn height(&self, north_m: f64, east_m: f64) -> f64 {
+        self.sample(north_m, east_m).f
+    }
+
     /// Where the field is defined; `None` means everywhere. Runs that leave it are ended.
     fn extent(&self) -> Option<Extent> {
         None
@@ -163,6 +169,22 @@ impl Terrain for Hills {
                 .fold(base, |acc, h| acc.plus(h.sample(north_m, east_m))),
         }
     }
+
+    // the same sum as `sample(..).f`, term by term, without the derivatives
+    fn height(&self, north_m: f64, east_m: f64) -> f64 {
+        let f = |h: &Hill| {
+            let (dx, dy) = (north_m - h.north_m, east_m - h.east_m);
+            h.height_m * (-(dx * dx + dy * dy) / h.width_b_m2).exp()
+        };
+        let mut hills = self.hills.iter();
+        match hills.next() {
+            Some(first) if self.base_height_m == 0.0 => hills.fold(f(first), |acc, h| acc + f(h)),
+            _ => self
+                .hills
+                .iter()
+                .fold(self.base_height_m, |acc, h| acc + f(h)),
+        }
+    }
 }
 
 #[cfg(test)]
@@ -190,6 +212,38 @@ mod tests {
             assert!(
                 (exact - approx).abs() <= tol * scale + 1e-12,
                 "{name} at ({n},{e}): closed form {exact} vs FD {approx}"
+            );
+        }
+    }
+
+    #[test]
+    fn hills_height_is_the_samples_height_to_the_bit() {
+        let t = Hills {
+            base_height_m: 0.0,
+            hills: vec![
+                Hill {
+                    north_m: 10.0,
+                    east_m: -5.0,
+                    height_m: 12.0,
+                    width_b_m2: 900.0,
+                },
+                Hill {
+                    north_m: -30.0,
+                    east_m: 25.0,
+                    height_m: 7.5,
+                    width_b_m2: 400.0,
+                },
+            ],
+        };
+        let raised = Hills {
+            base_height_m: 3.0,
+            ..t.clone()
+        };
+        for (n, e) in [(0.0, 0.0), (12.3, -4.4), (-31.0, 20.0), (200.0, 1.0)] {
+            assert_eq!(t.height(n, e).to_bits(), t.sample(n, e).f.to_bits());
+            assert_eq!(
+                raised.height(n, e).to_bits(),
+                raised.sample(n, e).f.to_bits()
             );
         }
     }
