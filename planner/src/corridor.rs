@@ -41,7 +41,7 @@ impl Default for CorridorShooting {
         CorridorShooting {
             max_segment_s: 0.5,
             segments: (4, 40),
-            steps_per_s: 40.0,
+            steps_per_s: 25.0,
             iterations: 30,
         }
     }
