@@ -142,7 +142,13 @@ fn rop_plan_is_optimal_on_the_reference_family() {
     };
     assert_eq!(failed, 0, "{}", o.stdout);
     assert_eq!(passed + loiter, 50, "{}", o.stdout);
-    assert!(loiter <= 2, "more loitering optima than the two known:\n{}", o.stdout);
+    assert!(
+        loiter <= 2,
+        "more loitering optima than the two known:\n{}",
+        o.stdout
+    );
+    // the per-case table, for the log (shown with --nocapture)
+    println!("{}", o.stdout);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -61,7 +61,15 @@
 //! as in the static case, and the GA over (ψ0, H0) settles on the straight extremal
 //! through the threat. Levenberg-Marquardt on single shots then turns each
 //! multiple-shooting solution into an extremal that meets every condition; these join
-//! the GA's candidates and the cheapest wins.
+//! the GA's candidates and the cheapest wins. The corridors tried are the march's, the
+//! frozen fields' and detours (the straight line bulged to either side), because the
+//! march's front takes one way around a threat and the optimum may take the other.
+//!
+//! What this does not reach: a moving target whose optimum waits for it by circling over
+//! open ground. There g is flat, the costates vanish and H = A4, a singular arc on which
+//! the heading is free; the regular extremals shot here (H_ψψ = A4 − H > 0, and with a
+//! moving target H(t_f) ≤ A4·V_Tg/(V + V_Tg)) fly straight over open ground, so they
+//! cannot wait. The independent referee reports such cases apart.
 //!
 //! # What the tests found in the report's algebra
 //!

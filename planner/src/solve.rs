@@ -178,8 +178,9 @@ pub struct GlobalStage {
     pub seeded: bool,
     /// Extremals the seeded search found.
     pub seeded_extremals: usize,
-    /// Whether the problem moves (a moving threat or target): the grid is then of the
-    /// field frozen at a few times, its value a seed, not a bound of the optimum.
+    /// Whether the problem moves (a moving threat or target): the value is then the
+    /// time-dependent forward march's (or a frozen field's), a seed, not a bound of the
+    /// optimum.
     pub moving: bool,
     /// Why the grid could not run, if so.
     pub error: Option<String>,

@@ -38,7 +38,7 @@ pub struct GlobalSummary {
     pub cell_m: f64,
     /// Whether the grid's seed was searched (the sweep's best was worse than the grid).
     pub seeded: bool,
-    /// Whether the problem moves: the grid is then of frozen fields, a seed only.
+    /// Whether the problem moves: the value is then the forward march's, a seed only.
     pub moving: bool,
     /// Why the grid could not run, if so.
     pub error: Option<String>,
