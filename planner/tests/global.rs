@@ -12,7 +12,7 @@ use std::collections::BinaryHeap;
 use rop_planner::cases::FT;
 use rop_planner::{
     CostParams, EndReason, Formulation, Hill, Hills, IntegrationParams, Problem, SearchParams,
-    Solution, Target, Terrain, Wind, solve,
+    Solution, Target, Terrain, Threat, Wind, solve,
 };
 
 fn problem<'a>(
@@ -214,6 +214,57 @@ fn alternating_hills_go_around_at_the_global_optimum() {
     );
     let old = off.best.as_ref().map_or(f64::INFINITY, |b| b.cost);
     assert!(old > 5.0 * cost, "sweep alone {old}, global {cost}");
+}
+
+/// A threat crossing the course (case 45 of the reference family, seed 1): without the
+/// global stage the search keeps an extremal through it; with the moving stage's
+/// corridors the cost is within 0.1 % of the independent direct transcription's
+/// 5.282545 ft·s (planner/reference, CasADi/IPOPT on 200 intervals).
+#[test]
+fn a_crossing_threat_is_passed_at_the_direct_optimum() {
+    let terrain = Hills {
+        base_height_m: 0.0,
+        hills: vec![hill(-167.225, -113.917, 40.926, 11_189.237)],
+    };
+    let threats = [Threat {
+        north_m: 124.743 * FT,
+        east_m: -606.584 * FT,
+        height_m: 47.103 * FT,
+        width_b_m2: 5_670.487 * FT * FT,
+        speed_mps: 52.708 * FT,
+        heading_rad: (-200.329f64).to_radians(),
+    }];
+    let wind = Wind::calm();
+    let p = Problem {
+        threats: &threats,
+        ..problem(&terrain, &wind, 0.476, (-270.186, -729.286))
+    };
+    let direct = 5.282_545;
+    let on = solved(&p, &SearchParams::default());
+    let cost = on.best.as_ref().map(|b| b.cost).expect("a valid path");
+    assert!(
+        cost <= direct * (1.0 + 1e-3),
+        "rop {cost} vs direct {direct}"
+    );
+    assert!(
+        cost >= direct * (1.0 - 1e-3),
+        "rop {cost} below direct {direct}"
+    );
+    let g = on
+        .diagnostics
+        .global
+        .as_ref()
+        .expect("the moving stage ran");
+    assert!(g.moving && g.seeded_extremals > 0, "{g:?}");
+    let off = solved(
+        &p,
+        &SearchParams {
+            global: None,
+            ..SearchParams::default()
+        },
+    );
+    let old = off.best.as_ref().map_or(f64::INFINITY, |b| b.cost);
+    assert!(old > 5.0 * cost, "without the stage {old}, with it {cost}");
 }
 
 /// A seeded random family (50 cases) like the reference's: 1 to 6 hills of 20–60 ft, b 5,000 to
