@@ -3,6 +3,7 @@
 
 use std::collections::BTreeMap;
 
+use crate::arrival;
 use crate::corridor::{self, CorridorShooting};
 use crate::eikonal::{self, Corridor, GridParams};
 pub use crate::polyline::polyline_cost;
@@ -177,8 +178,9 @@ pub struct GlobalStage {
     pub seeded: bool,
     /// Extremals the seeded search found.
     pub seeded_extremals: usize,
-    /// Whether the problem moves (a moving threat or target): the grid is then of the
-    /// field frozen at a few times, its value a seed, not a bound of the optimum.
+    /// Whether the problem moves (a moving threat or target): the value is then the
+    /// time-dependent forward march's (or a frozen field's), a seed, not a bound of the
+    /// optimum.
     pub moving: bool,
     /// Why the grid could not run, if so.
     pub error: Option<String>,
@@ -233,6 +235,9 @@ struct Adapter<'p, 'a> {
     record: bool,
     /// Converged recorded runs, by unknowns.
     converged_runs: Vec<(Vec<f64>, Run)>,
+    /// Closest approaches before this time are flown past, s (0: none; see
+    /// [`Problem::shoot_beyond`]).
+    min_approach_s: f64,
     bounds: Vec<(f64, f64)>,
     bearing: f64,
     unknown_h: bool,
@@ -309,7 +314,9 @@ impl ShootingProblem for Adapter<'_, '_> {
 
     fn shoot(&mut self, p: &[f64]) -> Shot {
         let (heading, h0) = self.unpack(p);
-        let run = self.problem.shoot(heading, h0, self.record);
+        let run = self
+            .problem
+            .shoot_beyond(heading, h0, self.record, self.min_approach_s);
         let shot = self.shot_of(&run, p);
         if self.record && self.converged(&shot) {
             self.converged_runs.push((p.to_vec(), run));
@@ -322,7 +329,9 @@ impl ShootingProblem for Adapter<'_, '_> {
             return None;
         }
         let (heading, h0) = self.unpack(p);
-        let run = self.coarse.shoot(heading, h0, false);
+        let run = self
+            .coarse
+            .shoot_beyond(heading, h0, false, self.min_approach_s);
         Some(self.shot_of(&run, p))
     }
 
@@ -414,6 +423,7 @@ pub fn solve(problem: &Problem, search: &SearchParams) -> Result<Solution, Probl
         use_coarse: true,
         record: false,
         converged_runs: Vec::new(),
+        min_approach_s: 0.0,
         bounds,
         bearing: de.atan2(dn),
         unknown_h,
@@ -631,6 +641,7 @@ fn global_stage(
             use_coarse: true,
             record: true,
             converged_runs: Vec::new(),
+            min_approach_s: 0.0,
             bounds: Vec::new(),
             bearing: ad.bearing,
             unknown_h: false,
@@ -702,14 +713,21 @@ fn global_stage(
 const FROZEN_AT: [f64; 3] = [0.0, 0.5, 1.0];
 /// Half-width of the heading bounds of a moving stage's refinement around its seed, rad.
 const MOVING_SEED_SPAN_RAD: f64 = 0.6;
+/// Closest approaches before this fraction of a multiple-shooting seed's final time are
+/// flown past by the shots refining it.
+const MIN_APPROACH_FRACTION: f64 = 0.5;
 
-/// The global stage for a moving threat or target, where no static eikonal holds: the
-/// threats frozen where they are at a few times of the flight and the target at the
-/// straight-line intercept make static fields, each field's corridor gives a seed
-/// (ψ0 its heading, H0 = 0 with a fixed target, the corridor's arrival value
-/// −C (V_Tg / V) cos(ψ_f − ψ_Tg) with a moving one), and Levenberg-Marquardt refines
-/// every seed over (ψ0, H0) beside the GA's candidates. The grid value reported is the
-/// first field's: a seed, not a bound.
+/// The global stage for a moving threat or target, where no static eikonal holds.
+/// Corridors come from the time-dependent forward march ([`arrival`]: to the target, or
+/// to each point where its front meets a moving target) and from static fields with the
+/// threats frozen where they are at a few times of the straight flight and the target at
+/// its straight-line intercept. Multiple shooting carrying H ([`corridor::shoot_along_moving`])
+/// along each corridor gives (ψ0, H0), which Levenberg-Marquardt on single shots refines
+/// into an extremal; the frozen fields' corridor headings (H0 = 0 with a fixed target,
+/// the corridor's arrival value −C (V_Tg / V) cos(ψ_f − ψ_Tg) with a moving one) are
+/// refined too. The extremals join the GA's; the cheapest wins. The value reported is
+/// the forward march's: an estimate, not a bound.
+#[allow(clippy::too_many_lines)]
 fn moving_stage(
     ad: &mut Adapter,
     problem: &Problem,
@@ -719,16 +737,40 @@ fn moving_stage(
 ) -> (GlobalStage, Vec<Candidate>) {
     let _ = found;
     let v = problem.cost.airspeed_mps;
-    // the straight-line intercept of the target
-    let mut t_int = 0.0;
-    for _ in 0..20 {
-        let (n, e) = problem.target.position(t_int);
-        t_int = (n - problem.start_north_m).hypot(e - problem.start_east_m) / v;
-    }
+    let t_int = arrival::straight_intercept_s(problem);
     let (tn, te) = problem.target.position(t_int);
-    let mut seeds: Vec<Vec<f64>> = Vec::new();
-    let mut first: Option<Corridor> = None;
+    let mut corridors: Vec<Vec<(f64, f64)>> = Vec::new();
     let mut error = None;
+    let mut stage = GlobalStage {
+        grid_value: f64::NAN,
+        corridor_cost: f64::NAN,
+        cell_m: f64::NAN,
+        heading0_rad: f64::NAN,
+        costates0: [f64::NAN; 2],
+        seeded: true,
+        seeded_extremals: 0,
+        moving: true,
+        error: None,
+    };
+    match arrival::arrival_corridors(problem, gp) {
+        Ok(cs) => {
+            if let Some(c) = cs.first() {
+                let (cost, _, _) = polyline_cost(problem, &c.points, c.cell_m);
+                let (a, b) = (c.points[0], c.points[1.min(c.points.len() - 1)]);
+                let heading = (b.1 - a.1).atan2(b.0 - a.0);
+                let fl = problem.fields(problem.start_north_m, problem.start_east_m, 0.0);
+                let l = problem.cost.a4(fl.g) / v;
+                stage.grid_value = c.value;
+                stage.corridor_cost = cost;
+                stage.cell_m = c.cell_m;
+                stage.heading0_rad = heading;
+                stage.costates0 = [-l * heading.cos(), -l * heading.sin()];
+            }
+            corridors.extend(cs.into_iter().map(|c| c.points));
+        }
+        Err(e) => error = Some(e.to_string()),
+    }
+    let mut seeds: Vec<Vec<f64>> = Vec::new();
     for frac in FROZEN_AT {
         let frozen: Vec<crate::world::Threat> = problem
             .threats
@@ -764,15 +806,108 @@ fn moving_stage(
                 if seeds.iter().all(|q| (q[0] - offset).abs() > 1e-2) {
                     seeds.push(vec![offset, h0]);
                 }
-                first.get_or_insert(c);
+                if stage.grid_value.is_nan() {
+                    stage.grid_value = c.value;
+                    stage.corridor_cost = c.path_cost;
+                    stage.cell_m = c.cell_m;
+                    stage.heading0_rad = c.heading0_rad;
+                    stage.costates0 = c.costates0;
+                }
+                if corridors
+                    .iter()
+                    .all(|q| !same_corridor(q, &c.points, 2.0 * c.cell_m))
+                {
+                    corridors.push(c.points);
+                }
             }
             Err(e) => {
                 error.get_or_insert(e.to_string());
             }
         }
     }
+    // the straight line to the target (or its straight-line intercept) and detours to
+    // either side: the other ways around a threat than the march's front took
+    let end = (tn, te);
+    let dist = (tn - problem.start_north_m).hypot(te - problem.start_east_m);
+    for frac in DETOUR_FRACTIONS {
+        let pts = detour(problem, end, frac * dist);
+        if corridors
+            .iter()
+            .all(|q| !same_corridor(q, &pts, 0.02 * dist))
+        {
+            corridors.push(pts);
+        }
+    }
+    // multiple shooting along each corridor: its (ψ0, H0) seeds the refinement first
+    let cs = CorridorShooting::default();
+    let mut shot_seeds: Vec<(Vec<f64>, f64)> = Vec::new();
+    for pts in &corridors {
+        if let Some(me) = corridor::shoot_along_moving(problem, pts, &cs) {
+            let offset = wrap_pi(me.heading0_rad - ad.bearing);
+            if shot_seeds.iter().all(|(q, _)| {
+                (q[0] - offset).abs() > 1e-6 || (q[1] - me.h0).abs() > 1e-6 * ad.h_scale
+            }) {
+                shot_seeds.push((vec![offset, me.h0], me.tf_s));
+            }
+        }
+    }
     let saved = ad.bounds.clone();
     let mut out = Vec::new();
+    // the multiple-shooting seeds already meet the target: their shots fly past the
+    // closest approaches far from it and end at a few times the longest seed's time
+    let tf_seed = shot_seeds.iter().map(|s| s.1).fold(t_int, f64::max);
+    let integration = IntegrationParams {
+        tf_max_s: problem.integration.tf_max_s.min(SEED_TIME_FACTOR * tf_seed),
+        ..problem.integration
+    };
+    let sp = Problem {
+        integration,
+        ..*problem
+    };
+    let mut sa = Adapter {
+        problem: &sp,
+        coarse: Problem {
+            integration: coarse_integration(&integration),
+            ..sp
+        },
+        use_coarse: false,
+        record: true,
+        converged_runs: Vec::new(),
+        min_approach_s: 0.0,
+        bounds: saved.clone(),
+        bearing: ad.bearing,
+        unknown_h: true,
+        len_scale: ad.len_scale,
+        h_scale: ad.h_scale,
+        miss_tol: ad.miss_tol,
+        h_tol: ad.h_tol,
+        shots: 0,
+        rejected: BTreeMap::new(),
+        closest: None,
+    };
+    for (seed, tf) in &shot_seeds {
+        sa.min_approach_s = MIN_APPROACH_FRACTION * tf;
+        sa.bounds = vec![
+            (
+                seed[0] - MOVING_SEED_SPAN_RAD,
+                seed[0] + MOVING_SEED_SPAN_RAD,
+            ),
+            saved[1],
+        ];
+        let p = vec![seed[0], seed[1].clamp(saved[1].0, saved[1].1)];
+        if let Some(c) = search::refine_lm(&mut sa, &p, search.refine_iterations) {
+            out.push(c);
+        }
+    }
+    ad.shots += sa.shots;
+    for (k, v) in sa.rejected {
+        *ad.rejected.entry(k).or_insert(0) += v;
+    }
+    if ad.closest.is_none() {
+        ad.closest = sa.closest;
+    }
+    ad.converged_runs.extend(sa.converged_runs);
+    // the frozen fields' headings, refined as they are
     for seed in &seeds {
         ad.bounds = vec![
             (
@@ -787,31 +922,49 @@ fn moving_stage(
         }
     }
     ad.bounds = saved;
-    let stage = match first {
-        Some(c) => GlobalStage {
-            grid_value: c.value,
-            corridor_cost: c.path_cost,
-            cell_m: c.cell_m,
-            heading0_rad: c.heading0_rad,
-            costates0: c.costates0,
-            seeded: true,
-            seeded_extremals: out.len(),
-            moving: true,
-            error,
-        },
-        None => GlobalStage {
-            grid_value: f64::NAN,
-            corridor_cost: f64::NAN,
-            cell_m: f64::NAN,
-            heading0_rad: f64::NAN,
-            costates0: [f64::NAN; 2],
-            seeded: false,
-            seeded_extremals: 0,
-            moving: true,
-            error,
-        },
-    };
+    stage.error = error;
+    stage.seeded = !corridors.is_empty();
+    stage.seeded_extremals = out.len();
     (stage, out)
+}
+
+/// Sideways offsets of the moving stage's detour corridors (half-sine bulges of the
+/// straight line), as fractions of the start–end distance; positive to the left.
+const DETOUR_FRACTIONS: [f64; 7] = [0.0, 0.1, -0.1, 0.25, -0.25, 0.5, -0.5];
+/// Points of a detour corridor.
+const DETOUR_POINTS: usize = 64;
+
+/// The straight line from the start to `end` bulged sideways by `offset_m` (a half
+/// sine, positive to the left).
+fn detour(problem: &Problem, end: (f64, f64), offset_m: f64) -> Vec<(f64, f64)> {
+    let (sn, se) = (problem.start_north_m, problem.start_east_m);
+    let (dn, de) = (end.0 - sn, end.1 - se);
+    let l = dn.hypot(de).max(1e-9);
+    // left of the course: (−sin ψ, cos ψ) with heading ψ from north toward east
+    let (ln, le) = (-de / l, dn / l);
+    (0..=DETOUR_POINTS)
+        .map(|k| {
+            let f = k as f64 / DETOUR_POINTS as f64;
+            let b = offset_m * (std::f64::consts::PI * f).sin();
+            (sn + f * dn + b * ln, se + f * de + b * le)
+        })
+        .collect()
+}
+
+/// Whether two corridors lie within `tol_m` of each other, point by point at equal
+/// fractions of their lengths (a coarse test for the same corridor).
+fn same_corridor(a: &[(f64, f64)], b: &[(f64, f64)], tol_m: f64) -> bool {
+    let at = |p: &[(f64, f64)], f: f64| {
+        let i = ((p.len() - 1) as f64 * f).round() as usize;
+        p[i.min(p.len() - 1)]
+    };
+    !a.is_empty()
+        && !b.is_empty()
+        && (0..=10).all(|k| {
+            let f = f64::from(k) / 10.0;
+            let (p, q) = (at(a, f), at(b, f));
+            (p.0 - q.0).hypot(p.1 - q.1) <= tol_m
+        })
 }
 
 /// How close (in grid cells) every point of the corridor must be to the sweep's best
