@@ -587,6 +587,9 @@ impl<T: Message> InputStats for Subscriber<T> {
     }
 }
 
+/// Sources whose sequence a subscriber follows at once (a service has a few publishers).
+pub const MAX_SOURCES: usize = 64;
+
 /// A typed subscriber with gap counting and an event listener to sleep on.
 pub struct Subscriber<T: Message> {
     port: IoxSubscriber<ipc::Service, T, Header>,
@@ -630,6 +633,11 @@ impl<T: Message> Subscriber<T> {
         let last = match self.last_seq.iter_mut().find(|(s, _)| *s == h.source) {
             Some((_, last)) => last,
             None => {
+                // Bounded: past MAX_SOURCES, the oldest source's state is forgotten (its
+                // next sample starts its gap count afresh).
+                if self.last_seq.len() >= MAX_SOURCES {
+                    self.last_seq.remove(0);
+                }
                 self.last_seq.push((h.source, 0));
                 &mut self.last_seq.last_mut().expect("just pushed").1
             }
@@ -656,14 +664,30 @@ impl<T: Message> Subscriber<T> {
 
     /// Lockstep delivery: every sample published before tick `tick`, in a canonical order
     /// (tick, source, seq) that does not depend on how the OS scheduled the publishers.
-    /// Samples of tick `tick` or later stay pending for a later call.
+    /// Samples of tick `tick` or later stay pending for a later call; a sample stamped more
+    /// than one tick ahead (no participant can publish it in a lockstep run) is refused and
+    /// counted as [`InputStats::refused`], so it neither wins every later tick nor waits
+    /// for ever. `tick = u64::MAX` (real time) delivers every sample, whatever its stamp.
     pub fn drain_before(&mut self, tick: u64, out: &mut Vec<(Header, T)>) -> Result<(), BusError> {
+        let everything = tick == u64::MAX;
         while let Some(s) = self.receive()? {
-            self.pending.push((*s.header(), *s.payload()));
+            let h = *s.header();
+            if !everything && h.tick > tick.saturating_add(1) {
+                let topic = self.topic;
+                self.note_refusal(|| {
+                    format!(
+                        "{topic}: sample {} of source {:#018x}: stamped tick {}, more than one \
+                         tick ahead of the run's tick {tick}",
+                        h.seq, h.source, h.tick
+                    )
+                });
+                continue;
+            }
+            self.pending.push((h, *s.payload()));
         }
         let mut i = 0;
         while i < self.pending.len() {
-            if self.pending[i].0.tick < tick {
+            if everything || self.pending[i].0.tick < tick {
                 out.push(self.pending.swap_remove(i));
             } else {
                 i += 1;
@@ -671,6 +695,21 @@ impl<T: Message> Subscriber<T> {
         }
         out.sort_by_key(|(h, _)| (h.tick, h.source, h.seq));
         Ok(())
+    }
+
+    /// Counts a refused sample: the first is kept as text, the 1st, 10th, 100th, ... are
+    /// logged as warnings.
+    fn note_refusal(&mut self, what: impl FnOnce() -> String) {
+        self.refused += 1;
+        if is_power_of_ten(self.refused) || self.first_refusal.is_none() {
+            let text = what();
+            if is_power_of_ten(self.refused) {
+                tracing::warn!(refused = self.refused, "refused {text}");
+            }
+            if self.first_refusal.is_none() {
+                self.first_refusal = Some(text);
+            }
+        }
     }
 
     /// [`drain_before`](Self::drain_before), keeping only the samples a process may act
@@ -682,6 +721,7 @@ impl<T: Message> Subscriber<T> {
         let start = out.len();
         self.drain_before(tick, out)?;
         let mut i = 0;
+        let mut refusals = Vec::new();
         out.retain(|(h, m)| {
             i += 1;
             if i <= start {
@@ -690,23 +730,20 @@ impl<T: Message> Subscriber<T> {
             match m.check() {
                 Ok(()) => true,
                 Err(d) => {
-                    self.refused += 1;
-                    let what = || {
-                        format!(
-                            "{}: sample {} of source {:#018x} (tick {}): {d}",
-                            self.topic, h.seq, h.source, h.tick
-                        )
-                    };
-                    if is_power_of_ten(self.refused) {
-                        tracing::warn!(refused = self.refused, "refused {}", what());
-                    }
-                    if self.first_refusal.is_none() {
-                        self.first_refusal = Some(what());
-                    }
+                    refusals.push((*h, d.to_string()));
                     false
                 }
             }
         });
+        for (h, d) in refusals {
+            let topic = self.topic;
+            self.note_refusal(|| {
+                format!(
+                    "{topic}: sample {} of source {:#018x} (tick {}): {d}",
+                    h.seq, h.source, h.tick
+                )
+            });
+        }
         Ok(())
     }
 
@@ -874,5 +911,54 @@ mod tests {
         );
         assert!([1, 10, 100, 1000].into_iter().all(is_power_of_ten));
         assert!(![0, 2, 11, 20, 101, 110].into_iter().any(is_power_of_ten));
+    }
+
+    #[test]
+    fn a_sample_from_beyond_the_next_tick_is_refused_in_lockstep_and_delivered_in_real_time() {
+        use rop_contracts::msg::ActuatorCmd;
+        use rop_contracts::names::ACTUATORS;
+        let run = RunId::new(&format!("future-{}", std::process::id())).expect("run id");
+        let config = run.config().expect("config");
+        let (lockstep, refused, first, later, realtime) = {
+            let bus = Bus::new(&run, "future").expect("bus");
+            let mut sub = bus.subscriber(&ACTUATORS).expect("subscriber");
+            let mut rt = bus.subscriber(&ACTUATORS).expect("subscriber");
+            let mut publ = bus.publisher(&ACTUATORS).expect("publisher");
+            assert!(sub.receive().expect("connect").is_none());
+            assert!(rt.receive().expect("connect").is_none());
+            for tick in [2, 4, 9, u64::MAX] {
+                let cmd = ActuatorCmd {
+                    time_s: 1.0,
+                    ..Default::default()
+                };
+                publ.send(Stamp { tick, time_ns: 0 }, &cmd).expect("send");
+            }
+            let mut out = Vec::new();
+            sub.take_before(3, &mut out).expect("take");
+            let lockstep: Vec<u64> = out.iter().map(|(h, _)| h.tick).collect();
+            let refused = sub.refused();
+            let first = sub.first_refusal().map(str::to_owned);
+            // Tick 4 was one ahead: kept for tick 5. Nothing else waits.
+            out.clear();
+            sub.take_before(1_000, &mut out).expect("take");
+            let later: Vec<u64> = out.iter().map(|(h, _)| h.tick).collect();
+            out.clear();
+            rt.take_before(u64::MAX, &mut out).expect("take");
+            let realtime: Vec<u64> = out.iter().map(|(h, _)| h.tick).collect();
+            (lockstep, refused, first, later, realtime)
+        };
+        crate::health::remove_run_domain(&config).expect("run domain");
+        assert_eq!(lockstep, [2]);
+        assert_eq!(
+            refused, 2,
+            "ticks 9 and u64::MAX are more than one tick ahead of 3"
+        );
+        let first = first.expect("kept");
+        assert!(
+            first.contains("stamped tick 9, more than one tick ahead of the run's tick 3"),
+            "{first}"
+        );
+        assert_eq!(later, [4]);
+        assert_eq!(realtime, [2, 4, 9, u64::MAX], "real time takes every stamp");
     }
 }
