@@ -28,6 +28,9 @@ pub mod schema;
 pub mod toml_values;
 pub mod world;
 
+#[cfg(test)]
+mod fuzz;
+
 pub use command::{Command, parse_command};
 pub use scenario::{FLIGHT_DEMO, PIONEER_GT, Scenario, ScenarioError};
 pub use schema::*;
