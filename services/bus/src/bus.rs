@@ -8,15 +8,13 @@
 
 use std::time::Duration;
 
+use std::marker::PhantomData;
+
 use iceoryx2::config::Config;
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher as IoxPublisher;
-use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::sample::Sample;
-use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
 use iceoryx2::service::static_config::message_type_details::TypeVariant;
+
+pub use crate::raw::{MAX_SOURCES, PayloadType, RawPublisher, RawReceived, RawSubscriber};
 
 use rop_contracts::msg::{Header, Message, source_id};
 use rop_contracts::names::Topic;
@@ -297,46 +295,8 @@ impl Bus {
         })
     }
 
-    /// The publish-subscribe service of `topic`, opened or created with the topic's QoS:
-    /// every port of rop (typed, passive, replayed) is made from this one builder, so
-    /// creators and openers always agree.
-    pub fn pubsub<T: Message>(
-        &self,
-        topic: &Topic<T>,
-    ) -> Result<
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, Header>,
-        BusError,
-    > {
-        let q = topic.qos;
-        self.node
-            .service_builder(&Self::service_name(topic.name)?)
-            .publish_subscribe::<T>()
-            .user_header::<Header>()
-            .history_size(q.history)
-            .subscriber_max_buffer_size(q.buffer.max(q.history))
-            .max_publishers(q.publishers)
-            .max_subscribers(q.subscribers)
-            .max_nodes(q.nodes)
-            .open_or_create()
-            .map_err(|e| match e {
-                PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
-                    iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError::IncompatibleTypes,
-                ) => BusError::IncompatibleType {
-                    service: topic.name.to_owned(),
-                    expected: T::TYPE_NAME,
-                    expected_size: std::mem::size_of::<T>(),
-                    found: self.describe_existing(topic.name),
-                },
-                e => BusError::Service {
-                    service: topic.name.to_owned(),
-                    pattern: "publish-subscribe",
-                    source: Box::new(e),
-                },
-            })
-    }
-
     /// What an existing service really carries, for error messages.
-    fn describe_existing(&self, name: &str) -> String {
+    pub(crate) fn describe_existing(&self, name: &str) -> String {
         let Ok(sn) = ServiceName::new(name) else {
             return "an unreadable type".into();
         };
@@ -381,181 +341,100 @@ impl Bus {
 
     /// A typed publisher on `topic` that notifies listeners after every send.
     pub fn publisher<T: Message>(&self, topic: &Topic<T>) -> Result<Publisher<T>, BusError> {
-        let port_err = |port, e: Cause| port_error(topic.name, port, e);
-        let port = self
-            .pubsub(topic)?
-            .publisher_builder()
-            .create()
-            .map_err(|e| port_err("publisher", Box::new(e)))?;
-        let notifier = self
-            .event(topic.name, topic.qos)?
-            .notifier_builder()
-            .create()
-            .map_err(|e| port_err("notifier", Box::new(e)))?;
         Ok(Publisher {
-            port,
-            notifier,
-            topic: topic.name,
-            seq: 0,
-            source: self.source,
-            notify: true,
+            raw: self.raw_publisher(topic.name, &PayloadType::of::<T>(), topic.qos)?,
+            _t: PhantomData,
         })
     }
 
     /// A typed subscriber on `topic` with its event listener.
     pub fn subscriber<T: Message>(&self, topic: &Topic<T>) -> Result<Subscriber<T>, BusError> {
-        let port_err = |port, e: Cause| port_error(topic.name, port, e);
-        let port = self
-            .pubsub(topic)?
-            .subscriber_builder()
-            .create()
-            .map_err(|e| port_err("subscriber", Box::new(e)))?;
-        let listener = self
-            .event(topic.name, topic.qos)?
-            .listener_builder()
-            .create()
-            .map_err(|e| port_err("listener", Box::new(e)))?;
         Ok(Subscriber {
-            port,
-            listener,
-            topic: topic.name,
-            last_seq: Vec::new(),
-            lost: 0,
-            received: 0,
-            refused: 0,
-            first_refusal: None,
+            raw: self.raw_subscriber(topic.name, &PayloadType::of::<T>(), topic.qos, true)?,
             pending: Vec::new(),
         })
     }
 }
 
-fn port_error(service: &str, port: &'static str, source: Cause) -> BusError {
-    BusError::Port {
-        service: service.to_owned(),
-        port,
-        source,
-    }
-}
-
-/// A typed publisher: stamps, sends, notifies.
+/// A typed publisher: stamps, sends, notifies (a [`RawPublisher`] of `T`).
 pub struct Publisher<T: Message> {
-    port: IoxPublisher<ipc::Service, T, Header>,
-    notifier: Notifier<ipc::Service>,
-    topic: &'static str,
-    seq: u64,
-    source: u64,
-    notify: bool,
+    raw: RawPublisher,
+    _t: PhantomData<fn(&T)>,
 }
 
 impl<T: Message> Publisher<T> {
     /// Whether `send` notifies listeners (on by default). Lockstep participants wake on
     /// the clock tick and may switch data notifications off to save a system call.
     pub fn set_notify(&mut self, on: bool) {
-        self.notify = on;
+        self.raw.set_notify(on);
     }
 
     /// Service name.
     pub fn topic(&self) -> &'static str {
-        self.topic
+        self.raw.topic()
     }
 
     /// Samples sent so far.
     pub fn sent(&self) -> u64 {
-        self.seq
-    }
-
-    fn io(&self, op: &'static str, e: impl std::error::Error + Send + Sync + 'static) -> BusError {
-        BusError::Io {
-            service: self.topic.to_owned(),
-            op,
-            source: Box::new(e),
-        }
-    }
-
-    fn header(&mut self, stamp: Stamp) -> Header {
-        self.seq += 1;
-        Header {
-            seq: self.seq,
-            tick: stamp.tick,
-            time_ns: stamp.time_ns,
-            source: self.source,
-        }
+        self.raw.sent()
     }
 
     /// Sends a copy of `value` (one copy, straight into shared memory).
     pub fn send(&mut self, stamp: Stamp, value: &T) -> Result<(), BusError> {
-        let header = self.header(stamp);
-        let mut sample = self.port.loan_uninit().map_err(|e| self.io("loan", e))?;
-        *sample.user_header_mut() = header;
-        let sample = sample.write_payload(*value);
-        sample.send().map_err(|e| self.io("send", e))?;
-        self.notify()
+        self.raw.send(stamp, bytemuck::bytes_of(value))
     }
 
     /// Builds the sample in place in shared memory: `fill` gets a zeroed payload.
     /// For large messages (a whole [`rop_contracts::msg::PlannedSegment`]) this avoids a stack copy.
     pub fn send_with(&mut self, stamp: Stamp, fill: impl FnOnce(&mut T)) -> Result<(), BusError> {
-        let header = self.header(stamp);
-        let mut sample = self.port.loan_uninit().map_err(|e| self.io("loan", e))?;
-        *sample.user_header_mut() = header;
-        let slot = sample.payload_mut();
-        // SAFETY: T is Pod, so the all-zero bit pattern is a valid T; the slot is exclusively ours.
-        let payload: &mut T = unsafe {
-            std::ptr::write_bytes(slot.as_mut_ptr(), 0, 1);
-            slot.assume_init_mut()
-        };
-        fill(payload);
-        // SAFETY: the payload was fully initialised above.
-        let sample = unsafe { sample.assume_init() };
-        sample.send().map_err(|e| self.io("send", e))?;
-        self.notify()
-    }
-
-    fn notify(&self) -> Result<(), BusError> {
-        if self.notify {
-            self.notifier.notify().map_err(|e| self.io("notify", e))?;
-        }
-        Ok(())
+        let mut fill = Some(fill);
+        self.raw.send_with(stamp, &mut |bytes| {
+            // The raw port lends exactly size_of::<T>() bytes aligned for T (checked there).
+            if let (Some(f), Ok(value)) = (fill.take(), bytemuck::try_from_bytes_mut(bytes)) {
+                f(value)
+            }
+        })
     }
 
     /// Connects to subscribers that appeared since the last send.
     pub fn update_connections(&self) -> Result<(), BusError> {
-        use iceoryx2::port::update_connections::UpdateConnections;
-        self.port
-            .update_connections()
-            .map_err(|e| self.io("update connections", e))
+        self.raw.update_connections()
     }
 }
 
 /// A received sample, read in place from shared memory.
 pub struct Received<T: Message> {
-    sample: Sample<ipc::Service, T, Header>,
+    raw: RawReceived,
+    _t: PhantomData<fn() -> T>,
 }
 
 impl<T: Message> Received<T> {
+    /// Wraps a raw sample of `T`'s service.
+    pub(crate) fn new(raw: RawReceived) -> Self {
+        Self {
+            raw,
+            _t: PhantomData,
+        }
+    }
+
     /// The rop header.
     pub fn header(&self) -> &Header {
-        self.sample.user_header()
+        self.raw.header()
     }
+
     /// The payload, in shared memory.
     pub fn payload(&self) -> &T {
-        self.sample.payload()
+        // The raw subscriber checked the size and alignment of every sample against T's
+        // (the service's payload type) when it received it: this cast cannot fail.
+        bytemuck::from_bytes(self.raw.bytes())
     }
 }
 
 impl<T: Message> std::ops::Deref for Received<T> {
     type Target = T;
     fn deref(&self) -> &T {
-        self.sample.payload()
+        self.payload()
     }
-}
-
-/// 1, 10, 100, ...: the refusals that are logged.
-fn is_power_of_ten(mut n: u64) -> bool {
-    while n >= 10 && n.is_multiple_of(10) {
-        n /= 10;
-    }
-    n == 1
 }
 
 /// What a process reports of one of its inputs (see `rop_procs`'s `input_report`).
@@ -574,92 +453,45 @@ pub trait InputStats {
 /// subscriber's own.
 impl<T: Message> InputStats for Subscriber<T> {
     fn topic(&self) -> &'static str {
-        Subscriber::topic(self)
+        self.raw.topic()
     }
     fn lost(&self) -> u64 {
-        Subscriber::lost(self)
+        self.raw.lost()
     }
     fn refused(&self) -> u64 {
-        self.refused
+        self.raw.refused()
     }
     fn first_refusal(&self) -> Option<&str> {
-        self.first_refusal.as_deref()
+        self.raw.first_refusal()
     }
 }
 
-/// Sources whose sequence a subscriber follows at once (a service has a few publishers).
-pub const MAX_SOURCES: usize = 64;
-
-/// A typed subscriber with gap counting and an event listener to sleep on.
+/// A typed subscriber with gap counting and an event listener to sleep on (a
+/// [`RawSubscriber`] of `T`).
 pub struct Subscriber<T: Message> {
-    port: IoxSubscriber<ipc::Service, T, Header>,
-    listener: Listener<ipc::Service>,
-    topic: &'static str,
-    /// Last sequence number per source (few sources per service: a linear scan beats hashing).
-    last_seq: Vec<(u64, u64)>,
-    lost: u64,
-    received: u64,
-    refused: u64,
-    first_refusal: Option<String>,
+    raw: RawSubscriber,
     pending: Vec<(Header, T)>,
 }
 
 impl<T: Message> Subscriber<T> {
     /// Service name.
     pub fn topic(&self) -> &'static str {
-        self.topic
+        self.raw.topic()
     }
 
     /// Samples lost so far (gaps in a publisher's sequence).
     pub fn lost(&self) -> u64 {
-        self.lost
+        self.raw.lost()
     }
 
     /// Samples received so far.
     pub fn received(&self) -> u64 {
-        self.received
-    }
-
-    fn io(&self, op: &'static str, e: impl std::error::Error + Send + Sync + 'static) -> BusError {
-        BusError::Io {
-            service: self.topic.to_owned(),
-            op,
-            source: Box::new(e),
-        }
-    }
-
-    fn account(&mut self, h: &Header) {
-        self.received += 1;
-        let last = match self.last_seq.iter_mut().find(|(s, _)| *s == h.source) {
-            Some((_, last)) => last,
-            None => {
-                // Bounded: past MAX_SOURCES, the oldest source's state is forgotten (its
-                // next sample starts its gap count afresh).
-                if self.last_seq.len() >= MAX_SOURCES {
-                    self.last_seq.remove(0);
-                }
-                self.last_seq.push((h.source, 0));
-                &mut self.last_seq.last_mut().expect("just pushed").1
-            }
-        };
-        if *last != 0 && h.seq > *last + 1 {
-            self.lost += h.seq - *last - 1;
-        }
-        if h.seq > *last {
-            *last = h.seq;
-        }
+        self.raw.received()
     }
 
     /// Takes the next sample, if any, zero-copy.
     pub fn receive(&mut self) -> Result<Option<Received<T>>, BusError> {
-        match self.port.receive() {
-            Ok(Some(sample)) => {
-                self.account(sample.user_header());
-                Ok(Some(Received { sample }))
-            }
-            Ok(None) => Ok(None),
-            Err(e) => Err(self.io("receive", e)),
-        }
+        Ok(self.raw.receive()?.map(Received::new))
     }
 
     /// Lockstep delivery: every sample published before tick `tick`, in a canonical order
@@ -673,8 +505,8 @@ impl<T: Message> Subscriber<T> {
         while let Some(s) = self.receive()? {
             let h = *s.header();
             if !everything && h.tick > tick.saturating_add(1) {
-                let topic = self.topic;
-                self.note_refusal(|| {
+                let topic = self.raw.topic();
+                self.raw.note_refusal(|| {
                     format!(
                         "{topic}: sample {} of source {:#018x}: stamped tick {}, more than one \
                          tick ahead of the run's tick {tick}",
@@ -695,21 +527,6 @@ impl<T: Message> Subscriber<T> {
         }
         out.sort_by_key(|(h, _)| (h.tick, h.source, h.seq));
         Ok(())
-    }
-
-    /// Counts a refused sample: the first is kept as text, the 1st, 10th, 100th, ... are
-    /// logged as warnings.
-    fn note_refusal(&mut self, what: impl FnOnce() -> String) {
-        self.refused += 1;
-        if is_power_of_ten(self.refused) || self.first_refusal.is_none() {
-            let text = what();
-            if is_power_of_ten(self.refused) {
-                tracing::warn!(refused = self.refused, "refused {text}");
-            }
-            if self.first_refusal.is_none() {
-                self.first_refusal = Some(text);
-            }
-        }
     }
 
     /// [`drain_before`](Self::drain_before), keeping only the samples a process may act
@@ -736,8 +553,8 @@ impl<T: Message> Subscriber<T> {
             }
         });
         for (h, d) in refusals {
-            let topic = self.topic;
-            self.note_refusal(|| {
+            let topic = self.raw.topic();
+            self.raw.note_refusal(|| {
                 format!(
                     "{topic}: sample {} of source {:#018x} (tick {}): {d}",
                     h.seq, h.source, h.tick
@@ -747,82 +564,28 @@ impl<T: Message> Subscriber<T> {
         Ok(())
     }
 
-    /// Sleeps until a publisher notifies or `timeout` passes. True if notified or if
-    /// samples are already waiting.
-    ///
-    /// The sleep is a `ppoll` on the listener's socket. iceoryx2's own
-    /// `Listener::timed_wait` switches the socket between blocking and non-blocking mode on
-    /// every call (four `fcntl` and a `setsockopt` per wake-up, and two `recvfrom` after
-    /// it, measured with `strace -c`). Here the socket stays non-blocking, and the
-    /// notification that woke the last call is collected (`try_wait`) at the start of the
-    /// next one, after the caller has taken its samples: between the wake-up and the data
-    /// there is no system call at all. Collecting first and then checking for samples
-    /// closes the race with a sample whose notification was merged into the collected one.
-    /// (`tests/bus.rs` runs event-mode ping-pong long enough to catch a lost wake-up.)
+    /// Sleeps until a publisher notifies or `timeout` passes (see [`RawSubscriber::wait`]).
+    /// True if notified or if samples are already waiting.
     pub fn wait(&self, timeout: Duration) -> Result<bool, BusError> {
-        use iceoryx2::port::listener::ListenerWaitError;
-        use rustix::event::{PollFd, PollFlags, Timespec};
-        // Always collect first: iceoryx2's notifier sends a datagram only
-        // when the listener's state is idle, and a collection that races with a notifier
-        // can leave the state "notified" with no datagram left. Only a collection resets
-        // it; sleeping without one could miss every later notification.
-        match self.listener.try_wait(|_| {}) {
-            Ok(_) => {}
-            // A signal (SIGINT/SIGTERM) interrupted it: the caller's loop checks its
-            // shutdown flag next, so this is an early wake-up, not a failure.
-            Err(ListenerWaitError::InterruptSignal) => return Ok(false),
-            Err(e) => return Err(self.io("wait", e)),
-        }
-        if self.port.has_samples().map_err(|e| self.io("poll", e))? {
-            return Ok(true);
-        }
-        // SAFETY: the descriptor belongs to `self.listener`, which outlives this call.
-        let fd = unsafe {
-            std::os::fd::BorrowedFd::borrow_raw(self.listener.file_descriptor().native_handle())
-        };
-        let mut fds = [PollFd::from_borrowed_fd(fd, PollFlags::IN)];
-        let ts = Timespec {
-            tv_sec: timeout.as_secs().min(i64::MAX as u64) as i64,
-            tv_nsec: i64::from(timeout.subsec_nanos()),
-        };
-        match rustix::event::poll(&mut fds, Some(&ts)) {
-            Ok(0) => Ok(false),
-            Ok(_) => Ok(true),
-            Err(rustix::io::Errno::INTR) => Ok(false),
-            Err(e) => Err(self.io("wait", e)),
-        }
+        self.raw.wait(timeout)
     }
 
     /// Polls for up to `spin` (yielding the core between polls), then sleeps on the event
     /// for up to `timeout`. True if data is there or a publisher notified.
     pub fn wait_hybrid(&self, spin: Duration, timeout: Duration) -> Result<bool, BusError> {
-        let clock = crate::clock::Monotonic::start();
-        while clock.elapsed() < spin {
-            if self.port.has_samples().map_err(|e| self.io("poll", e))? {
-                return Ok(true);
-            }
-            std::thread::yield_now();
-        }
-        self.wait(timeout)
+        self.raw.wait_hybrid(spin, timeout)
     }
 
     /// Drops pending notifications without waiting.
     pub fn clear_notifications(&self) -> Result<(), BusError> {
-        self.listener
-            .try_wait(|_| {})
-            .map_err(|e| self.io("wait", e))?;
-        Ok(())
-    }
-
-    /// The event listener (to attach to a `WaitSet`).
-    pub fn listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
+        self.raw.clear_notifications()
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::raw::is_power_of_ten;
     use rop_contracts::msg::{AckKind, ClockAck};
     use rop_contracts::names::{CLOCK_ACK, MAX_PARTICIPANTS};
 

@@ -2,6 +2,7 @@
 //!
 //! - [`bus`]: a run's namespace and the typed publish/subscribe layer over iceoryx2.
 //! - [`passive`]: subscribers without an event listener (publishers pay nothing for them).
+//! - [`raw`]: the type-erased ports under both, and under recording, replay and the datalinks.
 //! - [`clock`]: the one clock abstraction (monotonic time, sleeping, pacing).
 //! - [`shutdown`]: SIGINT/SIGTERM handling shared by every loop.
 //! - [`lockstep`]: the clock master and participants of deterministic runs.
@@ -21,6 +22,7 @@ pub mod health;
 pub mod link;
 pub mod lockstep;
 pub mod passive;
+pub mod raw;
 pub mod runtime;
 pub mod shutdown;
 

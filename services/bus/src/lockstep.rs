@@ -725,7 +725,7 @@ impl Lagging {
         let mut stop = false;
         while let Some(s) = self.ticks.receive()? {
             let t = *s.payload();
-            self.master_source = s.user_header().source;
+            self.master_source = s.header().source;
             if t.flags & TICK_FLAG_STOP != 0 {
                 stop = true;
             } else if self.latest.is_none_or(|c| t.tick > c)

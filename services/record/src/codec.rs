@@ -108,7 +108,6 @@ pub struct Codec {
     schema: fn() -> Value,
     ros2: fn() -> Result<String, super::ros2::ShapeError>,
     check: fn(&[u8]) -> Result<(), msg::Defect>,
-    pub(crate) live: crate::live::LiveOps,
 }
 
 impl std::fmt::Debug for Codec {
@@ -131,7 +130,6 @@ impl TypeVisitor for MakeCodec {
             schema: schema_of::<T>,
             ros2: ros2_of::<T>,
             check: check_of::<T>,
-            live: crate::live::LiveOps::of::<T>(),
         }
     }
 }

@@ -5,19 +5,21 @@
 //! copies each sample's header and exact payload bytes out of shared memory; a
 //! [`RawPublisher`] publishes recorded bytes back with the header as recorded (sequence and
 //! source included) and notifies the companion event service, as [`rop_bus::bus::Publisher`]
-//! does. Both are built through [`rop_contracts::msg::visit_type`], so the type is checked by
-//! iceoryx2 exactly as for any other process.
+//! does. Both are rop-bus's type-erased ports ([`rop_bus::raw`]) with the payload type the
+//! service's type name names, so the type is checked by iceoryx2 exactly as for any other
+//! process.
+
+use std::time::Duration;
 
 use iceoryx2::config::Config;
 use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::prelude::*;
 use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as StaticPattern;
 
-use rop_bus::bus::{Bus, BusError, Cause, Subscriber};
+use rop_bus::bus::{Bus, BusError, Cause};
+use rop_bus::raw::{PayloadType, RawSubscriber};
 use rop_contracts::msg::{Header, Message};
-use rop_contracts::names::{Qos, Topic};
+use rop_contracts::names::Qos;
 
 /// Errors of discovery and of the type-erased ports.
 #[derive(Debug, thiserror::Error)]
@@ -118,8 +120,9 @@ pub trait LiveChannel {
     fn name(&self) -> &'static str;
     /// Moves every waiting sample into `out`, tagged with `channel`; returns how many.
     fn drain(&mut self, channel: usize, out: &mut Vec<RawSample>) -> Result<usize, LiveError>;
-    /// The event listener (for a `WaitSet`).
-    fn listener(&self) -> &Listener<ipc::Service>;
+    /// Sleeps until a publisher notifies or `timeout` passes; true if notified or if
+    /// samples are waiting.
+    fn wait(&self, timeout: Duration) -> Result<bool, LiveError>;
     /// Drops pending notifications.
     fn clear_notifications(&self) -> Result<(), LiveError>;
 }
@@ -227,28 +230,6 @@ pub trait RawPublisher {
     fn send(&mut self, header: &Header, payload: &[u8]) -> Result<(), LiveError>;
 }
 
-type Subscribe = fn(&Bus, &'static str, Qos) -> Result<Box<dyn LiveChannel>, LiveError>;
-type SubscribePassive = fn(&Bus, &'static str, Qos) -> Result<Box<dyn Drain>, LiveError>;
-type Publish = fn(&Bus, &'static str, Qos) -> Result<Box<dyn RawPublisher>, LiveError>;
-
-/// The typed constructors behind a [`super::Codec`].
-#[derive(Clone, Copy)]
-pub(crate) struct LiveOps {
-    pub(crate) subscribe: Subscribe,
-    pub(crate) subscribe_passive: SubscribePassive,
-    pub(crate) publish: Publish,
-}
-
-impl LiveOps {
-    pub(crate) fn of<T: Message>() -> Self {
-        Self {
-            subscribe: subscribe_typed::<T>,
-            subscribe_passive: subscribe_passive_typed::<T>,
-            publish: publish_typed::<T>,
-        }
-    }
-}
-
 /// Interns a service name (names live as long as the process; there are few of them).
 pub fn intern(name: &str) -> &'static str {
     use std::collections::BTreeSet;
@@ -265,15 +246,22 @@ pub fn intern(name: &str) -> &'static str {
 
 /// Subscribes to a discovered service with the type its static config names.
 pub fn subscribe(bus: &Bus, info: &ServiceInfo) -> Result<Box<dyn LiveChannel>, LiveError> {
-    let codec = codec_of(&info.name, &info.type_name)?;
-    (codec.live.subscribe)(bus, intern(&info.name), info.qos)
+    let ty = payload_of(&info.name, &info.type_name)?;
+    Ok(Box::new(Live {
+        sub: bus.raw_subscriber(intern(&info.name), &ty, info.qos, true)?,
+    }))
 }
 
 /// Subscribes passively (no event listener) to a discovered service with the type its
 /// static config names.
 pub fn subscribe_passive(bus: &Bus, info: &ServiceInfo) -> Result<Box<dyn Drain>, LiveError> {
-    let codec = codec_of(&info.name, &info.type_name)?;
-    (codec.live.subscribe_passive)(bus, intern(&info.name), info.qos)
+    let ty = payload_of(&info.name, &info.type_name)?;
+    Ok(Box::new(bus.raw_subscriber(
+        intern(&info.name),
+        &ty,
+        info.qos,
+        false,
+    )?))
 }
 
 /// Opens (or creates, with `qos`) a service of type `type_name` for publishing recorded samples.
@@ -283,13 +271,14 @@ pub fn publisher(
     type_name: &str,
     qos: Qos,
 ) -> Result<Box<dyn RawPublisher>, LiveError> {
-    let codec = codec_of(name, type_name)?;
-    (codec.live.publish)(bus, intern(name), qos)
+    let ty = payload_of(name, type_name)?;
+    // The same builder as every rop port, so live processes open what replay created.
+    Ok(Box::new(bus.raw_publisher(intern(name), &ty, qos)?))
 }
 
-/// The codec of rop message type `type_name`, or the error naming `service` and the type.
-fn codec_of(service: &str, type_name: &str) -> Result<super::Codec, LiveError> {
-    super::Codec::by_name(type_name).ok_or_else(|| LiveError::UnknownType {
+/// The payload type of rop message type `type_name`, or the error naming `service` and the type.
+fn payload_of(service: &str, type_name: &str) -> Result<PayloadType, LiveError> {
+    PayloadType::by_name(type_name).ok_or_else(|| LiveError::UnknownType {
         service: service.to_owned(),
         type_name: type_name.to_owned(),
     })
@@ -309,22 +298,11 @@ pub fn listener(bus: &Bus, name: &str, q: Qos) -> Result<Listener<ipc::Service>,
         })?)
 }
 
-struct Typed<T: Message> {
-    sub: Subscriber<T>,
+struct Live {
+    sub: RawSubscriber,
 }
 
-fn subscribe_typed<T: Message>(
-    bus: &Bus,
-    name: &'static str,
-    qos: Qos,
-) -> Result<Box<dyn LiveChannel>, LiveError> {
-    let topic = Topic::<T>::new(name, qos);
-    Ok(Box::new(Typed {
-        sub: bus.subscriber(&topic)?,
-    }))
-}
-
-impl<T: Message> LiveChannel for Typed<T> {
+impl LiveChannel for Live {
     fn name(&self) -> &'static str {
         self.sub.topic()
     }
@@ -335,15 +313,15 @@ impl<T: Message> LiveChannel for Typed<T> {
             out.push(RawSample {
                 channel,
                 header: *s.header(),
-                payload: bytemuck::bytes_of(s.payload()).to_vec(),
+                payload: s.bytes().to_vec(),
             });
             n += 1;
         }
         Ok(n)
     }
 
-    fn listener(&self) -> &Listener<ipc::Service> {
-        self.sub.listener()
+    fn wait(&self, timeout: Duration) -> Result<bool, LiveError> {
+        Ok(self.sub.wait(timeout)?)
     }
 
     fn clear_notifications(&self) -> Result<(), LiveError> {
@@ -351,18 +329,7 @@ impl<T: Message> LiveChannel for Typed<T> {
     }
 }
 
-fn subscribe_passive_typed<T: Message>(
-    bus: &Bus,
-    name: &'static str,
-    qos: Qos,
-) -> Result<Box<dyn Drain>, LiveError> {
-    Ok(Box::new(rop_bus::passive::subscribe(
-        bus,
-        &Topic::<T>::new(name, qos),
-    )?))
-}
-
-impl<T: Message> Drain for rop_bus::passive::Passive<T> {
+impl Drain for RawSubscriber {
     fn name(&self) -> &'static str {
         self.topic()
     }
@@ -371,78 +338,32 @@ impl<T: Message> Drain for rop_bus::passive::Passive<T> {
         let mut n = 0;
         while n < max {
             let Some(s) = self.receive()? else { break };
-            out.push(channel, *s.user_header(), bytemuck::bytes_of(s.payload()));
+            out.push(channel, *s.header(), s.bytes());
             n += 1;
         }
         Ok(n)
     }
 
     fn ports(&self) -> (usize, usize) {
-        rop_bus::passive::Passive::ports(self)
+        RawSubscriber::ports(self)
     }
 }
 
-struct TypedPub<T: Message> {
-    port: IoxPublisher<ipc::Service, T, Header>,
-    notifier: Notifier<ipc::Service>,
-    name: &'static str,
-}
-
-fn publish_typed<T: Message>(
-    bus: &Bus,
-    name: &'static str,
-    q: Qos,
-) -> Result<Box<dyn RawPublisher>, LiveError> {
-    let port_err = |port, e: Cause| BusError::Port {
-        service: name.to_owned(),
-        port,
-        source: e,
-    };
-    // The same builders as rop_bus::bus, so live processes open what replay created.
-    let port = bus
-        .pubsub(&Topic::<T>::new(name, q))?
-        .publisher_builder()
-        .create()
-        .map_err(|e| port_err("publisher", Box::new(e)))?;
-    let notifier = bus
-        .event(name, q)?
-        .notifier_builder()
-        .create()
-        .map_err(|e| port_err("notifier", Box::new(e)))?;
-    Ok(Box::new(TypedPub::<T> {
-        port,
-        notifier,
-        name,
-    }))
-}
-
-impl<T: Message> RawPublisher for TypedPub<T> {
+impl RawPublisher for rop_bus::raw::RawPublisher {
     fn name(&self) -> &'static str {
-        self.name
+        self.topic()
     }
 
     fn send(&mut self, header: &Header, payload: &[u8]) -> Result<(), LiveError> {
-        let value: T = bytemuck::try_pod_read_unaligned(payload).map_err(|_| LiveError::Size {
-            service: self.name.to_owned(),
-            expected: std::mem::size_of::<T>(),
-            found: payload.len(),
-        })?;
-        let io = |op, e: Cause| BusError::Io {
-            service: self.name.to_owned(),
-            op,
-            source: e,
-        };
-        let mut sample = self
-            .port
-            .loan_uninit()
-            .map_err(|e| io("loan", Box::new(e)))?;
-        *sample.user_header_mut() = *header;
-        let sample = sample.write_payload(value);
-        sample.send().map_err(|e| io("send", Box::new(e)))?;
-        self.notifier
-            .notify()
-            .map_err(|e| io("notify", Box::new(e)))?;
-        Ok(())
+        let expected = self.payload_type().size;
+        if payload.len() != expected {
+            return Err(LiveError::Size {
+                service: self.topic().to_owned(),
+                expected,
+                found: payload.len(),
+            });
+        }
+        Ok(self.send_recorded(header, payload)?)
     }
 }
 

@@ -8,7 +8,6 @@ use std::io::Write;
 use std::time::Duration;
 
 use anyhow::{Context, bail};
-use iceoryx2::port::listener::ListenerWaitError;
 
 use crate::Codec;
 use crate::live::{self, RawSample};
@@ -90,11 +89,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         out.flush()?;
         if buf.is_empty() {
-            match ch.listener().timed_wait(|_| {}, Duration::from_millis(50)) {
-                // SIGINT/SIGTERM: the loop's shutdown check ends it cleanly.
-                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                Err(e) => bail!("waiting on {}: {e:?}", info.name),
-            }
+            // A signal (SIGINT/SIGTERM) ends the wait early: the loop's shutdown check
+            // ends it cleanly.
+            ch.wait(Duration::from_millis(50))
+                .with_context(|| format!("waiting on {}", info.name))?;
         }
     }
     Ok(())
