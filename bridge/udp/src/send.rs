@@ -168,7 +168,7 @@ pub(crate) fn send_loop(
             rx.discover(&bus, tx, &mut sent, |_| true)?;
         }
         let ws = waitset()?;
-        let guards = attach(&ws, &rx.listeners)?;
+        let guards = attach(&ws, &rx.listeners.iter().collect::<Vec<_>>())?;
         let round = Monotonic::start();
         loop {
             fwd.keepalive_if_due(shared, &mut sent, stop)?;
@@ -245,8 +245,8 @@ pub(crate) fn send_lockstep(
     part.announce()?;
     'rebuild: loop {
         let ws = waitset()?;
-        let wake_guard = attach(&ws, [&wake])?;
-        let guards = attach(&ws, &rx.listeners)?;
+        let wake_guard = attach(&ws, &[&wake])?;
+        let guards = attach(&ws, &rx.listeners.iter().collect::<Vec<_>>())?;
         loop {
             let wait = part.idle_timeout().min(fwd.until_keepalive(stop));
             ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, wait)

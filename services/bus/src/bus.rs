@@ -84,6 +84,12 @@ pub enum BusError {
         #[source]
         source: Cause,
     },
+    /// The services of the run could not be listed.
+    #[error("cannot list the services of the run")]
+    List(#[source] Cause),
+    /// A wait set could not be made or a listener attached to it.
+    #[error("wait set: {0}")]
+    Wait(String),
     /// Sending, receiving, notifying or waiting failed.
     #[error("{op} failed on service {service:?}")]
     Io {

@@ -3,6 +3,7 @@
 //! - [`bus`]: a run's namespace and the typed publish/subscribe layer over iceoryx2.
 //! - [`passive`]: subscribers without an event listener (publishers pay nothing for them).
 //! - [`raw`]: the type-erased ports under both, and under recording, replay and the datalinks.
+//! - [`discover`]: a run's services from iceoryx2's static configs; [`waiting`]: wait sets.
 //! - [`clock`]: the one clock abstraction (monotonic time, sleeping, pacing).
 //! - [`shutdown`]: SIGINT/SIGTERM handling shared by every loop.
 //! - [`lockstep`]: the clock master and participants of deterministic runs.
@@ -18,6 +19,7 @@ pub mod bus;
 pub mod clean;
 pub mod clock;
 pub mod cpu;
+pub mod discover;
 pub mod health;
 pub mod link;
 pub mod lockstep;
@@ -25,6 +27,7 @@ pub mod passive;
 pub mod raw;
 pub mod runtime;
 pub mod shutdown;
+pub mod waiting;
 
 /// The iceoryx2 version rop is built on, for code that needs its types (tests, tools).
 pub use iceoryx2;

@@ -14,19 +14,15 @@ use std::time::Duration;
 use iceoryx2::config::Config;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
-use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as StaticPattern;
 
-use rop_bus::bus::{Bus, BusError, Cause};
+use rop_bus::bus::{Bus, BusError};
 use rop_bus::raw::{PayloadType, RawSubscriber};
-use rop_contracts::msg::{Header, Message};
+use rop_contracts::msg::Header;
 use rop_contracts::names::Qos;
 
 /// Errors of discovery and of the type-erased ports.
 #[derive(Debug, thiserror::Error)]
 pub enum LiveError {
-    /// The service list of the run could not be read.
-    #[error("cannot list the services of the run")]
-    List(#[source] Cause),
     /// Bus failure on a port.
     #[error(transparent)]
     Bus(#[from] BusError),
@@ -50,57 +46,11 @@ pub enum LiveError {
     },
 }
 
-/// One publish-subscribe service of a run, from its static config.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct ServiceInfo {
-    /// Service name.
-    pub name: String,
-    /// Payload type name as registered with iceoryx2.
-    pub type_name: String,
-    /// Payload size in bytes.
-    pub size: usize,
-    /// User header type name (`rop.Header.v1` for rop services).
-    pub header_type: String,
-    /// QoS the service was created with.
-    pub qos: Qos,
-    /// Nodes attached to the service when it was listed.
-    pub nodes: usize,
-}
+pub use rop_bus::discover::ServiceInfo;
 
-impl ServiceInfo {
-    /// Whether this is a rop service (rop header, rop payload type).
-    pub fn is_rop(&self) -> bool {
-        self.header_type == Header::TYPE_NAME && super::Codec::by_name(&self.type_name).is_some()
-    }
-}
-
-/// Every publish-subscribe service of the run, sorted by name.
+/// Every publish-subscribe service of the run, sorted by name ([`rop_bus::discover`]).
 pub fn discover(config: &Config) -> Result<Vec<ServiceInfo>, LiveError> {
-    let mut out = Vec::new();
-    ipc::Service::list(config, |d| {
-        if let StaticPattern::PublishSubscribe(ps) = d.static_details.messaging_pattern() {
-            let t = ps.message_type_details();
-            out.push(ServiceInfo {
-                name: d.static_details.name().as_str().to_owned(),
-                type_name: t.payload.type_name().to_string(),
-                size: t.payload.size(),
-                header_type: t.user_header.type_name().to_string(),
-                qos: Qos {
-                    history: ps.history_size(),
-                    buffer: ps.subscriber_max_buffer_size(),
-                    publishers: ps.max_publishers(),
-                    subscribers: ps.max_subscribers(),
-                    nodes: ps.max_nodes(),
-                },
-                nodes: d.dynamic_details.as_ref().map_or(0, |x| x.nodes.len()),
-            });
-        }
-        CallbackProgression::Continue
-    })
-    .map_err(|e| LiveError::List(Box::new(e)))?;
-    out.sort_by(|a, b| a.name.cmp(&b.name));
-    out.dedup_by(|a, b| a.name == b.name);
-    Ok(out)
+    Ok(rop_bus::discover::discover(config)?)
 }
 
 /// One sample copied out of shared memory.
@@ -287,15 +237,7 @@ fn payload_of(service: &str, type_name: &str) -> Result<PayloadType, LiveError> 
 /// A separate event listener on a service's companion event service, for a `WaitSet` that
 /// must stay attached while the subscribers are drained.
 pub fn listener(bus: &Bus, name: &str, q: Qos) -> Result<Listener<ipc::Service>, LiveError> {
-    Ok(bus
-        .event(name, q)?
-        .listener_builder()
-        .create()
-        .map_err(|e| BusError::Port {
-            service: name.to_owned(),
-            port: "listener",
-            source: Box::new(e),
-        })?)
+    Ok(bus.listener(name, q)?)
 }
 
 struct Live {

@@ -33,6 +33,7 @@ use rop_bus::bus::{Bus, BusError, RunId};
 use rop_bus::clock::Monotonic;
 use rop_bus::lockstep::{self, Lagging, LockstepError, Seen};
 use rop_bus::runtime::Shutdown;
+pub use rop_bus::waiting::{attach, waitset};
 
 /// Errors of the recorder.
 #[derive(Debug, thiserror::Error)]
@@ -610,8 +611,8 @@ impl Recorder {
             }
             self.listened = self.chans.len();
             let ws = waitset()?;
-            let wake_guard = attach(&ws, std::slice::from_ref(&wake))?.remove(0);
-            let guards = attach(&ws, &woken_by)?;
+            let wake_guard = attach(&ws, &[&wake])?.remove(0);
+            let guards = attach(&ws, &woken_by.iter().collect::<Vec<_>>())?;
             loop {
                 let mut fired = Vec::new();
                 ws.wait_and_process_once_with_timeout(
@@ -741,7 +742,7 @@ impl Recorder {
                 at_round.push(c.stats.messages);
             }
             let ws = waitset()?;
-            let guards = attach(&ws, listening.iter().flatten())?;
+            let guards = attach(&ws, &listening.iter().flatten().collect::<Vec<_>>())?;
             let round = Monotonic::start();
             let mut hot: Vec<usize> = Vec::new();
             while round.elapsed() < discover_every && !over(shutdown) && hot.is_empty() {
@@ -844,28 +845,6 @@ impl Yielder {
             self.left = self.every;
         }
     }
-}
-
-/// A wait set that leaves signals to rop's own handling ([`rop_bus::shutdown`]).
-pub fn waitset() -> Result<WaitSet<ipc::Service>, RecordError> {
-    WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| RecordError::Wait(format!("{e:?}")))
-}
-
-/// Attaches every listener to `ws`; the guards keep them attached.
-pub fn attach<'w, 'l>(
-    ws: &'w WaitSet<ipc::Service>,
-    listeners: impl IntoIterator<Item = &'l Listener<ipc::Service>>,
-) -> Result<Vec<WaitSetGuard<'w, 'l, ipc::Service>>, RecordError> {
-    listeners
-        .into_iter()
-        .map(|l| {
-            ws.attach_notification(l)
-                .map_err(|e| RecordError::Wait(format!("{e:?}")))
-        })
-        .collect()
 }
 
 fn account(c: &mut Chan, h: &rop_contracts::msg::Header) {
