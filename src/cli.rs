@@ -84,12 +84,31 @@ pub(crate) fn main() -> ExitCode {
     }
 }
 
-/// Logging goes to stderr; `RUST_LOG` selects the level (default `warn`).
+/// Logging goes to stderr; `RUST_LOG` selects the levels (default `warn`): a level
+/// (`info`), or targets with levels (`rop_bus=debug,warn`). A value that is not a filter is
+/// named in a warning and logging stays at `warn`.
 fn init_tracing() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
+    use tracing_subscriber::filter::{LevelFilter, Targets};
+    use tracing_subscriber::prelude::*;
+    let default = || Targets::new().with_default(LevelFilter::WARN);
+    let (filter, bad) = match std::env::var("RUST_LOG") {
+        Ok(v) if !v.trim().is_empty() => match v.parse::<Targets>() {
+            Ok(t) => (t, None),
+            Err(e) => (default(), Some((v, e))),
+        },
+        _ => (default(), None),
+    };
+    let _ = tracing_subscriber::registry()
+        .with(
+            tracing_subscriber::fmt::layer()
+                .with_writer(std::io::stderr)
+                .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr())),
+        )
+        .with(filter)
         .try_init();
+    if let Some((v, e)) = bad {
+        tracing::warn!(
+            "RUST_LOG={v:?} is not a log filter (level, or target=level,...): {e}; logging warnings only"
+        );
+    }
 }
