@@ -97,11 +97,10 @@ fn wait_nodes_on(config: &rop_bus::iceoryx2::config::Config, name: &str, n: usiz
 /// Waits (at most 60 s) until `topic` of the run has at least `n` subscribers (a node may
 /// have opened a service before its subscriber port exists).
 fn wait_subscribers<T: Message>(run: &Run, topic: &rop_contracts::names::Topic<T>, n: usize) {
-    use rop_bus::iceoryx2::prelude::PortFactory;
     let bus = rop_bus::bus::Bus::new(&RunId::new(&run.id).expect("id"), "waiter").expect("bus");
-    let service = bus.pubsub(topic).expect("service");
+    let service = bus.service(topic).expect("service");
     let clock = rop_bus::clock::Monotonic::start();
-    while service.dynamic_config().number_of_subscribers() < n {
+    while service.ports().1 < n {
         assert!(
             clock.elapsed() < Duration::from_secs(60),
             "{} never had {n} subscribers",

@@ -31,7 +31,7 @@ use iceoryx2::service::static_config::message_type_details::{TypeDetail, TypeVar
 
 use crate::bus::{Bus, BusError, Cause, Stamp};
 use rop_contracts::msg::{Header, Message, TypeVisitor, visit_type};
-use rop_contracts::names::Qos;
+use rop_contracts::names::{Qos, Topic};
 
 /// The payload of a service, described at run time.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -161,6 +161,14 @@ impl Bus {
             })
     }
 
+    /// The publish-subscribe service of `topic` (opened or created with its QoS), for its
+    /// port counts.
+    pub fn service<T: Message>(&self, topic: &Topic<T>) -> Result<Service, BusError> {
+        Ok(Service {
+            factory: self.raw_pubsub(topic.name, &PayloadType::of::<T>(), topic.qos)?,
+        })
+    }
+
     /// A publisher of `ty` on service `name`, with its notifier.
     pub fn raw_publisher(
         &self,
@@ -225,6 +233,19 @@ impl Bus {
             refused: 0,
             first_refusal: None,
         })
+    }
+}
+
+/// An open publish-subscribe service.
+pub struct Service {
+    factory: Factory,
+}
+
+impl Service {
+    /// Current (publishers, subscribers) of the service, as iceoryx2 counts them.
+    pub fn ports(&self) -> (usize, usize) {
+        let d = self.factory.dynamic_config();
+        (d.number_of_publishers(), d.number_of_subscribers())
     }
 }
 
