@@ -453,3 +453,32 @@ fn clean_removes_a_killed_run_and_leaves_a_live_one_alone() {
     keeper.wait(LIMIT).ok("keeper");
     live.assert_clean();
 }
+
+#[test]
+fn a_run_refuses_a_directory_others_may_use() {
+    use std::os::unix::fs::PermissionsExt;
+    let base = std::env::temp_dir().join(format!("rop-open-root-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    std::fs::create_dir(&base).expect("dir");
+    std::fs::set_permissions(&base, std::fs::Permissions::from_mode(0o777)).expect("chmod");
+    let out_dir = std::env::temp_dir().join(format!("rop-open-root-out-{}", std::process::id()));
+    let out = rop()
+        .args(["run", "--quiet", "--out"])
+        .arg(&out_dir)
+        .env("ROP_IOX_ROOT", &base)
+        .output()
+        .expect("rop run");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "ran in a world-writable directory");
+    assert!(
+        err.contains(&base.display().to_string()) && err.contains("has mode 777"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_dir(&base).expect("list").count(),
+        0,
+        "nothing was created in the refused directory"
+    );
+    std::fs::remove_dir_all(&base).expect("cleanup");
+    let _ = std::fs::remove_dir_all(&out_dir);
+}

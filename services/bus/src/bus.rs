@@ -33,6 +33,10 @@ pub enum BusError {
         /// Why it is refused.
         reason: &'static str,
     },
+    /// The directory of the user's runs cannot be made or is not private
+    /// ([`crate::root`]).
+    #[error("{0}")]
+    Root(String),
     /// The process name is not a valid iceoryx2 node name.
     #[error("invalid process name {name:?}")]
     InvalidName {
@@ -132,6 +136,11 @@ impl RunId {
         Ok(Self(run.to_owned()))
     }
 
+    /// A run id nobody else can guess ([`crate::root::fresh_run_id`]).
+    pub fn fresh() -> Result<Self, BusError> {
+        Self::new(&crate::root::fresh_run_id().map_err(BusError::Root)?)
+    }
+
     /// The run id as given.
     pub fn as_str(&self) -> &str {
         &self.0
@@ -150,7 +159,7 @@ impl RunId {
             .defaults
             .publish_subscribe
             .subscriber_expired_connection_buffer = EXPIRED_CONNECTIONS;
-        let root = iox_root();
+        let root = iox_root().map_err(BusError::Root)?;
         config
             .global
             .set_root_path(
@@ -179,32 +188,7 @@ impl RunId {
 /// 66 ns per empty `receive`; a whole run does not show it beyond the noise.
 pub const EXPIRED_CONNECTIONS: usize = rop_contracts::names::MAX_PARTICIPANTS;
 
-/// The directory of iceoryx2's own files (node and service descriptions, event sockets):
-/// `$ROP_IOX_ROOT` if set, else `/dev/shm/iceoryx2/` where `/dev/shm` is a directory
-/// (memory-backed, so creating, listing and removing them costs no journal: every
-/// process's start-up and the recorder's service discovery are several times faster than
-/// on a disk-backed `/tmp`), else iceoryx2's default. Every process of a run takes it from
-/// here, so they agree; a process started with another `ROP_IOX_ROOT` sees none of a run's
-/// services. Decided once per process.
-pub fn iox_root() -> String {
-    static ROOT: std::sync::OnceLock<String> = std::sync::OnceLock::new();
-    ROOT.get_or_init(find_iox_root).clone()
-}
-
-fn find_iox_root() -> String {
-    if let Some(r) = std::env::var_os("ROP_IOX_ROOT") {
-        let mut r = r.to_string_lossy().into_owned();
-        if !r.ends_with('/') {
-            r.push('/');
-        }
-        return r;
-    }
-    if std::path::Path::new("/dev/shm").is_dir() {
-        "/dev/shm/iceoryx2/".to_owned()
-    } else {
-        Config::default().global.root_path().to_string()
-    }
-}
+pub use crate::root::iox_root;
 
 impl std::fmt::Display for RunId {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {

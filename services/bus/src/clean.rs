@@ -20,7 +20,7 @@ use std::time::Duration;
 use anyhow::Context;
 use serde::Serialize;
 
-use crate::bus::{RunId, iox_root};
+use crate::bus::{BusError, RunId, iox_root};
 use crate::health;
 
 /// Without `--run`, runs whose newest file is younger than this are left alone.
@@ -160,7 +160,7 @@ fn clean_run(id: &RunId, explicit: bool, dry_run: bool) -> anyhow::Result<RunRep
         }
     }
     // Node directories emptied here (iceoryx2 names them by node id, under its root).
-    let root = PathBuf::from(iox_root());
+    let root = PathBuf::from(iox_root().map_err(BusError::Root)?);
     dirs.sort();
     dirs.dedup();
     for d in dirs {

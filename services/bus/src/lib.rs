@@ -8,6 +8,7 @@
 //! - [`shutdown`]: SIGINT/SIGTERM handling shared by every loop.
 //! - [`lockstep`]: the clock master and participants of deterministic runs.
 //! - [`runtime`]: the tick source of every process loop, and jitter injection.
+//! - [`root`]: the user's private directory of iceoryx2 files, unguessable run ids.
 //! - [`health`]: dead-process detection and clean-up; [`clean`]: `rop clean`.
 //! - [`link`]: the datalinks' state as a host's tools see it (ground station, `rop top`).
 //! - [`cpu`]: CPU time of this process and of its children (reports, benchmarks).
@@ -25,6 +26,7 @@ pub mod link;
 pub mod lockstep;
 pub mod passive;
 pub mod raw;
+pub mod root;
 pub mod runtime;
 pub mod shutdown;
 pub mod waiting;

@@ -145,8 +145,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             claim(&run)?;
             run
         }
-        None => RunId::new(&format!("run{}", std::process::id()))?,
+        None => RunId::fresh()?,
     };
+    // The user's directory of iceoryx2 files is private, or no process starts.
+    run_id.config()?;
     let _ = std::fs::remove_file(out.join("bridge.json"));
     let bridge: Option<Vec<String>> = if args.bridge_arg.is_empty() {
         None
