@@ -52,6 +52,35 @@ impl Qos {
     }
 }
 
+impl Qos {
+    /// Most samples of history a service may keep.
+    pub const MAX_HISTORY: usize = 1024;
+    /// Longest subscriber queue.
+    pub const MAX_BUFFER: usize = 4096;
+    /// Most publishers, or subscribers, of one service.
+    pub const MAX_PORTS: usize = 256;
+    /// Most nodes that may open one service.
+    pub const MAX_NODES: usize = 1024;
+
+    /// Whether every setting is in rop's range: QoS read from a file (a recording's
+    /// channel metadata) is checked before a service is made with it, since iceoryx2
+    /// sizes its shared memory by these numbers. The error names the setting.
+    pub fn check(&self) -> Result<(), String> {
+        let within = |what: &str, v: usize, lo: usize, hi: usize| {
+            if (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("{what} = {v} is outside {lo}..={hi}"))
+            }
+        };
+        within("history", self.history, 0, Self::MAX_HISTORY)?;
+        within("buffer", self.buffer, 1, Self::MAX_BUFFER)?;
+        within("publishers", self.publishers, 1, Self::MAX_PORTS)?;
+        within("subscribers", self.subscribers, 1, Self::MAX_PORTS)?;
+        within("nodes", self.nodes, 1, Self::MAX_NODES)
+    }
+}
+
 /// A typed service: name plus message type plus QoS.
 #[derive(Debug)]
 pub struct Topic<T: Message> {
@@ -256,6 +285,25 @@ pub fn known(name: &str) -> Option<Known> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_service_of_rop_is_within_the_qos_limits_and_the_limits_bite() {
+        for k in KNOWN {
+            k.qos.check().unwrap_or_else(|e| panic!("{}: {e}", k.name));
+        }
+        let ok = Qos::stream(8);
+        let e = Qos { nodes: 0, ..ok }
+            .check()
+            .expect_err("no node may open it");
+        assert_eq!(e, "nodes = 0 is outside 1..=1024");
+        let e = Qos {
+            history: Qos::MAX_HISTORY + 1,
+            ..ok
+        }
+        .check()
+        .expect_err("too much history");
+        assert_eq!(e, "history = 1025 is outside 0..=1024");
+    }
 
     #[test]
     fn known_services_are_unique_and_found_by_name() {

@@ -139,8 +139,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if pubs[it.chan].is_none() {
             let c = &report.channels[it.chan];
             pubs[it.chan] = Some(
-                live::publisher(&bus, &c.topic, c.type_name(), c.qos())
-                    .with_context(|| format!("opening {} for replay", c.topic))?,
+                live::publisher(
+                    &bus,
+                    &c.topic,
+                    c.type_name(),
+                    c.qos()
+                        .map_err(|e| anyhow::anyhow!("{}: {e}", args.file.display()))?,
+                )
+                .with_context(|| format!("opening {} for replay", c.topic))?,
             );
         }
     }

@@ -68,22 +68,27 @@ pub struct ChannelMeta {
 }
 
 impl ChannelMeta {
-    /// The QoS stored in the channel metadata (defaults of a stream where absent).
-    pub fn qos(&self) -> rop_contracts::names::Qos {
+    /// The QoS stored in the channel metadata (defaults of a stream where absent). A value
+    /// that is not a count, or outside rop's range ([`rop_contracts::names::Qos::check`]),
+    /// is an error naming the channel and the key: replay never makes a service with it.
+    pub fn qos(&self) -> Result<rop_contracts::names::Qos, String> {
         let d = rop_contracts::names::Qos::stream(8);
-        let get = |k: &str, dflt: usize| {
-            self.metadata
-                .get(k)
-                .and_then(|v| v.parse().ok())
-                .unwrap_or(dflt)
+        let get = |k: &str, dflt: usize| match self.metadata.get(k) {
+            None => Ok(dflt),
+            Some(v) => v
+                .parse()
+                .map_err(|_| format!("channel {:?}: {k} = {v:?} is not a count", self.topic)),
         };
-        rop_contracts::names::Qos {
-            history: get("rop.qos.history", d.history),
-            buffer: get("rop.qos.buffer", d.buffer),
-            publishers: get("rop.qos.publishers", d.publishers),
-            subscribers: get("rop.qos.subscribers", d.subscribers),
-            nodes: get("rop.qos.nodes", d.nodes),
-        }
+        let q = rop_contracts::names::Qos {
+            history: get("rop.qos.history", d.history)?,
+            buffer: get("rop.qos.buffer", d.buffer)?,
+            publishers: get("rop.qos.publishers", d.publishers)?,
+            subscribers: get("rop.qos.subscribers", d.subscribers)?,
+            nodes: get("rop.qos.nodes", d.nodes)?,
+        };
+        q.check()
+            .map_err(|e| format!("channel {:?}: rop.qos.{e}", self.topic))?;
+        Ok(q)
     }
 
     /// The message type name (`rop.type` metadata, else the schema name).
@@ -497,10 +502,18 @@ impl<F: FnMut(&ReadReport, MessageRef<'_>)> Walker<'_, F> {
                 }
                 let raw: std::borrow::Cow<[u8]> = match header.compression.as_str() {
                     "" => std::borrow::Cow::Borrowed(&data[..]),
-                    "zstd" => std::borrow::Cow::Owned(
-                        zstd::bulk::decompress(&data, header.uncompressed_size as usize)
-                            .map_err(|e| corrupt(format!("chunk does not decompress: {e}")))?,
-                    ),
+                    "zstd" => {
+                        // Streamed, not into a buffer of the declared size: memory grows
+                        // with what really decompresses, whatever the header claims.
+                        use std::io::Read;
+                        let mut out = Vec::new();
+                        zstd::stream::read::Decoder::with_buffer(&data[..])
+                            .and_then(|d| {
+                                d.take(header.uncompressed_size + 1).read_to_end(&mut out)
+                            })
+                            .map_err(|e| corrupt(format!("chunk does not decompress: {e}")))?;
+                        std::borrow::Cow::Owned(out)
+                    }
                     other => return Err(corrupt(format!("unsupported compression {other:?}"))),
                 };
                 if raw.len() as u64 != header.uncompressed_size {

@@ -337,3 +337,51 @@ fn random_damage_is_reported_and_what_is_visited_is_exactly_what_was_written() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_recorded_qos_out_of_range_or_not_a_count_is_refused_with_the_channel_and_key() {
+    let meta = |k: &str, v: &str| ChannelMeta {
+        id: 1,
+        topic: "rop/test/a".into(),
+        schema: "rop/msg/ExtMan0".into(),
+        schema_encoding: "ros2msg".into(),
+        schema_data: Vec::new(),
+        message_encoding: "cdr".into(),
+        metadata: [(k.to_owned(), v.to_owned())].into_iter().collect(),
+    };
+    let q = meta("rop.qos.buffer", "64").qos().expect("in range");
+    assert_eq!((q.buffer, q.history), (64, Qos::stream(8).history));
+    for (k, v, says) in [
+        (
+            "rop.qos.buffer",
+            "1000000000",
+            "rop.qos.buffer = 1000000000 is outside 1..=4096",
+        ),
+        (
+            "rop.qos.buffer",
+            "0",
+            "rop.qos.buffer = 0 is outside 1..=4096",
+        ),
+        (
+            "rop.qos.nodes",
+            "-3",
+            "rop.qos.nodes = \"-3\" is not a count",
+        ),
+        (
+            "rop.qos.history",
+            "1e3",
+            "rop.qos.history = \"1e3\" is not a count",
+        ),
+        (
+            "rop.qos.subscribers",
+            "257",
+            "rop.qos.subscribers = 257 is outside 1..=256",
+        ),
+    ] {
+        let e = meta(k, v).qos().expect_err(v);
+        assert!(
+            e.contains("\"rop/test/a\"") && e.contains(says),
+            "{k}={v}: {e}"
+        );
+    }
+}
