@@ -107,8 +107,11 @@ fn spawn_run(out: &Path, extra: &[&str]) -> common::Proc {
 /// [`spawn_run`], then waits until the
 /// launcher and its six processes are up; the launcher and its run.
 fn start_run(out: &Path, extra: &[&str]) -> (common::Proc, rop_bus::bus::RunId) {
-    let p = spawn_run(out, extra);
-    let run = rop_bus::bus::RunId::new(&format!("run{}", p.pid())).unwrap();
+    let id = common::Run::new("launch").id.clone();
+    let mut args = extra.to_vec();
+    args.extend(["--run", id.as_str()]);
+    let p = spawn_run(out, &args);
+    let run = rop_bus::bus::RunId::new(&id).unwrap();
     wait_for_nodes(&run, 7);
     (p, run)
 }
@@ -258,8 +261,12 @@ fn malformed_samples_from_a_foreign_publisher_are_refused_and_the_aircraft_flies
     let text = demo_text().replace("duration_s = 400.0", "duration_s = 4.0");
     std::fs::write(&file, text).unwrap();
     let out = dir.join("out");
-    let p = spawn_run(&out, &[file.to_str().unwrap(), "--realtime"]);
-    let run = RunId::new(&format!("run{}", p.pid())).unwrap();
+    let id = common::Run::new("rogue").id.clone();
+    let p = spawn_run(&out, &[file.to_str().unwrap(), "--realtime", "--run", &id]);
+    let run = RunId::new(&id).unwrap();
+    // Join only once the launcher has claimed the run id (a live node of another program
+    // in it would make the launcher refuse the id).
+    wait_for_nodes(&run, 7);
     let sent = {
         let bus = Bus::new(&run, "rogue").unwrap();
         // Every process subscribes before its first heartbeat: wait for all six.

@@ -42,6 +42,7 @@ pub mod atmosphere;
 pub mod autopilot;
 pub mod closed_loop;
 pub mod dynamics;
+pub mod failsafe;
 pub mod glue;
 pub mod math;
 pub mod openloop;

@@ -152,6 +152,14 @@ impl Scenario {
                 scenario: path.to_owned(),
                 message: e.to_string(),
             })?;
+        // Failsafes.
+        if let Err(e) = file.failsafe.check() {
+            return Err(invalid(
+                line_of_nth(text, "[failsafe]", 0),
+                &format!("failsafe.{}", e.field),
+                e.why.to_owned(),
+            ));
+        }
         // Vehicle.
         let v = &file.vehicle;
         let vline = line_of_nth(text, "[vehicle]", 0);

@@ -32,6 +32,9 @@ pub struct ScenarioFile {
     /// Run limits.
     #[serde(default)]
     pub run: RunSpec,
+    /// What the autopilot flies when its inputs stop (every setting has a default).
+    #[serde(default)]
+    pub failsafe: rop_sitl::failsafe::FailsafeConfig,
 }
 
 /// The vehicle.

@@ -2,20 +2,21 @@
 //!
 //! Per tick: take the latest sensor state and trajectory command published before the
 //! tick, compute surface and throttle commands, publish them and the vehicle state as
-//! `ExtMan0`. When commands go stale (none for [`STALE_S`]) it holds the current heading,
-//! altitude and the scenario's airspeed.
+//! `ExtMan0`. Its inputs are timed by when they arrive, on the tick clock, through the
+//! failsafe state machine ([`rop_sitl::failsafe`], settings from the scenario's
+//! `[failsafe]`): stale commands hold, then loiter, then return home; lost sensors hold
+//! the surfaces wings-level; a datalink lost too long returns home; every command keeps
+//! the terrain floor. Each transition is logged and listed in the report.
 
 use nalgebra::Vector3;
 use rop_sitl::autopilot::{ActuatorCommands, TrajectoryCommand, VehicleEstimate};
+use rop_sitl::failsafe::{Aircraft, Failsafe, Mode};
 use rop_sitl::glue::new_autopilot;
 use serde_json::json;
 
 use super::{Ctx, ProcArgs, inputs};
 use rop_contracts::msg::{ActuatorCmd, CommandSource, ExtMan0, ExtMan1, SensorState};
-use rop_contracts::names::{ACTUATORS, EXTMAN0, EXTMAN1, SENSORS};
-
-/// A command older than this (simulated seconds) is stale.
-pub const STALE_S: f64 = 1.0;
+use rop_contracts::names::{ACTUATORS, EXTMAN0, EXTMAN1, LINK_STATUS, SENSORS};
 
 /// Maps a bus command onto the autopilot's command.
 pub fn to_command(c: &ExtMan1) -> TrajectoryCommand {
@@ -71,39 +72,95 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
     let realtime = ctx.args.realtime;
     let mut ticker = ctx.ticker()?;
     let (mut ss, mut cs) = (Vec::new(), Vec::new());
+    let mut links = rop_bus::passive::subscribe(&ctx.bus, &LINK_STATUS)?;
     let mut last_cmd: Option<ExtMan1> = None;
+    let mut last_state: Option<SensorState> = None;
+    let mut last_out: Option<ActuatorCommands> = None;
     let mut initialised = false;
-    let (mut updates, mut stale_ticks) = (0u64, 0u64);
+    let (mut updates, mut failsafe_ticks) = (0u64, 0u64);
+    let mut failsafe = Failsafe::new(
+        sc.file.failsafe,
+        [v.start_north_m, v.start_east_m],
+        airspeed,
+        0.0,
+    )?;
     while let Some(tick) = ticker.next(&ctx.shutdown)? {
+        let now = tick.time_s();
         inputs(&mut sensors, &tick, realtime, &mut ss)?;
         inputs(&mut commands, &tick, realtime, &mut cs)?;
-        if let Some((_, c)) = cs.last() {
+        if let Some((_, c)) = cs.iter().rev().find(|(_, c)| c.valid == 1) {
             last_cmd = Some(*c);
+            failsafe.command_received(now);
         }
-        if let Some((_, s)) = ss.last() {
-            let est = estimate(s);
+        let fresh = ss.last().map(|(_, s)| *s);
+        if let Some(s) = fresh {
+            last_state = Some(s);
+            failsafe.sensors_received(now);
+        }
+        while let Some(l) = links.receive()? {
+            failsafe.link(now, l.payload().up == 1);
+        }
+        let Some(s) = last_state else {
+            ctx.jitter.delay();
+            ctx.beat.tick(&tick, ticker.deadline_misses())?;
+            ticker.done()?;
+            continue;
+        };
+        let here = Aircraft {
+            north_m: s.pos_ned_m[0],
+            east_m: s.pos_ned_m[1],
+            heading_rad: s.euler_rad[2],
+            alt_m: s.alt_m,
+        };
+        for t in failsafe.update(now, &here) {
+            tracing::warn!(
+                at_s = t.at_s,
+                from = t.from.name(),
+                to = t.to.name(),
+                cause = t.cause.name(),
+                "failsafe"
+            );
+        }
+        if failsafe.mode() != Mode::Normal {
+            failsafe_ticks += 1;
+        }
+        // The autopilot runs on each new sensor sample; without sensors it holds the
+        // surfaces wings-level, elevator and throttle as last set, every tick.
+        let out = if failsafe.mode() == Mode::SensorLoss {
+            let last = last_out.unwrap_or(trim_inputs);
+            Some(ActuatorCommands {
+                aileron_rad: 0.0,
+                rudder_rad: 0.0,
+                ..last
+            })
+        } else if let Some(s) = fresh {
+            let est = estimate(&s);
             if !initialised {
                 ap.initialise(&est, &trim_inputs);
                 initialised = true;
             }
-            let cmd = match last_cmd.filter(|c| c.valid == 1 && s.time_s - c.time_s <= STALE_S) {
-                Some(c) => to_command(&c),
-                None => {
-                    stale_ticks += 1;
-                    TrajectoryCommand::hold(s.euler_rad[2], s.alt_m, airspeed)
-                }
-            };
-            let out = ap.update(dt, &cmd, &est);
+            let terrain = ctx.scenario.terrain.sample(here.north_m, here.east_m).f;
+            let cmd = failsafe
+                .command(last_cmd.as_ref().map(to_command), &here, terrain)
+                .unwrap_or_else(|| TrajectoryCommand::hold(here.heading_rad, here.alt_m, airspeed));
+            Some(ap.update(dt, &cmd, &est))
+        } else {
+            None
+        };
+        if let Some(out) = out {
+            last_out = Some(out);
             act_pub.send(
                 tick.stamp(),
                 &ActuatorCmd {
-                    time_s: tick.time_s(),
+                    time_s: now,
                     elevator_rad: out.elevator_rad,
                     aileron_rad: out.aileron_rad,
                     rudder_rad: out.rudder_rad,
                     throttle: out.throttle,
                 },
             )?;
+        }
+        if let Some(s) = fresh {
             let (maneuver, maneuver_type) = last_cmd
                 .map(|c| (c.maneuver, c.maneuver_type))
                 .unwrap_or((0, 0));
@@ -128,10 +185,22 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
         ctx.beat.tick(&tick, ticker.deadline_misses())?;
         ticker.done()?;
     }
+    let transitions: Vec<serde_json::Value> = failsafe
+        .transitions()
+        .iter()
+        .map(|t| {
+            json!({"at_s": t.at_s, "from": t.from.name(), "to": t.to.name(), "cause": t.cause.name()})
+        })
+        .collect();
     ctx.report(
         &json!({
             "updates": updates,
-            "stale_ticks": stale_ticks,
+            "failsafe": {
+                "mode": failsafe.mode().name(),
+                "ticks_not_normal": failsafe_ticks,
+                "transitions_total": failsafe.transition_count(),
+                "transitions": transitions,
+            },
             "deadline_misses": ticker.deadline_misses(),
             "network": ap.status().weight_norms,
         }),
