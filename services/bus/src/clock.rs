@@ -121,12 +121,15 @@ mod tests {
 
     #[test]
     fn pacer_counts_an_overrun_as_a_miss() {
-        let mut p = Pacer::new(Monotonic::start(), Duration::from_millis(2));
-        p.wait();
-        assert_eq!(p.misses(), 0);
-        sleep(Duration::from_millis(10));
-        p.wait();
-        assert_eq!(p.misses(), 1);
+        // A period far longer than any stall of the machine: the first release is not
+        // missed; then an overrun of more than a period counts exactly once (the schedule
+        // resynchronises instead of counting every period it slept through).
+        let mut p = Pacer::new(Monotonic::start(), Duration::from_millis(1_500));
+        assert_eq!(p.wait(), 1);
+        assert_eq!(p.misses(), 0, "released on time after 1.5 s");
+        sleep(Duration::from_millis(3_200));
+        assert_eq!(p.wait(), 2);
+        assert_eq!(p.misses(), 1, "two periods overrun, one miss");
     }
 }
 
