@@ -73,6 +73,7 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
     let mut ticker = ctx.ticker()?;
     let (mut ss, mut cs) = (Vec::new(), Vec::new());
     let mut links = rop_bus::passive::subscribe(&ctx.bus, &LINK_STATUS)?;
+    let mut link_up: Vec<(u64, bool)> = Vec::new();
     let mut last_cmd: Option<ExtMan1> = None;
     let mut last_state: Option<SensorState> = None;
     let mut last_out: Option<ActuatorCommands> = None;
@@ -97,8 +98,21 @@ pub fn run(args: ProcArgs) -> anyhow::Result<()> {
             last_state = Some(s);
             failsafe.sensors_received(now);
         }
+        // One status per link (per bridge): the datalink counts as lost while any link
+        // that was heard of is down (a lost ground, or a lost half of the aircraft).
+        let mut heard = false;
         while let Some(l) = links.receive()? {
-            failsafe.link(now, l.payload().up == 1);
+            let source = l.header().source;
+            let up = l.payload().up == 1;
+            if let Some(i) = link_up.iter().position(|(s, _)| *s == source) {
+                link_up[i].1 = up;
+            } else if link_up.len() < rop_bus::raw::MAX_SOURCES {
+                link_up.push((source, up));
+            }
+            heard = true;
+        }
+        if heard {
+            failsafe.link(now, link_up.iter().all(|(_, up)| *up));
         }
         let Some(s) = last_state else {
             ctx.jitter.delay();
