@@ -20,8 +20,19 @@ pub fn rop() -> Command {
 }
 
 /// The test-fixture binary (`rop-fixture`: `selftest` and `record-fixture` subcommands).
+///
+/// It belongs to the rop-testkit package, so that building the product does not build it;
+/// cargo puts it next to `rop`. `cargo test --workspace` builds both.
 pub fn fixture() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_rop-fixture"));
+    let exe = std::path::Path::new(env!("CARGO_BIN_EXE_rop"))
+        .with_file_name(format!("rop-fixture{}", std::env::consts::EXE_SUFFIX));
+    assert!(
+        exe.is_file(),
+        "the test fixture {} is not built: run the tests with `cargo test --workspace` \
+         (or build it with `cargo build -p rop-testkit` in the same profile)",
+        exe.display()
+    );
+    let mut c = Command::new(exe);
     c.stdin(Stdio::null());
     c
 }
