@@ -39,8 +39,12 @@ pub enum Command {
     Replay(rop_record::cmd::replay::Args),
     /// Live table of the services of a running system.
     Top(rop_record::cmd::top::Args),
-    /// Carry chosen services to a peer bridge on another host (UDP), and publish what it sends.
-    Bridge(rop_bridge_udp::Args),
+    /// Carry chosen services to the other hosts of a link (Zenoh, mutual TLS), and publish
+    /// what they send that this host accepts.
+    Bridge(rop_bridge::Args),
+    /// The datalink's set-up: `rop link certs` makes its CA and one certificate per host.
+    #[command(subcommand)]
+    Link(rop_bridge::LinkCommand),
     /// Print the samples of one service as JSON lines.
     Echo(rop_record::cmd::echo::Args),
     /// Summarise a recording or export a channel to CSV.
@@ -69,7 +73,8 @@ pub(crate) fn main() -> ExitCode {
         Command::Record(a) => rop_record::cmd::record::run(a),
         Command::Replay(a) => rop_record::cmd::replay::run(a),
         Command::Top(a) => rop_record::cmd::top::run(a),
-        Command::Bridge(a) => rop_bridge_udp::run(a),
+        Command::Bridge(a) => rop_bridge::run(a),
+        Command::Link(c) => rop_bridge::run_link(c),
         Command::Echo(a) => rop_record::cmd::echo::run(a),
         Command::Inspect(a) => rop_record::cmd::inspect::run(a),
         Command::Bench(a) => rop_bench::bus::run(a),

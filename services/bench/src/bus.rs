@@ -135,7 +135,7 @@ pub enum Transport {
     /// The wire frame over a UDP socket on loopback.
     Udp,
     /// Across two runs through a pair of `rop bridge` processes on loopback (rop's typed
-    /// layer at both ends): ping → bridge → UDP → bridge → echo and back. Not in the
+    /// layer at both ends): ping → bridge → Zenoh → bridge → echo and back. Not in the
     /// default set; event mode only (the bridges sleep on events).
     Bridge,
 }
@@ -702,7 +702,7 @@ fn case<T: Probe>(
 }
 
 /// The bridge case: the measuring side in `run`, the echo in a second run, a `rop bridge`
-/// for each, talking UDP on loopback.
+/// for each, linked by Zenoh over TCP on loopback.
 fn bridge_case<T: Probe>(
     run: &RunId,
     payload: PayloadKind,
@@ -713,21 +713,27 @@ fn bridge_case<T: Probe>(
         bail!("the bridge is measured in event mode only (its processes sleep on events)");
     }
     let far = RunId::new(&format!("{}-far", run.as_str()))?;
-    let free = || -> anyhow::Result<String> {
-        let s = UdpSocket::bind("127.0.0.1:0").context("binding a UDP socket on loopback")?;
-        Ok(s.local_addr()?.to_string())
-    };
-    let (near_addr, far_addr) = (free()?, free()?);
+    // The near bridge listens on a free loopback port, the far one connects to it; plain
+    // TCP (`--insecure`): the bench measures rop's path, not the cipher.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .context("finding a free TCP port on loopback")?
+        .port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
     let (ping, pong) = (ping_topic::<T>().name, pong_topic::<T>().name);
-    let bridge = |run: &RunId, bind: &str, peer: &str, send: &str, receive: &str| {
+    let link_name = format!("bench{}", std::process::id());
+    let bridge = |run: &RunId, host: &str, how: &str, send: &str, receive: &str| {
         let a: Vec<String> = [
             "bridge",
             "--run",
             run.as_str(),
-            "--bind",
-            bind,
-            "--peer",
-            peer,
+            "--insecure",
+            "--link",
+            &link_name,
+            "--host",
+            host,
+            how,
+            &endpoint,
             "--send",
             send,
             "--receive",
@@ -740,8 +746,8 @@ fn bridge_case<T: Probe>(
     };
     let mut link = typed_link::<T>(run, "bench-main", false, mode)?;
     let mut children = vec![
-        bridge(run, &near_addr, &far_addr, ping, pong)?,
-        bridge(&far, &far_addr, &near_addr, pong, ping)?,
+        bridge(run, "near", "--listen", ping, pong)?,
+        bridge(&far, "far", "--connect", pong, ping)?,
     ];
     let name = |v: &dyn std::fmt::Debug| format!("{v:?}").to_lowercase();
     let echo: Vec<String> = [

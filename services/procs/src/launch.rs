@@ -157,7 +157,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         b.extend(args.bridge_arg.iter().cloned());
         b.push("--report".into());
         b.push(out.join("bridge.json").display().to_string());
-        let parsed = rop_bridge_udp::check(&b).context("--bridge-arg")?;
+        let parsed = rop_bridge::check(&b).context("--bridge-arg")?;
         if !args.realtime && !parsed.receive.is_empty() {
             bail!(
                 "--bridge-arg=--receive=...: a lockstep run takes nothing from another host \

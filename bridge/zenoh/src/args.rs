@@ -4,8 +4,9 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use anyhow::{Context, bail};
-use rop_bridge::Encoder;
 
+use crate::config::{Security, check_endpoint};
+use crate::keys::{check_chunk, pattern_key};
 use rop_contracts::names::LINK_STATUS;
 use rop_record::recorder::matches;
 
@@ -25,20 +26,53 @@ pub struct Args {
     /// Run id (the run's namespace on this host).
     #[arg(long)]
     pub run: String,
-    /// Local UDP address (`IP:PORT`): datagrams from the peer arrive here and go out from
-    /// here.
+    /// The link's name: its services are keys `rop/LINK/...` (one chunk: letters, digits,
+    /// `-`, `_`).
+    #[arg(long, default_value = crate::keys::DEFAULT_LINK)]
+    pub link: String,
+    /// This host's name on the link (its liveliness token; with `--certs`, also the name
+    /// of its certificate, `DIR/HOST.pem`).
     #[arg(long)]
-    pub bind: SocketAddr,
-    /// The peer bridge's `--bind` address (`IP:PORT` or `HOST:PORT`, resolved once at
-    /// start); datagrams from any other address are refused.
-    #[arg(long)]
-    pub peer: String,
-    /// Services sent to the peer (comma separated; a name ending in `/` is a prefix).
+    pub host: String,
+    /// Zenoh endpoints to listen on (`tls/IP:PORT`, or `tcp/IP:PORT` with `--insecure`;
+    /// comma separated or repeated).
+    #[arg(long, value_delimiter = ',')]
+    pub listen: Vec<String>,
+    /// Zenoh endpoints of the other hosts' bridges to connect to (same form); retried
+    /// until they answer, and after a link is lost.
+    #[arg(long, value_delimiter = ',')]
+    pub connect: Vec<String>,
+    /// The link's certificates (`rop link certs` writes them): `ca.pem`, and this host's
+    /// `HOST.pem` and `HOST.key`. Mutual TLS: a peer without a certificate of the same CA
+    /// cannot connect.
+    #[arg(long, required_unless_present = "insecure")]
+    pub certs: Option<PathBuf>,
+    /// Common names of the ground's certificates: they may publish commands only
+    /// (`rop/gcs/`, `rop/world/edits`).
+    #[arg(long, value_delimiter = ',', default_value = "gcs")]
+    pub ground_hosts: Vec<String>,
+    /// Common names of the aircraft's certificates: they may publish state, trajectories,
+    /// the world database and status (`rop/vehicle/`, `rop/plan/`, `rop/world/...`,
+    /// `rop/health/`).
+    #[arg(long, value_delimiter = ',', default_value = "onboard1,onboard2")]
+    pub aircraft_hosts: Vec<String>,
+    /// Plain TCP, no certificates, no access control: anyone who reaches the port is a
+    /// peer. Only for a bench or a closed test network; logged as a warning.
+    #[arg(long, conflicts_with = "certs")]
+    pub insecure: bool,
+    /// Services sent to the other hosts (comma separated; a name ending in `/` is a prefix).
     #[arg(long, value_delimiter = ',')]
     pub send: Vec<String>,
-    /// Services accepted from the peer and published here (same form). Nothing else is.
+    /// Services accepted from the other hosts and published here (same form). Nothing else
+    /// is subscribed to.
     #[arg(long, value_delimiter = ',')]
     pub receive: Vec<String>,
+    /// Sent services (names or prefixes) whose samples wait for room when the link is
+    /// congested instead of being dropped (Zenoh's congestion control `block`). Commands
+    /// (`rop/gcs/`) always do, at high priority; other services are dropped under
+    /// congestion, the newest sample superseding, by default.
+    #[arg(long, value_delimiter = ',')]
+    pub block: Vec<String>,
     /// Send at most this many samples a second of a service (`NAME=HZ`, comma separated or
     /// repeated; a name ending in `/` is a prefix of `--send`'s services; where several
     /// match, the exact name, else the longest prefix), counted in the samples' own time
@@ -48,27 +82,12 @@ pub struct Args {
     /// time stay as published.
     #[arg(long, value_delimiter = ',')]
     pub rate: Vec<String>,
-    /// Largest datagram, bytes (256 to 65507; 1200 fits a 1500-byte link MTU).
-    #[arg(long, default_value_t = rop_bridge::DEFAULT_MTU)]
-    pub mtu: usize,
     /// Look for new services to send this often, s (only when the run's service files
     /// changed).
     #[arg(long, default_value_t = 0.2)]
     pub discover_every_s: f64,
-    /// A sample whose fragments have not all arrived this long after the first is dropped
-    /// (counted as incomplete), s.
-    #[arg(long, default_value_t = 1.0)]
-    pub fragment_timeout_s: f64,
-    /// Receive buffer of the socket, bytes (a burst of whole segments arrives at once;
-    /// the kernel caps it at `net.core.rmem_max`, and the report says what it granted).
-    #[arg(long, default_value_t = 4 << 20)]
-    pub recv_buffer_bytes: usize,
-    /// Send the peer a keepalive (this side's link status) this often, s, so each side
-    /// knows whether the link is up even when no data flows.
-    #[arg(long, default_value_t = 0.25)]
-    pub keepalive_s: f64,
-    /// Call the link lost when nothing valid came from the peer for this long, s (at least
-    /// twice `--keepalive-s`).
+    /// Call a link lost when its peer has been silent this long, s (Zenoh's link lease;
+    /// keepalives go every quarter of it).
     #[arg(long, default_value_t = 1.0)]
     pub link_timeout_s: f64,
     /// Publish no link status (`rop/health/link`) on this host's bus (`rop run` sets it in
@@ -94,6 +113,29 @@ pub struct Args {
     pub report: Option<PathBuf>,
 }
 
+impl Args {
+    /// How this bridge authenticates its peers.
+    pub fn security(&self) -> anyhow::Result<Security> {
+        match &self.certs {
+            Some(dir) if !self.insecure => Security::from_dir(
+                dir,
+                &self.host,
+                self.ground_hosts.clone(),
+                self.aircraft_hosts.clone(),
+            ),
+            _ => Ok(Security::Insecure),
+        }
+    }
+
+    /// The address this bridge advertises to its peers: its first listening endpoint's.
+    pub fn advertised(&self) -> Option<SocketAddr> {
+        let proto = if self.insecure { "tcp" } else { "tls" };
+        self.listen
+            .iter()
+            .find_map(|e| crate::config::endpoint_addr(proto, e))
+    }
+}
+
 /// Checks one `--send` / `--receive` list.
 pub(crate) fn check_patterns(flag: &str, patterns: &[String]) -> anyhow::Result<()> {
     for p in patterns {
@@ -102,8 +144,8 @@ pub(crate) fn check_patterns(flag: &str, patterns: &[String]) -> anyhow::Result<
         }
         if p == LINK_STATUS.name {
             bail!(
-                "{flag} {p:?}: the link status is each bridge's own; its keepalive carries it \
-                 to the peer, which reports it (`link` in its report)"
+                "{flag} {p:?}: the link status is each bridge's own, from Zenoh's liveliness \
+                 tokens (`link` in its report)"
             );
         }
         // A wider prefix (`rop/`) may include it: those services are skipped.
@@ -158,13 +200,34 @@ pub(crate) fn rate_for(rates: &[(String, u64)], name: &str) -> Option<u64> {
         .map(|(_, ns)| *ns)
 }
 
-/// Checks the arguments before anything is opened; returns the peer's address.
-pub(crate) fn check_args(args: &Args) -> anyhow::Result<SocketAddr> {
+/// Checks the arguments before anything is opened.
+pub(crate) fn check_args(args: &Args) -> anyhow::Result<()> {
     if args.send.is_empty() && args.receive.is_empty() {
         bail!("nothing to bridge: give --send and/or --receive (service names or prefixes)");
     }
+    check_chunk("--link", &args.link)?;
+    check_chunk("--host", &args.host)?;
+    for h in args.ground_hosts.iter().chain(&args.aircraft_hosts) {
+        check_chunk("--ground-hosts/--aircraft-hosts", h)?;
+    }
+    if let Some(h) = args
+        .ground_hosts
+        .iter()
+        .find(|h| args.aircraft_hosts.contains(h))
+    {
+        bail!("{h:?} is both a ground host and an aircraft host");
+    }
     check_patterns("--send", &args.send)?;
     check_patterns("--receive", &args.receive)?;
+    for p in args.send.iter().chain(&args.receive) {
+        pattern_key(&args.link, p).with_context(|| format!("--send/--receive {p:?}"))?;
+    }
+    for p in &args.block {
+        if !args.send.iter().any(|s| overlap(s, p)) {
+            bail!("--block {p:?}: not among what --send sends");
+        }
+        pattern_key(&args.link, p).with_context(|| format!("--block {p:?}"))?;
+    }
     for s in &args.send {
         if let Some(r) = args.receive.iter().find(|r| overlap(s, r)) {
             bail!(
@@ -173,9 +236,15 @@ pub(crate) fn check_args(args: &Args) -> anyhow::Result<SocketAddr> {
             );
         }
     }
-    let peer = resolve(&args.peer, args.bind)?;
-    if args.bind == peer {
-        bail!("--bind and --peer are the same address ({})", args.bind);
+    if args.listen.is_empty() && args.connect.is_empty() {
+        bail!("no link: give --listen and/or --connect (Zenoh endpoints, e.g. tls/127.0.0.1:7447)");
+    }
+    let proto = if args.insecure { "tcp" } else { "tls" };
+    for e in &args.listen {
+        check_endpoint("--listen", proto, e)?;
+    }
+    for e in &args.connect {
+        check_endpoint("--connect", proto, e)?;
     }
     if !(args.discover_every_s.is_finite() && args.discover_every_s > 0.0) {
         bail!(
@@ -183,29 +252,9 @@ pub(crate) fn check_args(args: &Args) -> anyhow::Result<SocketAddr> {
             args.discover_every_s
         );
     }
-    if !(args.fragment_timeout_s.is_finite() && args.fragment_timeout_s > 0.0) {
+    if !(args.link_timeout_s.is_finite() && (0.1..=3600.0).contains(&args.link_timeout_s)) {
         bail!(
-            "--fragment-timeout-s {}: must be a positive number of seconds",
-            args.fragment_timeout_s
-        );
-    }
-    if !(args.keepalive_s.is_finite() && (0.001..=3600.0).contains(&args.keepalive_s)) {
-        bail!(
-            "--keepalive-s {}: must be a number of seconds from 0.001 to 3600",
-            args.keepalive_s
-        );
-    }
-    if !(args.link_timeout_s.is_finite() && args.link_timeout_s >= 2.0 * args.keepalive_s) {
-        bail!(
-            "--link-timeout-s {}: must be at least twice --keepalive-s ({} s), or one late \
-             keepalive would count as an outage",
-            args.link_timeout_s,
-            args.keepalive_s
-        );
-    }
-    if args.link_timeout_s > 86_400.0 {
-        bail!(
-            "--link-timeout-s {}: at most 86400 s (a day)",
+            "--link-timeout-s {}: must be a number of seconds from 0.1 to 3600",
             args.link_timeout_s
         );
     }
@@ -214,7 +263,6 @@ pub(crate) fn check_args(args: &Args) -> anyhow::Result<SocketAddr> {
     {
         bail!("--duration-s {d}: must be a number of seconds, 0 or more");
     }
-    Encoder::new(args.mtu).with_context(|| format!("--mtu {}", args.mtu))?;
     rates(args)?;
     if let Some(slot) = args.slot {
         if !args.receive.is_empty() {
@@ -233,25 +281,12 @@ pub(crate) fn check_args(args: &Args) -> anyhow::Result<SocketAddr> {
             );
         }
     }
-    Ok(peer)
+    Ok(())
 }
 
-/// The address of `peer` (`IP:PORT` or `HOST:PORT`) in the family of `bind`.
-pub(crate) fn resolve(peer: &str, bind: SocketAddr) -> anyhow::Result<SocketAddr> {
-    use std::net::ToSocketAddrs;
-    let all: Vec<SocketAddr> = peer
-        .to_socket_addrs()
-        .with_context(|| format!("--peer {peer:?}: not an address (IP:PORT or HOST:PORT)"))?
-        .collect();
-    all.iter()
-        .copied()
-        .find(|a| a.is_ipv4() == bind.is_ipv4())
-        .with_context(|| {
-            format!(
-                "--peer {peer:?}: no {} address (found {all:?}) to reach from --bind {bind}",
-                if bind.is_ipv4() { "IPv4" } else { "IPv6" }
-            )
-        })
+/// Whether a sent service waits for room on a congested link (`--block`, and commands).
+pub(crate) fn blocks(args_block: &[String], name: &str) -> bool {
+    name.starts_with("rop/gcs/") || matches(args_block, name)
 }
 
 /// Checks a `rop bridge` command line (`argv[0]` = `bridge`) as `rop bridge` would, without
@@ -275,19 +310,22 @@ mod tests {
     fn args(send: &[&str], receive: &[&str]) -> Args {
         Args {
             run: "r".into(),
-            bind: "127.0.0.1:7000".parse().unwrap_or_else(|_| unreachable!()),
-            peer: "127.0.0.1:7001".into(),
+            link: "demo".into(),
+            host: "gcs".into(),
+            listen: vec!["tls/127.0.0.1:7447".into()],
+            connect: Vec::new(),
+            certs: Some("certs".into()),
+            ground_hosts: vec!["gcs".into()],
+            aircraft_hosts: vec!["onboard1".into()],
+            insecure: false,
             send: send.iter().map(|s| s.to_string()).collect(),
             receive: receive.iter().map(|s| s.to_string()).collect(),
-            mtu: rop_bridge::DEFAULT_MTU,
+            block: Vec::new(),
             discover_every_s: 0.2,
-            fragment_timeout_s: 1.0,
-            recv_buffer_bytes: 1 << 20,
             rate: Vec::new(),
             slot: None,
             await_slots: 0,
             lag_ticks: rop_contracts::names::MAX_LAG_TICKS,
-            keepalive_s: 0.25,
             link_timeout_s: 1.0,
             no_status: false,
             duration_s: None,
@@ -297,7 +335,7 @@ mod tests {
 
     fn refused(a: &Args) -> String {
         match check_args(a) {
-            Ok(_) => String::new(),
+            Ok(()) => String::new(),
             Err(e) => format!("{e:#}"),
         }
     }
@@ -305,67 +343,57 @@ mod tests {
     #[test]
     fn bad_arguments_are_refused_with_the_reason() {
         assert_eq!(refused(&args(&["rop/vehicle/"], &["rop/gcs/commands"])), "");
-        let cases: [(Args, &str); 7] = [
+        let v = || args(&["rop/vehicle/"], &[]);
+        let cases: Vec<(Args, &str)> = vec![
             (args(&[], &[]), "nothing to bridge"),
             (args(&["rop/vehicle/"], &["rop/vehicle/extman1"]), "overlap"),
             (args(&["rop/"], &["rop/gcs/"]), "overlap"),
             (args(&["rop/clock/tick"], &[]), "lockstep protocol"),
             (args(&[], &["rop/clock/"]), "lockstep protocol"),
             (args(&[""], &[]), "empty service name"),
+            (args(&["other/x"], &[]), "only rop's services"),
+            (args(&["rop/alive/"], &[]), "the bridges' own key space"),
             (
                 Args {
-                    mtu: 10,
-                    ..args(&["rop/vehicle/"], &[])
-                },
-                "--mtu 10",
-            ),
-        ];
-        for (a, want) in cases {
-            let got = refused(&a);
-            assert!(got.contains(want), "{:?}/{:?}: {got:?}", a.send, a.receive);
-        }
-        let same = Args {
-            peer: "127.0.0.1:7000".into(),
-            ..args(&["rop/vehicle/"], &[])
-        };
-        assert!(refused(&same).contains("same address"));
-        let v = || args(&["rop/vehicle/"], &[]);
-        let more: [(Args, &str); 9] = [
-            (
-                Args {
-                    fragment_timeout_s: f64::NAN,
+                    listen: vec!["tcp/127.0.0.1:7447".into()],
                     ..v()
                 },
-                "--fragment-timeout-s",
+                "plain tcp/ only with --insecure",
             ),
             (
                 Args {
-                    link_timeout_s: 0.4,
+                    listen: Vec::new(),
                     ..v()
                 },
-                "at least twice --keepalive-s",
+                "no link",
             ),
             (
                 Args {
-                    keepalive_s: 0.0,
+                    host: "a b".into(),
                     ..v()
                 },
-                "--keepalive-s 0",
+                "--host",
             ),
             (
                 Args {
-                    keepalive_s: 1e20,
-                    link_timeout_s: 1e21,
+                    aircraft_hosts: vec!["gcs".into()],
                     ..v()
                 },
-                "from 0.001 to 3600",
+                "both a ground host and an aircraft host",
             ),
             (
                 Args {
-                    link_timeout_s: 1e6,
+                    block: vec!["rop/plan/".into()],
                     ..v()
                 },
-                "at most 86400 s",
+                "--block \"rop/plan/\": not among what --send sends",
+            ),
+            (
+                Args {
+                    link_timeout_s: 0.0,
+                    ..v()
+                },
+                "--link-timeout-s 0",
             ),
             (
                 Args {
@@ -385,12 +413,8 @@ mod tests {
                 args(&["rop/health/link"], &[]),
                 "the link status is each bridge's own",
             ),
-            (
-                args(&[], &["rop/health/link"]),
-                "the link status is each bridge's own",
-            ),
         ];
-        for (a, want) in more {
+        for (a, want) in cases {
             let got = refused(&a);
             assert!(got.contains(want), "{want}: {got:?}");
         }
@@ -404,14 +428,14 @@ mod tests {
         ] {
             let a = Args {
                 rate: vec![rate.into()],
-                ..args(&["rop/vehicle/"], &[])
+                ..v()
             };
             let got = refused(&a);
             assert!(got.contains(want), "--rate {rate}: {got:?}");
         }
         let ok = Args {
             rate: vec!["rop/vehicle/extman0=2.5".into(), "rop/vehicle/=50".into()],
-            ..args(&["rop/vehicle/"], &[])
+            ..v()
         };
         assert_eq!(refused(&ok), "");
         assert_eq!(
@@ -421,24 +445,10 @@ mod tests {
                 ("rop/vehicle/".into(), 20_000_000)
             ])
         );
-        let not_an_address = Args {
-            peer: "ground station".into(),
-            ..args(&["rop/vehicle/"], &[])
-        };
-        assert!(refused(&not_an_address).contains("not an address"));
-        let other_family = Args {
-            peer: "[::1]:7001".into(),
-            ..args(&["rop/vehicle/"], &[])
-        };
-        assert!(refused(&other_family).contains("no IPv4 address"));
-        let by_name = Args {
-            peer: "localhost:7001".into(),
-            ..args(&["rop/vehicle/"], &[])
-        };
-        assert_eq!(
-            check_args(&by_name).map_err(|e| e.to_string()).ok(),
-            Some("127.0.0.1:7001".parse().unwrap_or_else(|_| unreachable!()))
-        );
+        assert_eq!(v().advertised(), "127.0.0.1:7447".parse().ok());
+        assert!(blocks(&[], "rop/gcs/commands"));
+        assert!(!blocks(&[], "rop/vehicle/extman0"));
+        assert!(blocks(&["rop/plan/".into()], "rop/plan/segment"));
     }
 
     #[test]

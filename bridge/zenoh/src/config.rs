@@ -1,0 +1,249 @@
+//! The Zenoh configuration of one bridge: a peer with no scouting, its endpoints, mutual
+//! TLS with the link's CA, the access control by certificate common name, and the lease
+//! that supervises each link.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use serde_json::{Value, json};
+
+use crate::keys::{Role, prefix, role_keys};
+
+/// How a bridge authenticates its peers.
+#[derive(Clone, Debug)]
+pub enum Security {
+    /// Mutual TLS: this host's certificate and key, the link's CA, and the common names of
+    /// each role's certificates.
+    Tls {
+        /// The CA that signed every host's certificate (PEM).
+        ca: PathBuf,
+        /// This host's certificate (PEM).
+        cert: PathBuf,
+        /// Its private key (PEM).
+        key: PathBuf,
+        /// Common names of the ground's certificates.
+        ground: Vec<String>,
+        /// Common names of the aircraft's certificates.
+        aircraft: Vec<String>,
+    },
+    /// Plain TCP: no authentication, no access control, nothing encrypted.
+    Insecure,
+}
+
+impl Security {
+    /// The endpoint protocol this security uses.
+    pub fn protocol(&self) -> &'static str {
+        match self {
+            Self::Tls { .. } => "tls",
+            Self::Insecure => "tcp",
+        }
+    }
+
+    /// The certificate files of host `host` in `dir` (as `rop link certs` writes them).
+    pub fn from_dir(
+        dir: &Path,
+        host: &str,
+        ground: Vec<String>,
+        aircraft: Vec<String>,
+    ) -> anyhow::Result<Self> {
+        let s = Self::Tls {
+            ca: dir.join(crate::certs::CA_CERT),
+            cert: dir.join(format!("{host}.pem")),
+            key: dir.join(format!("{host}.key")),
+            ground,
+            aircraft,
+        };
+        if let Self::Tls { ca, cert, key, .. } = &s {
+            for f in [ca, cert, key] {
+                if !f.is_file() {
+                    bail!(
+                        "--certs {}: no {} (`rop link certs --out DIR --hosts ...` makes them)",
+                        dir.display(),
+                        f.display()
+                    );
+                }
+            }
+        }
+        Ok(s)
+    }
+}
+
+/// The socket address of an endpoint `proto/ADDR` (`None`: not `proto`, or no address).
+pub fn endpoint_addr(proto: &str, e: &str) -> Option<SocketAddr> {
+    let rest = e.strip_prefix(proto)?.strip_prefix('/')?;
+    let addr = rest.split(['?', '#']).next()?;
+    addr.parse().ok()
+}
+
+/// Checks one `--listen`/`--connect` endpoint: `PROTO/IP:PORT` or `PROTO/HOST:PORT`.
+pub fn check_endpoint(flag: &str, proto: &str, e: &str) -> anyhow::Result<()> {
+    let Some(rest) = e.strip_prefix(proto).and_then(|r| r.strip_prefix('/')) else {
+        let hint = if proto == "tls" {
+            "plain tcp/ only with --insecure"
+        } else {
+            "--insecure links are tcp/"
+        };
+        bail!("{flag} {e:?}: not a {proto}/ADDRESS:PORT endpoint ({hint})");
+    };
+    let addr = rest.split(['?', '#']).next().unwrap_or("");
+    match addr.rsplit_once(':') {
+        Some((h, p)) if !h.is_empty() && p.parse::<u16>().is_ok() => Ok(()),
+        _ => bail!("{flag} {e:?}: {addr:?} is not ADDRESS:PORT"),
+    }
+}
+
+/// What the configuration is made of.
+pub struct Plan<'a> {
+    /// The link's name.
+    pub link: &'a str,
+    /// This host's name.
+    pub host: &'a str,
+    /// Endpoints to listen on.
+    pub listen: &'a [String],
+    /// Endpoints to connect to.
+    pub connect: &'a [String],
+    /// Authentication.
+    pub security: &'a Security,
+    /// Link lease, ms: a peer unheard for this long is lost.
+    pub lease_ms: u64,
+}
+
+/// The configuration as JSON (valid JSON5, which Zenoh reads).
+pub fn json(p: &Plan<'_>) -> Value {
+    let mut c = json!({
+        "mode": "peer",
+        "metadata": { "name": p.host },
+        "listen": { "endpoints": p.listen, "exit_on_failure": true, "timeout_ms": 0 },
+        "connect": {
+            "endpoints": p.connect,
+            "timeout_ms": -1,
+            "exit_on_failure": false,
+            // Back within a second or so of a peer's restart.
+            "retry": { "period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2 },
+        },
+        // Peers are the ones named: nothing found by multicast or gossip.
+        "scouting": { "multicast": { "enabled": false }, "gossip": { "enabled": false } },
+        "transport": {
+            "link": {
+                "protocols": [p.security.protocol()],
+                "tx": { "lease": p.lease_ms, "keep_alive": 4 },
+            },
+            "shared_memory": { "enabled": false },
+        },
+    });
+    if let Security::Tls {
+        ca,
+        cert,
+        key,
+        ground,
+        aircraft,
+    } = p.security
+    {
+        let path = |f: &PathBuf| f.display().to_string();
+        c["transport"]["link"]["tls"] = json!({
+            "root_ca_certificate": path(ca),
+            "listen_private_key": path(key),
+            "listen_certificate": path(cert),
+            "enable_mtls": true,
+            "connect_private_key": path(key),
+            "connect_certificate": path(cert),
+            // Peers are known by the CA and their certificate's common name (their role),
+            // not by the address they are reached at.
+            "verify_name_on_connect": false,
+            "close_link_on_expiration": true,
+        });
+        c["access_control"] = access_control(p.link, ground, aircraft);
+    }
+    c
+}
+
+/// The access control: everything denied but what each role's certificates may do.
+pub fn access_control(link: &str, ground: &[String], aircraft: &[String]) -> Value {
+    let all = format!("{}/**", prefix(link));
+    json!({
+        "enabled": true,
+        "default_permission": "deny",
+        "rules": [
+            { "id": "ground_publishes", "messages": ["put"], "flows": ["ingress"],
+              "permission": "allow", "key_exprs": role_keys(link, Role::Ground) },
+            { "id": "aircraft_publishes", "messages": ["put"], "flows": ["ingress"],
+              "permission": "allow", "key_exprs": role_keys(link, Role::Aircraft) },
+            { "id": "link", "messages": [
+                "declare_subscriber", "declare_queryable", "query", "reply",
+                "liveliness_token", "liveliness_query", "declare_liveliness_subscriber"],
+              "flows": ["ingress", "egress"], "permission": "allow", "key_exprs": [all] },
+            { "id": "out", "messages": ["put"], "flows": ["egress"],
+              "permission": "allow", "key_exprs": [all] },
+        ],
+        "subjects": [
+            { "id": "ground", "cert_common_names": ground },
+            { "id": "aircraft", "cert_common_names": aircraft },
+        ],
+        "policies": [
+            { "rules": ["ground_publishes", "link", "out"], "subjects": ["ground"] },
+            { "rules": ["aircraft_publishes", "link", "out"], "subjects": ["aircraft"] },
+        ],
+    })
+}
+
+/// The Zenoh configuration.
+pub fn config(p: &Plan<'_>) -> anyhow::Result<zenoh::Config> {
+    let text = json(p).to_string();
+    zenoh::Config::from_json5(&text)
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .context("the bridge's Zenoh configuration")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn endpoints_are_checked_and_read() {
+        assert!(check_endpoint("--listen", "tls", "tls/127.0.0.1:7447").is_ok());
+        assert!(check_endpoint("--listen", "tls", "tls/gcs:7447").is_ok());
+        let e = check_endpoint("--listen", "tls", "tcp/127.0.0.1:7447");
+        assert!(format!("{e:?}").contains("only with --insecure"), "{e:?}");
+        assert!(check_endpoint("--connect", "tcp", "tcp/127.0.0.1").is_err());
+        assert_eq!(
+            endpoint_addr("tls", "tls/127.0.0.1:7447"),
+            "127.0.0.1:7447".parse().ok()
+        );
+        assert_eq!(endpoint_addr("tls", "tcp/127.0.0.1:7447"), None);
+    }
+
+    #[test]
+    fn the_configuration_is_one_zenoh_reads() {
+        let sec = Security::Tls {
+            ca: "ca.pem".into(),
+            cert: "gcs.pem".into(),
+            key: "gcs.key".into(),
+            ground: vec!["gcs".into()],
+            aircraft: vec!["onboard1".into(), "onboard2".into()],
+        };
+        let listen = ["tls/127.0.0.1:7447".to_owned()];
+        let plan = Plan {
+            link: "demo",
+            host: "gcs",
+            listen: &listen,
+            connect: &[],
+            security: &sec,
+            lease_ms: 1000,
+        };
+        let c = config(&plan);
+        assert!(c.is_ok(), "{:?}", c.err());
+        let v = json(&plan);
+        assert_eq!(v["access_control"]["default_permission"], "deny");
+        assert_eq!(
+            v["access_control"]["rules"][0]["key_exprs"][0],
+            "rop/demo/gcs/**"
+        );
+        let open = Plan {
+            security: &Security::Insecure,
+            ..plan
+        };
+        assert!(config(&open).is_ok());
+        assert!(json(&open).get("access_control").is_none());
+    }
+}
