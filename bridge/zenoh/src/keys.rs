@@ -86,7 +86,7 @@ fn check_rest(name: &str, rest: &str) -> anyhow::Result<()> {
 /// key, or `prefix/**` for a name ending in `/`.
 pub fn pattern_key(link: &str, pattern: &str) -> anyhow::Result<String> {
     match pattern.strip_suffix('/') {
-        Some(stem) if stem == "rop" => Ok(format!("rop/{link}/**")),
+        Some("rop") => Ok(format!("rop/{link}/**")),
         Some(stem) => Ok(format!("{}/**", key_of(link, stem)?)),
         None => key_of(link, pattern),
     }

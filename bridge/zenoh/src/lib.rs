@@ -68,6 +68,7 @@ mod receive;
 mod report;
 mod run;
 mod send;
+mod stop;
 
 pub use args::{Args, HOST_LOCAL, MAX_REPORTED, MAX_SERVICES, OTHERS, check};
 pub use certs::{CertsArgs, LinkCommand, run_link};

@@ -16,7 +16,7 @@ use zenoh::sample::{Sample, SampleKind};
 use crate::args::{Args, HOST_LOCAL, MAX_REPORTED, MAX_SERVICES, OTHERS};
 use crate::keys::{Token, hears_key, service_of, token_of};
 use crate::report::{LinkReport, PeerReport, Received, ReceivedService};
-use crate::run::Stop;
+use crate::stop::Stop;
 use rop_bus::bus::{Bus, Publisher, Stamp};
 use rop_contracts::msg::{Header, LinkStatus};
 use rop_contracts::names::{self, LINK_STATUS, Qos};

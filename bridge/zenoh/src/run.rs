@@ -18,25 +18,12 @@ use crate::keys::{alive_key, pattern_key, prefix, schema_key};
 use crate::receive::{Event, Receiver};
 use crate::report::Report;
 use crate::send::{Catalog, TxArgs, send_loop};
+use crate::stop::Stop;
 use rop_bus::bus::{Bus, RunId};
 use rop_bus::clock::Monotonic;
 use rop_bus::runtime::Shutdown;
 use rop_record::Codec;
 use rop_record::codec::Encoding as RecEncoding;
-
-/// When to stop.
-#[derive(Clone)]
-pub(crate) struct Stop {
-    pub(crate) shutdown: Shutdown,
-    pub(crate) clock: Monotonic,
-    pub(crate) duration: Option<Duration>,
-}
-
-impl Stop {
-    pub(crate) fn now(&self) -> bool {
-        self.shutdown.requested() || self.duration.is_some_and(|d| self.clock.elapsed() >= d)
-    }
-}
 
 /// Samples and token changes Zenoh may queue for the receiving side before its threads
 /// wait (a full queue holds the link back, it loses nothing).

@@ -18,7 +18,7 @@ use crate::args::{HOST_LOCAL, blocks, rate_for};
 use crate::decimate::Decimator;
 use crate::keys::key_of;
 use crate::report::{Sent, SentService};
-use crate::run::Stop;
+use crate::stop::Stop;
 use rop_bus::bus::{Bus, RunId};
 use rop_bus::clock::Monotonic;
 use rop_contracts::names::{LINK_STATUS, Qos};
