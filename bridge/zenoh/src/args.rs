@@ -34,8 +34,8 @@ pub struct Args {
     /// of its certificate, `DIR/HOST.pem`).
     #[arg(long)]
     pub host: String,
-    /// Zenoh endpoints to listen on (`tls/IP:PORT`, or `tcp/IP:PORT` with `--insecure`;
-    /// comma separated or repeated).
+    /// Zenoh endpoints to listen on (`tls/IP:PORT` or `quic/IP:PORT`, mutual TLS over TCP
+    /// or QUIC; `tcp/IP:PORT` with `--insecure`; comma separated or repeated).
     #[arg(long, value_delimiter = ',')]
     pub listen: Vec<String>,
     /// Zenoh endpoints of the other hosts' bridges to connect to (same form); retried
@@ -129,10 +129,11 @@ impl Args {
 
     /// The address this bridge advertises to its peers: its first listening endpoint's.
     pub fn advertised(&self) -> Option<SocketAddr> {
-        let proto = if self.insecure { "tcp" } else { "tls" };
-        self.listen
-            .iter()
-            .find_map(|e| crate::config::endpoint_addr(proto, e))
+        self.listen.iter().find_map(|e| {
+            Security::protocols(self.insecure)
+                .iter()
+                .find_map(|p| crate::config::endpoint_addr(p, e))
+        })
     }
 }
 
@@ -239,12 +240,12 @@ pub(crate) fn check_args(args: &Args) -> anyhow::Result<()> {
     if args.listen.is_empty() && args.connect.is_empty() {
         bail!("no link: give --listen and/or --connect (Zenoh endpoints, e.g. tls/127.0.0.1:7447)");
     }
-    let proto = if args.insecure { "tcp" } else { "tls" };
+    let protos = Security::protocols(args.insecure);
     for e in &args.listen {
-        check_endpoint("--listen", proto, e)?;
+        check_endpoint("--listen", protos, e)?;
     }
     for e in &args.connect {
-        check_endpoint("--connect", proto, e)?;
+        check_endpoint("--connect", protos, e)?;
     }
     if !(args.discover_every_s.is_finite() && args.discover_every_s > 0.0) {
         bail!(

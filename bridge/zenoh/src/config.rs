@@ -40,6 +40,13 @@ impl Security {
         }
     }
 
+    /// The endpoint protocols a bridge of this security may use: mutual TLS over TCP
+    /// (`tls/`) or QUIC (`quic/`, the same certificates and access control), else plain
+    /// `tcp/`.
+    pub fn protocols(insecure: bool) -> &'static [&'static str] {
+        if insecure { &["tcp"] } else { &["tls", "quic"] }
+    }
+
     /// The certificate files of host `host` in `dir` (as `rop link certs` writes them).
     pub fn from_dir(
         dir: &Path,
@@ -76,15 +83,22 @@ pub fn endpoint_addr(proto: &str, e: &str) -> Option<SocketAddr> {
     addr.parse().ok()
 }
 
-/// Checks one `--listen`/`--connect` endpoint: `PROTO/IP:PORT` or `PROTO/HOST:PORT`.
-pub fn check_endpoint(flag: &str, proto: &str, e: &str) -> anyhow::Result<()> {
-    let Some(rest) = e.strip_prefix(proto).and_then(|r| r.strip_prefix('/')) else {
-        let hint = if proto == "tls" {
-            "plain tcp/ only with --insecure"
-        } else {
+/// Checks one `--listen`/`--connect` endpoint: `PROTO/IP:PORT` or `PROTO/HOST:PORT`, for
+/// one of `protos`.
+pub fn check_endpoint(flag: &str, protos: &[&str], e: &str) -> anyhow::Result<()> {
+    let Some(rest) = protos
+        .iter()
+        .find_map(|p| e.strip_prefix(p).and_then(|r| r.strip_prefix('/')))
+    else {
+        let hint = if protos.contains(&"tcp") {
             "--insecure links are tcp/"
+        } else {
+            "plain tcp/ only with --insecure"
         };
-        bail!("{flag} {e:?}: not a {proto}/ADDRESS:PORT endpoint ({hint})");
+        bail!(
+            "{flag} {e:?}: not a {}/ADDRESS:PORT endpoint ({hint})",
+            protos.join("/ or ")
+        );
     };
     let addr = rest.split(['?', '#']).next().unwrap_or("");
     match addr.rsplit_once(':') {
@@ -126,7 +140,7 @@ pub fn json(p: &Plan<'_>) -> Value {
         "scouting": { "multicast": { "enabled": false }, "gossip": { "enabled": false } },
         "transport": {
             "link": {
-                "protocols": [p.security.protocol()],
+                "protocols": Security::protocols(matches!(p.security, Security::Insecure)),
                 "tx": { "lease": p.lease_ms, "keep_alive": 4 },
             },
             "shared_memory": { "enabled": false },
@@ -201,11 +215,14 @@ mod tests {
 
     #[test]
     fn endpoints_are_checked_and_read() {
-        assert!(check_endpoint("--listen", "tls", "tls/127.0.0.1:7447").is_ok());
-        assert!(check_endpoint("--listen", "tls", "tls/gcs:7447").is_ok());
-        let e = check_endpoint("--listen", "tls", "tcp/127.0.0.1:7447");
+        let (tls, tcp) = (Security::protocols(false), Security::protocols(true));
+        assert!(check_endpoint("--listen", tls, "tls/127.0.0.1:7447").is_ok());
+        assert!(check_endpoint("--listen", tls, "tls/gcs:7447").is_ok());
+        assert!(check_endpoint("--listen", tls, "quic/127.0.0.1:7447").is_ok());
+        assert!(check_endpoint("--listen", tcp, "quic/127.0.0.1:7447").is_err());
+        let e = check_endpoint("--listen", tls, "tcp/127.0.0.1:7447");
         assert!(format!("{e:?}").contains("only with --insecure"), "{e:?}");
-        assert!(check_endpoint("--connect", "tcp", "tcp/127.0.0.1").is_err());
+        assert!(check_endpoint("--connect", tcp, "tcp/127.0.0.1").is_err());
         assert_eq!(
             endpoint_addr("tls", "tls/127.0.0.1:7447"),
             "127.0.0.1:7447".parse().ok()

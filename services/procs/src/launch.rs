@@ -69,6 +69,25 @@ pub struct Args {
     /// run of that id is alive, or has left files (`rop clean --run ID` removes them).
     #[arg(long)]
     pub run: Option<String>,
+    /// Start only these of the scenario's processes (comma separated: sitl, autopilot,
+    /// interp, planner, wdb, gcs): this host's share of a scenario split across hosts,
+    /// linked by a bridge (`--bridge-arg`). Real time only. Without the plant (`sitl`) the
+    /// share ends on the ground station's "mission complete" or "shutdown" command, or at
+    /// the scenario's duration.
+    #[arg(
+        long,
+        value_name = "PROCS",
+        value_delimiter = ',',
+        conflicts_with = "without"
+    )]
+    pub only: Vec<String>,
+    /// Start every process of the scenario but these (same names and rules as `--only`).
+    #[arg(long, value_name = "PROCS", value_delimiter = ',')]
+    pub without: Vec<String>,
+    /// Start the bridge first and the processes only once its link is up to this many
+    /// other hosts (at most 60 s), so that what they publish first reaches them.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub await_peers: usize,
 }
 
 /// The participants, in lockstep slot order (the plant is the clock master).
@@ -113,6 +132,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(p) => Scenario::load(p)?,
         None => Scenario::builtin()?,
     };
+    let only = crate::split::chosen(&args.only, &args.without, args.realtime)?;
+    let local = |name: &str| only.as_ref().is_none_or(|l| l.contains(&name));
+    if args.await_peers > 0 && args.bridge_arg.is_empty() {
+        bail!("--await-peers: there is no bridge (--bridge-arg) whose link to wait for");
+    }
     let shutdown = Shutdown::install()?;
     let out = &args.out;
     let logs = out.join("logs");
@@ -230,11 +254,57 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             child: rop_bus::cpu::Reaped::new(child),
         })
     };
+    let bus = Bus::new(&run_id, "launcher")?;
+    // A host without the plant learns the end of the run from the ground station's
+    // commands (watched from before any process starts), or the scenario's duration.
+    let mut end_watch = if local("sitl") {
+        None
+    } else {
+        Some(crate::split::EndWatch::new(
+            &bus,
+            scenario.file.run.duration_s,
+        )?)
+    };
+    let spawn_bridge = |b: &[String]| -> anyhow::Result<Proc> {
+        let mut c = Command::new(&exe);
+        c.env(LAUNCHER_PID_ENV, std::process::id().to_string());
+        c.args(b);
+        let log = std::fs::File::create(logs.join("bridge.log"))?;
+        c.stdin(Stdio::null()).stdout(log.try_clone()?).stderr(log);
+        Ok(Proc {
+            name: "bridge",
+            child: rop_bus::cpu::Reaped::new(c.spawn().context("starting bridge")?),
+        })
+    };
     let mut procs = Vec::new();
-    for (slot, name) in PARTICIPANTS.iter().enumerate() {
-        procs.push(spawn(name, slot)?);
+    if let (Some(b), true) = (&bridge, args.await_peers > 0) {
+        procs.push(spawn_bridge(b)?);
+        if !args.quiet {
+            eprintln!(
+                "rop run: waiting for the bridge's link to {} hosts",
+                args.await_peers
+            );
+        }
+        let waited = crate::split::await_peers(
+            &bus,
+            args.await_peers,
+            Duration::from_secs(60),
+            &shutdown,
+            &mut || matches!(procs[0].child.try_wait(), Ok(None)),
+        );
+        if let Err(e) = waited {
+            terminate(&mut procs);
+            return Err(e);
+        }
     }
-    procs.push(spawn("sitl", 0)?);
+    for (slot, name) in PARTICIPANTS.iter().enumerate() {
+        if local(name) {
+            procs.push(spawn(name, slot)?);
+        }
+    }
+    if local("sitl") {
+        procs.push(spawn("sitl", 0)?);
+    }
     if record {
         // Started with the others: in lockstep it waits for their `Join`s (they create
         // their services first) before it lists the services and joins as the last slot.
@@ -257,21 +327,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             child: rop_bus::cpu::Reaped::new(c.spawn().context("starting record")?),
         });
     }
-    if let Some(b) = &bridge {
-        let mut c = Command::new(&exe);
-        c.env(LAUNCHER_PID_ENV, std::process::id().to_string());
-        c.args(b);
-        let log = std::fs::File::create(logs.join("bridge.log"))?;
-        c.stdin(Stdio::null()).stdout(log.try_clone()?).stderr(log);
-        procs.push(Proc {
-            name: "bridge",
-            child: rop_bus::cpu::Reaped::new(c.spawn().context("starting bridge")?),
-        });
+    if let (Some(b), 0) = (&bridge, args.await_peers) {
+        procs.push(spawn_bridge(b)?);
     }
     // Progress from the vehicle state, read passively (no event listener: the autopilot
     // makes no system call for it and the launcher is not woken every tick); the loop
     // sleeps on the heartbeats instead (each process's, every 100 ticks) or 20 ms.
-    let bus = Bus::new(&run_id, "launcher")?;
     let mut states = rop_bus::passive::subscribe(&bus, &EXTMAN0)?;
     let mut beats = bus.subscriber(&HEARTBEAT)?;
     // Last heartbeat of each process, by wall time: a process silent for longer than
@@ -283,6 +344,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut failure: Option<String> = None;
     let mut stopping = false;
     let mut bridge_stopped = false;
+    let mut ended_by: Option<&'static str> = None;
     loop {
         while let Some(s) = states.receive()? {
             last_state = Some(*s.payload());
@@ -349,12 +411,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         // In real time nothing ticks the others to a stop: once the plant has ended the
         // run, ask every other process to leave (SIGTERM: they write their reports).
-        if args.realtime
-            && !stopping
-            && procs.iter_mut().any(|p| {
-                p.name == "sitl" && matches!(p.child.try_wait(), Ok(Some(st)) if st.success())
-            })
-        {
+        // Without the plant on this host, its share ends as `EndWatch` says.
+        let plant_ended = procs.iter_mut().any(|p| {
+            p.name == "sitl" && matches!(p.child.try_wait(), Ok(Some(st)) if st.success())
+        });
+        let told = match (&mut end_watch, stopping) {
+            (Some(w), false) => w.ended()?,
+            _ => None,
+        };
+        if let Some(why) = told {
+            ended_by = Some(why);
+        }
+        if args.realtime && !stopping && (plant_ended || told.is_some()) {
             stopping = true;
             // Not the bridge: it carries what the others publish until they have ended.
             for p in procs.iter_mut().filter(|p| p.name != "bridge") {
@@ -372,6 +440,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let wall_s = wall.elapsed().as_secs_f64();
     drop(states);
     drop(beats);
+    drop(end_watch);
     drop(bus);
     let leftovers = match rop_bus::health::remove_run_domain(&run_id.config()?) {
         Ok(()) => rop_bus::health::leftovers(&run_id.config()?),
@@ -395,7 +464,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .iter()
         .map(|p| (p.name, p.child.cpu().unwrap_or_default()))
         .collect();
-    let mut summary = summarise(out, &scenario, mode, wall_s, leftovers.len(), &cpu_of)?;
+    let mut summary = summarise(
+        out,
+        &scenario,
+        mode,
+        wall_s,
+        leftovers.len(),
+        &cpu_of,
+        only.as_deref(),
+    )?;
+    if only.is_some() {
+        // This host's share of a split run: what ended it (the plant's own end is `end`).
+        summary["share_ended_by"] = json!(ended_by);
+        std::fs::write(
+            out.join("summary.json"),
+            serde_json::to_vec_pretty(&summary)?,
+        )?;
+    }
     if record {
         let rec = read_json(out, "record");
         if rec.is_null() {
@@ -427,7 +512,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             serde_json::to_vec_pretty(&summary)?,
         )?;
     }
-    crate::report::write_plots(out, &scenario)?;
+    // The plots are drawn from the ground station's history: on its host only.
+    if local("gcs") {
+        crate::report::write_plots(out, &scenario)?;
+    }
     let refused = summary["messages_refused"].as_u64().unwrap_or(0);
     if refused > 0 {
         eprintln!(
@@ -450,12 +538,15 @@ fn short_summary(s: &Value, out: &Path) -> String {
         Some(v) => format!("{v:.digits$}"),
         None => "-".into(),
     };
-    let complete = s["mission_complete"].as_bool().unwrap_or(false);
     let mut t = format!(
         "{} ({}): mission {}, {} segments flown, {} replans\n",
         s["scenario"].as_str().unwrap_or("?"),
         s["mode"].as_str().unwrap_or("?"),
-        if complete { "complete" } else { "NOT complete" },
+        match s["mission_complete"].as_bool() {
+            Some(true) => "complete",
+            Some(false) => "NOT complete",
+            None => "status with the ground station (another host)",
+        },
         s["segments_flown"],
         s["replans"],
     );
@@ -494,10 +585,12 @@ fn short_summary(s: &Value, out: &Path) -> String {
             s["messages_recorded"],
         );
     }
-    t += &format!(
-        "  files in {}: summary.json (all figures), history.csv, map.svg, tracking.svg, logs/\n",
-        out.display()
-    );
+    let files = if s["mission_complete"].is_null() {
+        "summary.json (this host's figures), logs/"
+    } else {
+        "summary.json (all figures), history.csv, map.svg, tracking.svg, logs/"
+    };
+    t += &format!("  files in {}: {files}\n", out.display());
     t
 }
 
@@ -544,7 +637,9 @@ fn summarise(
     wall_s: f64,
     leftovers: usize,
     cpu_of: &[(&str, rop_bus::cpu::CpuTime)],
+    only: Option<&[&str]>,
 ) -> anyhow::Result<Value> {
+    let local = |name: &str| only.is_none_or(|l| l.contains(&name));
     let cpu_total = cpu_of
         .iter()
         .fold(rop_bus::cpu::CpuTime::default(), |a, (_, c)| {
@@ -564,13 +659,11 @@ fn summarise(
             .unwrap_or(Value::Null)
     };
     let (sitl, planner, gcs, interp) = (get("sitl"), get("planner"), get("gcs"), get("interp"));
-    if gcs.is_null() || sitl.is_null() {
-        bail!(
-            "a process did not write its report (see {}/logs)",
-            out.display()
-        );
+    // A split run's host has the reports of its own processes only.
+    if let Some((n, _)) = r.iter().find(|(n, v)| local(n) && v.is_null()) {
+        bail!("{n} did not write its report (see {}/logs)", out.display());
     }
-    let sim_s = sitl["sim_s"].as_f64().unwrap_or(0.0);
+    let sim_s = sitl["sim_s"].as_f64();
     let sum = |key: &str| {
         r.iter()
             .map(|(_, v)| v[key].as_u64().unwrap_or(0))
@@ -580,6 +673,7 @@ fn summarise(
     let summary = json!({
         "scenario": sc.file.name,
         "mode": mode,
+        "processes": crate::split::PROCESSES.iter().filter(|p| local(p)).collect::<Vec<_>>(),
         "sim_s": sim_s,
         "wall_s": wall_s,
         // The run's processes (each one's own usage, taken as it was reaped), each of
@@ -592,7 +686,7 @@ fn summarise(
                 .collect::<serde_json::Map<_, _>>(),
             "launcher": rop_bus::cpu::this_process(),
         },
-        "speedup": sim_s / wall_s.max(1e-9),
+        "speedup": sim_s.map(|s| s / wall_s.max(1e-9)),
         "end": sitl["end"],
         "mission_complete": gcs["complete"],
         "segments_flown": interp["final_segment"],

@@ -14,6 +14,7 @@ pub mod launch;
 pub mod planner;
 pub mod report;
 pub mod sitl;
+pub mod split;
 pub mod wdb;
 
 use std::path::PathBuf;
