@@ -44,11 +44,10 @@ fn header(seq: u64, source: u64) -> Header {
 
 /// Waits (at most 60 s) until the run's `topic` has `n` subscribers.
 fn wait_subscribers<T: Message>(run: &Run, topic: &rop_contracts::names::Topic<T>, n: usize) {
-    use rop_bus::iceoryx2::prelude::PortFactory;
     let bus = Bus::new(&RunId::new(&run.id).expect("id"), "waiter").expect("bus");
-    let service = bus.pubsub(topic).expect("service");
+    let service = bus.service(topic).expect("service");
     let clock = rop_bus::clock::Monotonic::start();
-    while service.dynamic_config().number_of_subscribers() < n {
+    while service.ports().1 < n {
         assert!(
             clock.elapsed() < Duration::from_secs(60),
             "{} never had {n} subscribers",
