@@ -601,7 +601,7 @@ impl RawSubscriber {
     /// next one, after the caller has taken its samples: between the wake-up and the data
     /// there is no system call at all. Collecting first and then checking for samples
     /// closes the race with a sample whose notification was merged into the collected one.
-    /// (`tests/bus.rs` runs event-mode ping-pong long enough to catch a lost wake-up.)
+    /// (`tests/multiprocess/bus.rs` runs event-mode ping-pong long enough to catch a lost wake-up.)
     pub fn wait(&self, timeout: Duration) -> Result<bool, BusError> {
         use rustix::event::{PollFd, PollFlags, Timespec};
         let listener = self.listening("wait")?;

@@ -5,15 +5,13 @@
 //! bytes sent to its port. None of it reaches the aircraft's bus; the genuine ground and
 //! aircraft are heard before and after.
 
-mod common;
-#[path = "common/link.rs"]
-mod link;
+use crate::common::link;
 
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use common::{Run, spawn, term};
+use crate::common::{Run, spawn, term};
 use link::{cdr, encoding, free_port, link_name, make_certs, session, wait_matched};
 use rop_bus::bus::{Bus, RunId};
 use rop_contracts::msg::{ExtMan1, GcsCommand, Header, Message};

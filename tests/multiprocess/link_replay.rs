@@ -4,11 +4,8 @@
 //! them is published aboard (a TLS session cannot be replayed), and the link works on for
 //! the real ground.
 
-#[path = "common/commands.rs"]
-mod commands;
-mod common;
-#[path = "common/link.rs"]
-mod link;
+use crate::common::commands;
+use crate::common::link;
 
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
@@ -16,8 +13,8 @@ use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use crate::common::{Proc, Run, spawn, term};
 use commands::{Aboard, Ground, wait_link};
-use common::{Proc, Run, spawn, term};
 use link::{free_port, link_name, make_certs};
 use rop_bus::bus::{Bus, RunId};
 use rop_contracts::names::{GCS_COMMANDS, LINK_STATUS};

@@ -3,15 +3,14 @@
 //! TCP where a test says `--insecure`). Each test has its own run namespaces, link name and
 //! ports, every child a hard time bound, and shared memory is checked clean at the end.
 
-mod common;
-#[path = "common/link.rs"]
-mod link;
+use crate::common;
+use crate::common::link;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use common::{Run, demo_text, spawn, term};
+use crate::common::{Run, demo_text, spawn, term};
 use link::{cdr, encoding, free_port, link_name, make_certs, session, wait_matched};
 use rop_bus::bus::RunId;
 use rop_contracts::msg::{ExtMan0, ExtMan1, Header, LinkStatus, Message};
@@ -267,9 +266,26 @@ fn a_bridge_carries_a_flight_to_another_host_bit_for_bit() {
             .iter()
             .position(|x| x == &here[0])
             .unwrap_or_else(|| panic!("{name}: B's sample {} is not A's", here[0].0.seq));
+        // A machine that stalls A's bridge may make it lose samples on its own bus before
+        // sending (counted in its report); nothing else may be missing, and what arrived is
+        // A's, in order, bit for bit.
+        let lost = n("lost_before_sending");
+        let mut rest = there[first..].iter();
+        for (i, x) in here.iter().enumerate() {
+            assert!(
+                rest.any(|y| y == x),
+                "{name}: B's sample {} (#{i}) is not A's next ones",
+                x.0.seq
+            );
+        }
+        let missing = (there.len() - first) - here.len();
+        if lost > 0 {
+            eprintln!("{name}: A's bridge lost {lost} samples before sending");
+        }
         assert!(
-            there[first..] == here[..],
-            "{name}: B's samples differ from A's (A has {} from there, B {})",
+            missing as u64 <= lost,
+            "{name}: B misses {missing} of A's samples, A's bridge lost {lost} before sending \
+             (A has {} from there, B {})",
             there.len() - first,
             here.len()
         );
@@ -864,6 +880,11 @@ fn a_silent_peer_is_called_lost_and_restored_when_it_returns() {
     wait_link(&mut sub, "saying the peer hears us", |v| {
         v.peer_hears_us == 1
     });
+    // The round trip to the restarted peer's bridge is measured (its probe answered).
+    let probed = wait_link(&mut sub, "a round trip measured", |v| {
+        v.up == 1 && v.rtt_ns != u64::MAX
+    });
+    assert!(probed.rtt_ns > 0, "{probed:?}");
     // `rop top` shows the datalink too (B only connects: it advertises no address).
     let top = spawn(
         "top",
@@ -903,6 +924,10 @@ fn a_silent_peer_is_called_lost_and_restored_when_it_returns() {
     assert_eq!(peer["outages"], 1, "{l}");
     assert_eq!(peer["up_at_end"], true, "{l}");
     assert_eq!(peer["peer_hears_us"], true, "{l}");
+    assert!(
+        peer["rtt_ms"].as_f64().is_some_and(|r| r > 0.0),
+        "no round trip reported: {l}"
+    );
     assert!(
         peer["longest_outage_s"].as_f64().unwrap_or(0.0) > 0.0,
         "{l}"

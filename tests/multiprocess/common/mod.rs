@@ -2,6 +2,9 @@
 //! per test, hard time bounds on every child, and the leftover check.
 #![allow(dead_code)]
 
+pub mod commands;
+pub mod link;
+
 use std::collections::hash_map::RandomState;
 use std::hash::{BuildHasher, Hasher};
 use std::io::Read;

@@ -3,9 +3,7 @@
 //! state through its bridge, asks the link for the schema and decodes `ExtMan0` with it
 //! through the reference ROS 2 decoder; without a certificate it gets nothing.
 
-mod common;
-#[path = "common/link.rs"]
-mod link;
+use crate::common::link;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -13,7 +11,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use common::{Run, spawn, term};
+use crate::common::{Run, spawn, term};
 use link::{free_port, link_name, make_certs};
 use rop_bus::bus::{Bus, RunId, Stamp};
 use rop_contracts::msg::ExtMan0;

@@ -1,11 +1,11 @@
 //! Multi-process tests of the bus and the lockstep runtime: real `rop` processes, each test
 //! in its own iceoryx2 namespace, each child under a hard time bound.
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 
-use common::{Run, rop, spawn};
+use crate::common::{Run, rop, spawn};
 use rop_bus::health;
 use rop_contracts::msg::{self, Message, TypeVisitor};
 use rop_testkit::selftest::{digest_line, pattern};

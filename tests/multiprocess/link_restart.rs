@@ -4,17 +4,14 @@
 //! aircraft cannot act on a stale command). Two runs on loopback stand for the two hosts,
 //! mutual TLS with the link's certificates.
 
-#[path = "common/commands.rs"]
-mod commands;
-mod common;
-#[path = "common/link.rs"]
-mod link;
+use crate::common::commands;
+use crate::common::link;
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use crate::common::{Proc, Run, signal, spawn, term};
 use commands::{Aboard, Ground, PROBE, wait_link};
-use common::{Proc, Run, signal, spawn, term};
 use link::{free_port, link_name, make_certs};
 use rop_bus::bus::{Bus, RunId};
 use rop_bus::clock::Monotonic;

@@ -2,12 +2,10 @@
 //! test in its own iceoryx2 namespace, each child under a hard time bound, shared memory
 //! checked clean at the end.
 
-mod common;
-
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use common::{Run, rop, spawn, term};
+use crate::common::{Run, rop, spawn, term};
 use rop_contracts::msg::{self, ExtMan0, Header, Message, PlannedSegment, TypeVisitor, WorldEvent};
 use rop_contracts::names::Qos;
 use rop_record::analyze::analyze;

@@ -7,12 +7,12 @@
 // Test helpers fail the test on any surprise: unwrap is the point there.
 #![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use common::{demo_text, signal, spawn};
+use crate::common::{demo_text, signal, spawn};
 
 const LIMIT: Duration = Duration::from_secs(240);
 

@@ -6,15 +6,14 @@
 //! arrives once and in order on both aircraft hosts, and the link's losses are counted.
 //! Where the namespaces or the loss cannot be made, the test fails and says why.
 
-mod common;
-#[path = "common/link.rs"]
-mod link;
+use crate::common;
+use crate::common::link;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use common::{Proc, Run, demo_text, spawn};
+use crate::common::{Proc, Run, demo_text, spawn};
 use link::make_certs;
 use rop_record::codec::decode_message;
 use rop_record::read_file;

@@ -1,0 +1,20 @@
+//! rop's multi-process tests: each starts real `rop` processes (and `rop-fixture`, the test
+//! fixtures), uses a run id of its own, bounds every child in time and checks that nothing
+//! of its run is left in shared memory.
+//!
+//! One test binary for all of them: the tests of every area run side by side (the
+//! real-time flights, which mostly wait, next to the planner's CPU-bound checks), and the
+//! workspace links one test binary instead of one per file.
+
+mod common;
+
+mod bridge;
+mod bus;
+mod closed_loop;
+mod link_client;
+mod link_replay;
+mod link_restart;
+mod link_security;
+mod planner_reference;
+mod record;
+mod three_hosts;
