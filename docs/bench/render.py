@@ -52,11 +52,15 @@ state: an idle VM wakes a sleeping process more slowly than a busy one (the type
         "Latency through two bridges (`rop bench bus --transport bridge`)",
         """\
 The same ping-pong, event mode only, with the echo in a second run and a `rop bridge`
-for each run, talking UDP on loopback: ping → bridge → UDP → bridge → echo, and back,
-rop's typed layer at both ends. The typed layer and plain UDP are measured in the same
-rounds for comparison. The bridge path is three hops each way, with a wake-up each
-(publisher → bridge, UDP, bridge → subscriber); a full segment is 31 datagrams at the
-default MTU of 1200 bytes.""",
+for each run, linked by Zenoh over TCP on loopback (`--insecure`: the bench measures
+rop's path, not the cipher): ping → bridge → Zenoh → bridge → echo, and back, rop's
+typed layer at both ends. Measured in the same rounds: plain Zenoh between two processes
+without rop (`zenoh`: the payload's bytes put on a key, publishers declared as the bridge
+declares a non-command service's) and rop's typed layer between two processes (`typed`).
+The bridge path is three hops each way (publisher → bridge, Zenoh, bridge → subscriber),
+so its baseline is plain Zenoh plus two typed hops; `bridge_over_zenoh_plus_two_hops` is
+that ratio, taken per round. The bridge also encodes and decodes CDR, checks every
+sample and numbers it per source.""",
     ),
     (
         "lockstep",
@@ -202,6 +206,7 @@ TRANSPORTS = {
     "typed": "rop typed",
     "raw": "raw iceoryx2",
     "udp": "UDP loopback",
+    "zenoh": "plain Zenoh",
     "bridge": "through two bridges",
 }
 MODES = {"event": "event", "poll": "polling"}
@@ -265,7 +270,9 @@ def render_bus_bridge(out: dict, where: str) -> str:
     if "bridge" not in transports:
         raise BenchError(f"{where}: no bridge transport")
     r = out.get("ratios", {})
-    head = ["payload"] + [TRANSPORTS[t] for t in transports] + ["bridges / UDP"]
+    head = ["payload"] + [TRANSPORTS[t] for t in transports] + [
+        "bridges / (Zenoh + 2 typed hops)"
+    ]
     lines = [
         f"One-way latency in event mode, p50 (p99), median over "
         f"{need(out, 'rounds', where)} rounds; the last column is the ratio per round:",
@@ -278,7 +285,7 @@ def render_bus_bridge(out: dict, where: str) -> str:
         for t in transports:
             c = out[p][t]["event"]
             cells.append(f"{us(c['p50_ns'])} ({us(c['p99_ns'])})")
-        cells.append(ratio(r.get(f"{p}_event_bridge_over_udp_p50")))
+        cells.append(ratio(r.get(f"{p}_event_bridge_over_zenoh_plus_two_hops_p50")))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

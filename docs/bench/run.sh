@@ -17,7 +17,7 @@ rop=./target/release/rop
 
 declare -A commands=(
     [bus]="$rop bench bus --json --rounds 3"
-    [bus-bridge]="$rop bench bus --json --rounds 3 --transport typed --transport udp --transport bridge --mode event"
+    [bus-bridge]="$rop bench bus --json --rounds 3 --transport typed --transport zenoh --transport bridge --mode event"
     [lockstep]="$rop bench lockstep --json"
     [record]="$rop bench record --rounds 5 --json"
 )

@@ -8,14 +8,16 @@
 //!   the address it listens on (`-` if it only connects);
 //! - `rop/L/hears/<host>/<peer>`: the token host `<host>` holds while it hears `<peer>`;
 //! - `rop/L/schema/X`: a queryable answering the ROS 2 message definition (`ros2msg`) of
-//!   the sample type service `rop/X` carries, the same text `run.mcap` holds.
+//!   the sample type service `rop/X` carries, the same text `run.mcap` holds;
+//! - `rop/L/ping/<host>`: a queryable of host `<host>`'s bridge answering at once (empty):
+//!   the peers' round-trip probe.
 
 use anyhow::bail;
 
 /// The link name when none is given.
 pub const DEFAULT_LINK: &str = "demo";
 /// Key chunks under a link that are the bridges' own, not services.
-pub const RESERVED: [&str; 3] = ["alive", "hears", "schema"];
+pub const RESERVED: [&str; 4] = ["alive", "hears", "schema", "ping"];
 
 /// What a host's certificate lets it publish on the link.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -131,6 +133,11 @@ pub fn alive_key(link: &str, host: &str, addr: Option<std::net::SocketAddr>) -> 
         Some(a) => format!("rop/{link}/alive/{host}/{a}"),
         None => format!("rop/{link}/alive/{host}/-"),
     }
+}
+
+/// The round-trip probe `host`'s bridge answers.
+pub fn ping_key(link: &str, host: &str) -> String {
+    format!("rop/{link}/ping/{host}")
 }
 
 /// The token `host` holds while it hears `peer`.

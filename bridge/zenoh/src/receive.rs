@@ -5,7 +5,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::net::{IpAddr, SocketAddr};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver as Chan, RecvTimeoutError};
+use std::sync::mpsc::{Receiver as Chan, RecvTimeoutError, SyncSender};
 use std::time::Duration;
 
 use anyhow::{Context, bail};
@@ -14,7 +14,7 @@ use zenoh::liveliness::LivelinessToken;
 use zenoh::sample::{Sample, SampleKind};
 
 use crate::args::{Args, HOST_LOCAL, MAX_REPORTED, MAX_SERVICES, OTHERS};
-use crate::keys::{Token, hears_key, service_of, token_of};
+use crate::keys::{Token, hears_key, ping_key, service_of, token_of};
 use crate::report::{LinkReport, PeerReport, Received, ReceivedService};
 use crate::stop::Stop;
 use rop_bus::bus::{Bus, Publisher, Stamp};
@@ -32,6 +32,13 @@ pub(crate) enum Event {
     Data(Sample),
     /// A liveliness token of the link appeared or went away.
     Token(Sample),
+    /// A peer's bridge answered the round-trip probe sent at `sent_ns`.
+    Pong {
+        /// The peer.
+        host: String,
+        /// When the probe was sent, on the bridge's clock.
+        sent_ns: u64,
+    },
 }
 
 /// One service being received.
@@ -57,6 +64,10 @@ pub(crate) struct Peer {
     pub(crate) longest_outage_ns: u64,
     /// Status samples published for it.
     pub(crate) published: u64,
+    /// The last round trip of the probe, ns.
+    pub(crate) rtt_ns: Option<u64>,
+    /// When the probe now unanswered was sent.
+    pub(crate) ping_sent_ns: Option<u64>,
 }
 
 impl Peer {
@@ -96,6 +107,8 @@ pub(crate) struct Receiver<'b> {
     pub(crate) status_every_ns: u64,
     pub(crate) next_status_ns: u64,
     pub(crate) link: LinkReport,
+    /// Where the answers to round-trip probes go (the event channel), once it exists.
+    pub(crate) pongs: Option<SyncSender<Event>>,
 }
 
 impl<'b> Receiver<'b> {
@@ -140,6 +153,7 @@ impl<'b> Receiver<'b> {
                 timeout_s: args.link_timeout_s,
                 ..LinkReport::default()
             },
+            pongs: None,
         };
         for name in args.receive.iter().filter(|n| !n.ends_with('/')) {
             if let Some(k) = names::known(name) {
@@ -176,6 +190,49 @@ impl<'b> Receiver<'b> {
         match e {
             Event::Data(s) => self.data(&s),
             Event::Token(s) => self.token(&s, now_ns),
+            Event::Pong { host, sent_ns } => {
+                if let Some(p) = self.peers.get_mut(&host)
+                    && p.ping_sent_ns == Some(sent_ns)
+                {
+                    p.rtt_ns = Some(now_ns.saturating_sub(sent_ns));
+                    p.ping_sent_ns = None;
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// Sends the round-trip probe to every peer that is up and has none unanswered (one
+    /// unanswered for longer than the link timeout counts as lost and is sent again).
+    fn ping(&mut self, now_ns: u64) {
+        let Some(tx) = &self.pongs else {
+            return;
+        };
+        for (host, p) in self.peers.iter_mut().filter(|(_, p)| p.up()) {
+            if p.ping_sent_ns
+                .is_some_and(|t| now_ns.saturating_sub(t) < self.timeout_ns)
+            {
+                continue;
+            }
+            let (tx, h) = (tx.clone(), host.clone());
+            let sent = self
+                .z
+                .get(ping_key(&self.link_name, host))
+                .timeout(Duration::from_nanos(self.timeout_ns))
+                .callback(move |reply| {
+                    if reply.result().is_ok() {
+                        // Never block a Zenoh thread: a full queue drops the answer.
+                        let _ = tx.try_send(Event::Pong {
+                            host: h.clone(),
+                            sent_ns: now_ns,
+                        });
+                    }
+                })
+                .wait();
+            match sent {
+                Ok(()) => p.ping_sent_ns = Some(now_ns),
+                Err(e) => tracing::warn!("bridge: probing the round trip to {host}: {e}"),
+            }
         }
     }
 
@@ -244,6 +301,7 @@ impl<'b> Receiver<'b> {
     /// Publishes every peer's link status at its period.
     pub(crate) fn supervise(&mut self, now_ns: u64) -> anyhow::Result<()> {
         if now_ns >= self.next_status_ns {
+            self.ping(now_ns);
             let hosts: Vec<String> = self.peers.keys().cloned().collect();
             for h in hosts {
                 self.publish_status(&h, now_ns)?;
@@ -277,13 +335,10 @@ impl<'b> Receiver<'b> {
             },
             outages: p.outages,
             longest_outage_ns: p.longest_outage_ns.max(p.outage_ns(now_ns)),
-            datagrams_received: self.report.samples,
-            datagrams_lost: self.report.lost,
-            datagrams_sent: self.sent.load(Ordering::Relaxed),
-            peer_datagrams_received: 0,
-            peer_datagrams_lost: 0,
-            echo_ns: u64::MAX,
-            rtt_ns: u64::MAX,
+            samples_received: self.report.samples,
+            samples_lost: self.report.lost,
+            samples_sent: self.sent.load(Ordering::Relaxed),
+            rtt_ns: p.rtt_ns.unwrap_or(u64::MAX),
             peer_ip: ip,
             timeout_ms: u32::try_from(self.timeout_ns / 1_000_000).unwrap_or(u32::MAX),
             peer_port: addr.port(),
@@ -334,6 +389,7 @@ impl<'b> Receiver<'b> {
                     outages: p.outages,
                     longest_outage_s: s(longest),
                     peer_hears_us: p.up() && self.hears.contains(&(h.clone(), self.host.clone())),
+                    rtt_ms: p.rtt_ns.map(|r| r as f64 * 1e-6),
                 },
             );
         }

@@ -11,6 +11,9 @@ pub struct SentService {
     pub samples: u64,
     /// Samples not sent, by `--rate`.
     pub decimated: u64,
+    /// Samples found lost on the way from their publishers to the bridge (sequence gaps:
+    /// the bridge fell behind and its subscriber's buffer overflowed).
+    pub lost_before_sending: u64,
     /// Bytes sent (CDR messages).
     pub bytes: u64,
     /// Samples sent while no host subscribed to them (no link yet, or nobody wants them):
@@ -99,6 +102,9 @@ pub struct PeerReport {
     pub longest_outage_s: f64,
     /// It said it hears this host (its `hears` token) when the bridge stopped.
     pub peer_hears_us: bool,
+    /// The last round trip of the probe to its bridge (a query and its answer), ms; `null`:
+    /// none answered.
+    pub rtt_ms: Option<f64>,
 }
 
 /// The links to the other hosts.

@@ -14,7 +14,7 @@ use zenoh::sample::Locality;
 
 use crate::args::{Args, check_args, rates};
 use crate::config::{Plan, Security, config};
-use crate::keys::{alive_key, pattern_key, prefix, schema_key};
+use crate::keys::{alive_key, pattern_key, ping_key, prefix, schema_key};
 use crate::receive::{Event, Receiver};
 use crate::report::Report;
 use crate::send::{Catalog, TxArgs, send_loop};
@@ -91,12 +91,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .wait()
             .map_err(zerr("subscribing to the link's liveliness"))?
     };
-    drop(events);
+    // The round-trip probes' answers come through the same channel.
+    rx.pongs = Some(events);
     let token = z
         .liveliness()
         .declare_token(alive_key(&args.link, &args.host, args.advertised()))
         .wait()
         .map_err(zerr("declaring this bridge's liveliness token"))?;
+    let ping = z
+        .declare_queryable(ping_key(&args.link, &args.host))
+        .callback(|q| {
+            if let Err(e) = q.reply(q.key_expr().clone(), Vec::<u8>::new()).wait() {
+                tracing::debug!("bridge: answering a round-trip probe: {e}");
+            }
+        })
+        .wait()
+        .map_err(zerr("declaring the round-trip probe's queryable"))?;
     let catalog = Catalog::default();
     let queryable = {
         let (catalog, link) = (Arc::clone(&catalog), args.link.clone());
@@ -150,7 +160,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map_err(|_| anyhow::anyhow!("the sending thread panicked"))??;
     rx_result?;
     let link = rx.link_report(stop.clock.now_ns());
-    drop((subs, live_sub, token, queryable));
+    drop((subs, live_sub, token, queryable, ping));
     rx.my_hears.clear();
     if let Err(e) = z.close().wait() {
         tracing::warn!("bridge: closing the Zenoh session: {e}");

@@ -407,6 +407,10 @@ impl Forwarder {
                     && h.seq > last + 1
                 {
                     sent.lost_before_sending += h.seq - last - 1;
+                    sent.services
+                        .entry(c.info.name.clone())
+                        .or_default()
+                        .lost_before_sending += h.seq - last - 1;
                 }
                 let mut header = *h;
                 if let Some(r) = &mut c.rate {

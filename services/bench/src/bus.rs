@@ -3,7 +3,9 @@
 //! `rop bench bus` measures one-way latency (round trip / 2) between this process and an
 //! echo child, for `ExtMan1` and a full `PlannedSegment`, over rop's typed layer, raw
 //! iceoryx2 with the same payload, and the same message framed by [`crate::wire`] over UDP on
-//! loopback, each in event-driven and polling wait modes, all in one run.
+//! loopback, each in event-driven and polling wait modes, all in one run. Across hosts'
+//! way (`--transport bridge`): through two `rop bridge` processes linked by Zenoh, next to
+//! plain Zenoh between two processes without rop (`--transport zenoh`).
 //!
 //! `rop bench lockstep` runs a clock master (this process) and idle participants (child
 //! processes) and reports lockstep ticks per second.
@@ -138,6 +140,11 @@ pub enum Transport {
     /// layer at both ends): ping → bridge → Zenoh → bridge → echo and back. Not in the
     /// default set; event mode only (the bridges sleep on events).
     Bridge,
+    /// Plain Zenoh between this process and the echo, without rop: the payload's bytes put
+    /// on a key over TCP on loopback (peer mode, nothing scouted), the publishers declared
+    /// as the bridge declares a non-command service's. The baseline of `bridge`. Not in the
+    /// default set; event mode only.
+    Zenoh,
 }
 
 /// Payloads compared by `bench bus`.
@@ -511,6 +518,7 @@ fn echo<T: Probe>(
         Transport::Typed => Box::new(typed_link::<T>(run, "bench-echo", true, mode)?),
         Transport::Raw => Box::new(raw_link::<T>(run, "bench-echo", true, mode)?),
         Transport::Bridge => bail!("the bridge's echo side is the typed one, in the far run"),
+        Transport::Zenoh => Box::new(ZenohLink::<T>::new(true, peer_port)?),
         Transport::Udp => {
             let l = UdpLink::new(mode)?;
             l.sock.connect(("127.0.0.1", peer_port))?;
@@ -574,7 +582,7 @@ fn in_process_hop_ns<T: Probe>(
             Box::new(raw_link::<T>(run, "bench-main", false, WaitMode::Poll)?),
             Box::new(raw_link::<T>(run, "bench-echo", true, WaitMode::Poll)?),
         ),
-        Transport::Udp | Transport::Bridge => {
+        Transport::Udp | Transport::Bridge | Transport::Zenoh => {
             bail!("the in-process hop is measured for iceoryx2 transports only")
         }
     };
@@ -677,6 +685,19 @@ fn case<T: Probe>(
             r
         }
         Transport::Bridge => bridge_case::<T>(run, payload, mode, samples),
+        Transport::Zenoh => {
+            if mode != WaitMode::Event {
+                bail!("plain Zenoh is measured in event mode only (its threads sleep)");
+            }
+            // This side listens on a free loopback port; the echo connects to it.
+            let port = free_tcp_port()?;
+            let mut link = ZenohLink::<T>::new(false, port)?;
+            args.extend(["--peer-port".into(), port.to_string()]);
+            let mut child = spawn_self(&args)?;
+            let r = measure::<T>(&mut link, samples);
+            let _ = child.wait();
+            r
+        }
         Transport::Udp => {
             let link = UdpLink::new(mode)?;
             args.extend(["--peer-port".into(), link.port()?.to_string()]);
@@ -715,10 +736,7 @@ fn bridge_case<T: Probe>(
     let far = RunId::new(&format!("{}-far", run.as_str()))?;
     // The near bridge listens on a free loopback port, the far one connects to it; plain
     // TCP (`--insecure`): the bench measures rop's path, not the cipher.
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .context("finding a free TCP port on loopback")?
-        .port();
+    let port = free_tcp_port()?;
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let (ping, pong) = (ping_topic::<T>().name, pong_topic::<T>().name);
     let link_name = format!("bench{}", std::process::id());
@@ -782,6 +800,105 @@ fn bridge_case<T: Probe>(
     r
 }
 
+/// Transports measured in event mode only.
+fn event_only(t: Transport) -> bool {
+    matches!(t, Transport::Bridge | Transport::Zenoh)
+}
+
+/// A TCP port free on loopback right now.
+fn free_tcp_port() -> anyhow::Result<u16> {
+    Ok(std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .context("finding a free TCP port on loopback")?
+        .port())
+}
+
+/// Plain Zenoh: a session of its own (peer mode, TCP on loopback, no scouting), a publisher
+/// and a subscriber; the payload travels as its bytes.
+struct ZenohLink<T> {
+    publisher: zenoh::pubsub::Publisher<'static>,
+    subscriber:
+        zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    _session: zenoh::Session,
+    _payload: std::marker::PhantomData<T>,
+}
+
+impl<T: Probe> ZenohLink<T> {
+    /// The measuring side listens on `port`, the echo connects to it.
+    fn new(echo: bool, port: u16) -> anyhow::Result<Self> {
+        use zenoh::Wait;
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let (listen, connect): (Vec<&str>, Vec<&str>) = if echo {
+            (vec![], vec![&endpoint])
+        } else {
+            (vec![&endpoint], vec![])
+        };
+        let config = json!({
+            "mode": "peer",
+            "listen": { "endpoints": listen },
+            "connect": { "endpoints": connect },
+            "scouting": { "multicast": { "enabled": false }, "gossip": { "enabled": false } },
+            "transport": { "shared_memory": { "enabled": false } },
+        });
+        let z = |what: &str| {
+            let what = what.to_owned();
+            move |e: zenoh::Error| anyhow::anyhow!("plain Zenoh: {what}: {e}")
+        };
+        let config = zenoh::Config::from_json5(&config.to_string()).map_err(z("configuration"))?;
+        let session = zenoh::open(config).wait().map_err(z("opening a session"))?;
+        let (tx, rx) = if echo {
+            ("rop/bench/zenoh/pong", "rop/bench/zenoh/ping")
+        } else {
+            ("rop/bench/zenoh/ping", "rop/bench/zenoh/pong")
+        };
+        let publisher = session
+            .declare_publisher(tx)
+            .priority(zenoh::qos::Priority::Data)
+            .congestion_control(zenoh::qos::CongestionControl::Drop)
+            .express(false)
+            .wait()
+            .map_err(z("declaring the publisher"))?;
+        let subscriber = session
+            .declare_subscriber(rx)
+            .wait()
+            .map_err(z("declaring the subscriber"))?;
+        Ok(Self {
+            publisher,
+            subscriber,
+            _session: session,
+            _payload: std::marker::PhantomData,
+        })
+    }
+}
+
+impl<T: Probe> Link<T> for ZenohLink<T> {
+    fn send(&mut self, v: &T) -> anyhow::Result<()> {
+        use zenoh::Wait;
+        self.publisher
+            .put(bytemuck::bytes_of(v).to_vec())
+            .wait()
+            .map_err(|e| anyhow::anyhow!("plain Zenoh: put: {e}"))
+    }
+    fn recv(&mut self, timeout: Duration) -> anyhow::Result<Option<T>> {
+        let Some(s) = self
+            .subscriber
+            .recv_timeout(timeout)
+            .map_err(|e| anyhow::anyhow!("plain Zenoh: receive: {e}"))?
+        else {
+            return Ok(None);
+        };
+        let bytes = s.payload().to_bytes();
+        if bytes.len() != std::mem::size_of::<T>() {
+            bail!(
+                "plain Zenoh: a sample of {} bytes where {} were sent",
+                bytes.len(),
+                std::mem::size_of::<T>()
+            );
+        }
+        Ok(Some(bytemuck::pod_read_unaligned(&bytes)))
+    }
+}
+
 fn bench_bus(
     run: &RunId,
     samples: usize,
@@ -813,7 +930,7 @@ fn bench_bus(
             };
             for &transport in transports {
                 for &mode in modes_wanted {
-                    if transport == Transport::Bridge && mode != WaitMode::Event {
+                    if event_only(transport) && mode != WaitMode::Event {
                         continue;
                     }
                     if !json_out {
@@ -856,7 +973,7 @@ fn bench_bus(
         for &transport in transports {
             let mut modes = serde_json::Map::new();
             for &mode in modes_wanted {
-                if transport == Transport::Bridge && mode != WaitMode::Event {
+                if event_only(transport) && mode != WaitMode::Event {
                     continue;
                 }
                 let case = format!("{pk}/{}/{}", key(&transport), key(&mode));
@@ -893,12 +1010,30 @@ fn bench_bus(
             if let Some(q) = ratio("bridge", "udp", m) {
                 checks.insert(format!("{pk}_{m}_bridge_over_udp_p50"), json!(q));
             }
+            // rop's path through two bridges against what it is made of: plain Zenoh
+            // between two processes plus a local hop at each end (publisher → bridge,
+            // bridge → subscriber: rop's typed layer between processes). Per round.
+            let (b, z, t) = (
+                field(&format!("{pk}/bridge/{m}"), "p50_ns"),
+                field(&format!("{pk}/zenoh/{m}"), "p50_ns"),
+                field(&format!("{pk}/typed/{m}"), "p50_ns"),
+            );
+            if !b.is_empty() && b.len() == z.len() && z.len() == t.len() {
+                let q: Vec<f64> = (0..b.len()).map(|i| b[i] / (z[i] + 2.0 * t[i])).collect();
+                checks.insert(
+                    format!("{pk}_{m}_bridge_over_zenoh_plus_two_hops_p50"),
+                    json!(median(&q)),
+                );
+            }
         }
         // The floor: what one hop costs in software alone (median over the rounds' worth of
         // repetitions, measured after the cross-process cases).
         let mut hop = serde_json::Map::new();
         for &transport in transports {
-            if matches!(transport, Transport::Udp | Transport::Bridge) {
+            if matches!(
+                transport,
+                Transport::Udp | Transport::Bridge | Transport::Zenoh
+            ) {
                 continue;
             }
             let n = match payload {

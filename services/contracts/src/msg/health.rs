@@ -43,9 +43,8 @@ impl Heartbeat {
     }
 }
 
-/// What a bridge knows of its datalink to the peer bridge (`rop bridge`): published on
-/// [`crate::names::LINK_STATUS`] at the keepalive period and at every change, and sent to
-/// the peer as the keepalive itself, so each side also learns whether the other hears it.
+/// What a bridge knows of its datalink to one peer bridge (`rop bridge`): published on
+/// [`crate::names::LINK_STATUS`] at the status period and at every change.
 #[derive(
     Clone,
     Copy,
@@ -60,39 +59,34 @@ impl Heartbeat {
     Deserialize,
 )]
 #[repr(C)]
-#[type_name("rop.LinkStatus.v1")]
+#[type_name("rop.LinkStatus.v2")]
 pub struct LinkStatus {
-    /// Time since the last valid datagram from the peer, ns (`u64::MAX`: never heard).
+    /// How long the peer has been gone (its liveliness token withdrawn or expired), ns:
+    /// 0 while it is up, `u64::MAX` if it was never heard.
     pub silent_ns: u64,
-    /// Outages so far: times the peer went unheard for longer than the timeout.
+    /// Outages so far: times the peer was lost after it had been heard.
     pub outages: u64,
     /// Longest outage so far (the current one included), ns.
     pub longest_outage_ns: u64,
-    /// Valid datagrams received from the peer.
-    pub datagrams_received: u64,
-    /// Datagrams the peer sent that did not arrive (gaps in its datagram counter).
-    pub datagrams_lost: u64,
-    /// Datagrams sent to the peer.
-    pub datagrams_sent: u64,
-    /// The peer's `datagrams_received`, as its last keepalive said.
-    pub peer_datagrams_received: u64,
-    /// The peer's `datagrams_lost` (of this side's datagrams), as its last keepalive said.
-    pub peer_datagrams_lost: u64,
-    /// In a keepalive: the send time of the peer's last keepalive, on the peer's clock,
-    /// advanced by how long this side held it, so the peer gets the round trip by
-    /// subtracting it from its arrival time (`u64::MAX`: none heard yet).
-    pub echo_ns: u64,
-    /// Last round-trip time of a keepalive, ns (`u64::MAX`: not measured yet).
+    /// Samples from the link admitted and published on this side's bus.
+    pub samples_received: u64,
+    /// Samples from the link that did not arrive (gaps in a source's sequence numbers).
+    pub samples_lost: u64,
+    /// Samples this side put on the link.
+    pub samples_sent: u64,
+    /// Last round trip of a query to the peer's bridge and its reply, ns (`u64::MAX`: none
+    /// answered yet).
     pub rtt_ns: u64,
-    /// The peer's IP address: IPv6, or IPv4 mapped (`::ffff:a.b.c.d`).
+    /// The peer's IP address: IPv6, or IPv4 mapped (`::ffff:a.b.c.d`); unspecified when not
+    /// known.
     pub peer_ip: [u8; 16],
-    /// The link timeout, ms.
+    /// The link timeout (the Zenoh lease), ms.
     pub timeout_ms: u32,
-    /// The peer's UDP port.
+    /// The peer's port (0 when not known).
     pub peer_port: u16,
-    /// 1 while the peer is heard within the timeout, else 0.
+    /// 1 while the peer is up, else 0.
     pub up: u8,
-    /// 1 if the peer's last keepalive, heard while the link is up, says it hears this side.
+    /// 1 while the peer is up and says it hears this side (its own view of the link).
     pub peer_hears_us: u8,
 }
 

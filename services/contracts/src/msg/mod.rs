@@ -98,7 +98,7 @@ impl_message! {
     ClockTick => "rop.ClockTick.v1",
     ClockAck => "rop.ClockAck.v1",
     Heartbeat => "rop.Heartbeat.v1",
-    LinkStatus => "rop.LinkStatus.v1",
+    LinkStatus => "rop.LinkStatus.v2",
     Header => "rop.Header.v1",
 }
 

@@ -247,14 +247,14 @@ fn link_line(e: &rop_bus::link::LinkEntry, now_ns: u64) -> String {
     };
     format!(
         "datalink to {}: {state}, rtt {rtt}, outages {} (longest {:.2} s), peer hears us: {}, \
-         datagrams in {} (missing {}), out {}",
+         samples in {} (missing {}), out {}",
         l.peer(),
         l.outages,
         s(l.longest_outage_ns),
         if l.peer_hears_us == 1 { "yes" } else { "no" },
-        l.datagrams_received,
-        l.datagrams_lost,
-        l.datagrams_sent
+        l.samples_received,
+        l.samples_lost,
+        l.samples_sent
     )
 }
 
