@@ -10,7 +10,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use crate::common::{Run, demo_text, spawn, term};
+use crate::common::{Run, demo_text, s, spawn, term};
 use link::{cdr, encoding, free_port, link_name, make_certs, session, wait_matched};
 use rop_bus::bus::RunId;
 use rop_contracts::msg::{ExtMan0, ExtMan1, Header, LinkStatus, Message};
@@ -23,14 +23,7 @@ use zenoh::Wait;
 const LIMIT: Duration = Duration::from_secs(120);
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("rop-bridge-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("tmp dir");
-    d
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf8 path")
+    common::tmp_dir(&format!("bridge-{name}"))
 }
 
 /// Starts `rop bridge --run RUN --link LINK --host HOST` with `more` arguments.

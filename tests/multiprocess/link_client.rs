@@ -11,7 +11,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use crate::common::{Run, spawn, term};
+use crate::common::{self, Run, s, spawn, term};
 use link::{free_port, link_name, make_certs};
 use rop_bus::bus::{Bus, RunId, Stamp};
 use rop_contracts::msg::ExtMan0;
@@ -21,14 +21,7 @@ use wait_timeout::ChildExt;
 const LIMIT: Duration = Duration::from_secs(120);
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("rop-client-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("tmp dir");
-    d
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf8 path")
+    common::tmp_dir(&format!("client-{name}"))
 }
 
 /// Runs the Python client; its JSON answer.

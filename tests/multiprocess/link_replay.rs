@@ -9,21 +9,16 @@ use crate::common::link;
 
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
-use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use crate::common::{Proc, Run, spawn, term};
+use crate::common::{Proc, Run, s, spawn, term};
 use commands::{Aboard, Ground, wait_link};
 use link::{free_port, link_name, make_certs};
 use rop_bus::bus::{Bus, RunId};
 use rop_contracts::names::{GCS_COMMANDS, LINK_STATUS};
 
 const LIMIT: Duration = Duration::from_secs(120);
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf8 path")
-}
 
 /// Forwards one connection on `listener` to `to`, both ways, keeping what the client sent.
 fn relay(listener: TcpListener, to: u16, kept: Arc<Mutex<Vec<u8>>>) {

@@ -7,10 +7,10 @@
 use crate::common::commands;
 use crate::common::link;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Duration;
 
-use crate::common::{Proc, Run, signal, spawn, term};
+use crate::common::{Proc, Run, s, signal, spawn, term};
 use commands::{Aboard, Ground, PROBE, wait_link};
 use link::{free_port, link_name, make_certs};
 use rop_bus::bus::{Bus, RunId};
@@ -18,10 +18,6 @@ use rop_bus::clock::Monotonic;
 use rop_contracts::names::{GCS_COMMANDS, LINK_STATUS};
 
 const LIMIT: Duration = Duration::from_secs(120);
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf8 path")
-}
 
 #[test]
 fn a_bridge_killed_and_restarted_delivers_nothing_twice_and_nothing_stale() {

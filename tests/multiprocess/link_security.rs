@@ -11,7 +11,7 @@ use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use crate::common::{Run, spawn, term};
+use crate::common::{self, Run, s, spawn, term};
 use link::{cdr, encoding, free_port, link_name, make_certs, session, wait_matched};
 use rop_bus::bus::{Bus, RunId};
 use rop_contracts::msg::{ExtMan1, GcsCommand, Header, Message};
@@ -21,14 +21,7 @@ use zenoh::Wait;
 const LIMIT: Duration = Duration::from_secs(120);
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("rop-link-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("tmp dir");
-    d
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf8 path")
+    common::tmp_dir(&format!("link-{name}"))
 }
 
 fn header(seq: u64, source: u64) -> Header {

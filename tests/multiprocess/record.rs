@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use crate::common::{Run, rop, spawn, term};
+use crate::common::{Run, rop, s, spawn, term};
 use rop_contracts::msg::{self, ExtMan0, Header, Message, PlannedSegment, TypeVisitor, WorldEvent};
 use rop_contracts::names::Qos;
 use rop_record::analyze::analyze;
@@ -20,10 +20,6 @@ fn tmp(run: &Run) -> PathBuf {
     let d = std::env::temp_dir().join(format!("rop-{}", run.id));
     std::fs::create_dir_all(&d).expect("tmp dir");
     d
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf8 path")
 }
 
 struct Bytes(u64);

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use crate::common::{Proc, Run, demo_text, spawn};
+use crate::common::{Proc, Run, demo_text, s, spawn};
 use link::make_certs;
 use rop_record::codec::decode_message;
 use rop_record::read_file;
@@ -21,10 +21,6 @@ use rop_record::read_file;
 /// Bound of each `rop run` of the split flight (the demo flies about 280 s in real time).
 const FLIGHT_LIMIT: Duration = Duration::from_secs(900);
 const LIMIT: Duration = Duration::from_secs(300);
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf8 path")
-}
 
 /// Runs `ip`/`iptables` with `args`; the reason when it fails.
 fn sh(cmd: &str, args: &[&str]) -> Result<(), String> {

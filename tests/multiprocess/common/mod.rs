@@ -48,6 +48,19 @@ pub fn binary_for(args: &[&str]) -> Command {
     }
 }
 
+/// A path as the `&str` an argument list takes.
+pub fn s(p: &std::path::Path) -> &str {
+    p.to_str().expect("utf8 path")
+}
+
+/// A fresh, empty directory `rop-NAME-PID` under the system's temporary directory.
+pub fn tmp_dir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("rop-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("tmp dir");
+    d
+}
+
 /// A unique, isolated run namespace for one test.
 pub struct Run {
     pub id: String,
