@@ -5,6 +5,7 @@
 
 use crate::common;
 use crate::common::link;
+use crate::common::wait_subscribers;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -66,22 +67,6 @@ fn wait_nodes_on(config: &rop_bus::iceoryx2::config::Config, name: &str, n: usiz
         assert!(
             clock.elapsed() < Duration::from_secs(60),
             "{name} never had {n} nodes (has {found})"
-        );
-        rop_bus::clock::sleep(Duration::from_millis(20));
-    }
-}
-
-/// Waits (at most 60 s) until `topic` of the run has at least `n` subscribers (a node may
-/// have opened a service before its subscriber port exists).
-fn wait_subscribers<T: Message>(run: &Run, topic: &rop_contracts::names::Topic<T>, n: usize) {
-    let bus = rop_bus::bus::Bus::new(&RunId::new(&run.id).expect("id"), "waiter").expect("bus");
-    let service = bus.service(topic).expect("service");
-    let clock = rop_bus::clock::Monotonic::start();
-    while service.ports().1 < n {
-        assert!(
-            clock.elapsed() < Duration::from_secs(60),
-            "{} never had {n} subscribers",
-            topic.name
         );
         rop_bus::clock::sleep(Duration::from_millis(20));
     }

@@ -16,7 +16,7 @@ use crate::common::{Proc, Run, s, spawn, term};
 use commands::{Aboard, Ground, wait_link};
 use link::{free_port, link_name, make_certs};
 use rop_bus::bus::{Bus, RunId};
-use rop_contracts::names::{GCS_COMMANDS, LINK_STATUS};
+use rop_contracts::names::LINK_STATUS;
 
 const LIMIT: Duration = Duration::from_secs(120);
 
@@ -117,16 +117,10 @@ fn replayed_captured_bytes_publish_nothing_aboard() {
         ],
     );
     let air_bus = Bus::new(&RunId::new(&air.id).expect("id"), "aboard").expect("bus");
-    let mut aboard = Aboard {
-        sub: air_bus.subscriber(&GCS_COMMANDS).expect("subscriber"),
-        got: Vec::new(),
-    };
+    let mut aboard = Aboard::on(&air_bus);
     let mut status = air_bus.subscriber(&LINK_STATUS).expect("link status");
     let ground_bus = Bus::new(&RunId::new(&ground.id).expect("id"), "ground").expect("bus");
-    let mut g = Ground {
-        publisher: ground_bus.publisher(&GCS_COMMANDS).expect("publisher"),
-        probes: 0,
-    };
+    let mut g = Ground::on(&ground_bus);
     // The ground, through the relay: its commands arrive, and the relay keeps its bytes.
     let through = bridge(
         &ground,

@@ -15,7 +15,7 @@ use commands::{Aboard, Ground, PROBE, wait_link};
 use link::{free_port, link_name, make_certs};
 use rop_bus::bus::{Bus, RunId};
 use rop_bus::clock::Monotonic;
-use rop_contracts::names::{GCS_COMMANDS, LINK_STATUS};
+use rop_contracts::names::LINK_STATUS;
 
 const LIMIT: Duration = Duration::from_secs(120);
 
@@ -78,16 +78,10 @@ fn a_bridge_killed_and_restarted_delivers_nothing_twice_and_nothing_stale() {
         )
     };
     let air_bus = Bus::new(&RunId::new(&air.id).expect("id"), "aboard").expect("bus");
-    let mut aboard = Aboard {
-        sub: air_bus.subscriber(&GCS_COMMANDS).expect("subscriber"),
-        got: Vec::new(),
-    };
+    let mut aboard = Aboard::on(&air_bus);
     let mut status = air_bus.subscriber(&LINK_STATUS).expect("link status");
     let ground_bus = Bus::new(&RunId::new(&ground.id).expect("id"), "ground").expect("bus");
-    let mut g = Ground {
-        publisher: ground_bus.publisher(&GCS_COMMANDS).expect("publisher"),
-        probes: 0,
-    };
+    let mut g = Ground::on(&ground_bus);
     let mut wanted: Vec<u64> = Vec::new();
     let mut stale: Vec<u64> = Vec::new();
     let mut batch = |g: &mut Ground, aboard: &mut Aboard, first: u64| {

@@ -6,6 +6,7 @@
 //! aircraft are heard before and after.
 
 use crate::common::link;
+use crate::common::wait_subscribers;
 
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
@@ -30,21 +31,6 @@ fn header(seq: u64, source: u64) -> Header {
         tick: seq,
         time_ns: seq * 10_000_000,
         source,
-    }
-}
-
-/// Waits (at most 60 s) until the run's `topic` has `n` subscribers.
-fn wait_subscribers<T: Message>(run: &Run, topic: &rop_contracts::names::Topic<T>, n: usize) {
-    let bus = Bus::new(&RunId::new(&run.id).expect("id"), "waiter").expect("bus");
-    let service = bus.service(topic).expect("service");
-    let clock = rop_bus::clock::Monotonic::start();
-    while service.ports().1 < n {
-        assert!(
-            clock.elapsed() < Duration::from_secs(60),
-            "{} never had {n} subscribers",
-            topic.name
-        );
-        rop_bus::clock::sleep(Duration::from_millis(20));
     }
 }
 

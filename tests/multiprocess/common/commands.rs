@@ -18,6 +18,16 @@ pub struct Aboard {
 }
 
 impl Aboard {
+    /// The commands the aircraft's `bus` carries, none read yet.
+    pub fn on(bus: &rop_bus::bus::Bus) -> Self {
+        Self {
+            sub: bus
+                .subscriber(&rop_contracts::names::GCS_COMMANDS)
+                .expect("subscriber"),
+            got: Vec::new(),
+        }
+    }
+
     pub fn take(&mut self) {
         while let Some(r) = self.sub.receive().expect("receive") {
             self.got.push((r.header().seq, r.payload().id));
@@ -50,6 +60,16 @@ pub struct Ground {
 }
 
 impl Ground {
+    /// The ground's commands, published on its `bus`.
+    pub fn on(bus: &rop_bus::bus::Bus) -> Self {
+        Self {
+            publisher: bus
+                .publisher(&rop_contracts::names::GCS_COMMANDS)
+                .expect("publisher"),
+            probes: 0,
+        }
+    }
+
     pub fn send(&mut self, id: u64) {
         let c = GcsCommand {
             id,

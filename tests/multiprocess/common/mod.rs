@@ -61,6 +61,26 @@ pub fn tmp_dir(name: &str) -> std::path::PathBuf {
     d
 }
 
+/// Waits (at most 60 s) until `topic` of the run has at least `n` subscribers (a node may
+/// have opened a service before its subscriber port exists).
+pub fn wait_subscribers<T: rop_contracts::msg::Message>(
+    run: &Run,
+    topic: &rop_contracts::names::Topic<T>,
+    n: usize,
+) {
+    let bus = rop_bus::bus::Bus::new(&RunId::new(&run.id).expect("id"), "waiter").expect("bus");
+    let service = bus.service(topic).expect("service");
+    let clock = rop_bus::clock::Monotonic::start();
+    while service.ports().1 < n {
+        assert!(
+            clock.elapsed() < Duration::from_secs(60),
+            "{} never had {n} subscribers",
+            topic.name
+        );
+        rop_bus::clock::sleep(Duration::from_millis(20));
+    }
+}
+
 /// A unique, isolated run namespace for one test.
 pub struct Run {
     pub id: String,
