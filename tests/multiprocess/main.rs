@@ -5,9 +5,14 @@
 //! One test binary for all of them: the tests of every area run side by side (the
 //! real-time flights, which mostly wait, next to the planner's CPU-bound checks), and the
 //! workspace links one test binary instead of one per file.
+//!
+//! The test harness starts tests in the order of their names: `across_hosts`, a real-time
+//! flight of several minutes that mostly waits, sorts first, so it runs next to the others
+//! instead of alone after them.
 
 mod common;
 
+mod across_hosts;
 mod bridge;
 mod bus;
 mod closed_loop;
@@ -17,4 +22,3 @@ mod link_restart;
 mod link_security;
 mod planner_reference;
 mod record;
-mod three_hosts;

@@ -773,7 +773,21 @@ fn every_type_decodes_field_by_field_with_the_ros2_reference_decoder() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// `rop bench record` runs the demo without recording, recording and with each variant in
+/// The flight demo cut to its first `duration_s` (the replan, the upload, the pop-up at
+/// 60 s), written to `path`: for tests of mechanics, not of the whole flight.
+fn short_demo(path: &Path, duration_s: f64) -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let demo = root.join("config/scenarios/missions/flight_demo.toml");
+    let text = std::fs::read_to_string(&demo).expect("the flight demo");
+    let mut t: toml::Table = toml::from_str(&text).expect("the flight demo's TOML");
+    let aircraft = root.join("config/aircraft/pioneer_gt.toml");
+    t["vehicle"]["aircraft"] = toml::Value::String(s(&aircraft).to_owned());
+    t["run"]["duration_s"] = toml::Value::Float(duration_s);
+    std::fs::write(path, toml::to_string(&t).expect("TOML")).expect("writing the scenario");
+    path.to_owned()
+}
+
+/// `rop bench record` runs a short demo without recording, recording and with each variant in
 /// every round, and reports each against the round's baseline (figures are not asserted:
 /// tests never assert durations; what is checked is that every run happened and is read).
 #[test]
@@ -781,6 +795,7 @@ fn bench_record_runs_every_variant_in_every_round() {
     let run = Run::new("rec-bench");
     let dir = tmp(&run);
     let _ = std::fs::remove_dir_all(&dir);
+    let short = short_demo(&dir.with_extension("toml"), 70.0);
     let exe = env!("CARGO_BIN_EXE_rop");
     let zstd = format!("zstd=--bin={exe} --record-arg=--compression=zstd");
     let done = spawn(
@@ -788,6 +803,7 @@ fn bench_record_runs_every_variant_in_every_round() {
         &[
             "bench",
             "record",
+            s(&short),
             "--rounds",
             "2",
             "--json",
@@ -838,7 +854,7 @@ fn bench_record_runs_every_variant_in_every_round() {
     assert!(
         v[1]["messages_recorded"]
             .as_u64()
-            .is_some_and(|n| n > 100_000),
+            .is_some_and(|n| n > 20_000),
         "{r:#}"
     );
     assert_eq!(v[1]["messages_recorded"], v[2]["messages_recorded"]);
@@ -863,4 +879,5 @@ fn bench_record_runs_every_variant_in_every_round() {
     assert!(!bad.status.success());
     assert!(bad.stderr.contains("always measured"), "{}", bad.stderr);
     let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_file(&short);
 }

@@ -58,8 +58,9 @@ pub struct Args {
     /// Record (the default; kept for scripts that ask for it).
     #[arg(long, conflicts_with = "no_record", hide = true)]
     pub record: bool,
-    /// Also start `rop bridge` with this argument (repeatable: `--bridge-arg=--peer=HOST:PORT
-    /// --bridge-arg=--bind=IP:PORT --bridge-arg=--send=rop/vehicle/`, and so on); checked
+    /// Also start `rop bridge` with this argument (repeatable: `--bridge-arg=--host=gcs
+    /// --bridge-arg=--certs=DIR --bridge-arg=--listen=tls/IP:PORT
+    /// --bridge-arg=--send=rop/gcs/commands`, and so on); checked
     /// before any process starts, stopped when the others have ended, its report in
     /// OUT/bridge.json and under `bridge` in the summary.
     #[arg(long, value_name = "ARG", allow_hyphen_values = true)]
