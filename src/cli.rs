@@ -103,13 +103,15 @@ fn init_tracing() {
         },
         _ => (default(), None),
     };
+    // What Zenoh refuses is counted whatever is printed (the bridge reports it).
     let _ = tracing_subscriber::registry()
         .with(
             tracing_subscriber::fmt::layer()
                 .with_writer(std::io::stderr)
-                .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr())),
+                .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+                .with_filter(filter),
         )
-        .with(filter)
+        .with(rop_bridge::refusals::layer())
         .try_init();
     if let Some((v, e)) = bad {
         tracing::warn!(

@@ -201,6 +201,10 @@ fn a_bridge_carries_a_flight_to_another_host_bit_for_bit() {
 
     let sent = summary["bridge"].clone();
     assert_eq!(sent["security"], "tls", "{sent}");
+    // Genuine peers only: Zenoh refused nothing.
+    for k in ["connections", "puts", "declarations"] {
+        assert_eq!(sent["refused_by_zenoh"][k], 0, "{k}: {sent}");
+    }
     let got = json(&b_report);
     let recorded_a = samples(&out_a.join("run.mcap"));
     let recorded_b = samples(&b_file);

@@ -218,6 +218,18 @@ fn peers_without_the_right_certificate_or_role_are_refused_and_the_link_goes_on(
     assert_eq!(r["received"]["samples"], 2, "{}", r["received"]);
     assert_eq!(r["received"]["published"], 2, "{}", r["received"]);
     assert_eq!(r["security"], "tls");
+    // And counted what it refused: the two peers' handshakes (each retried) and the
+    // garbage; the ground's put on the aircraft's key and onboard2's on the commands.
+    let z = &r["refused_by_zenoh"];
+    let n = |k: &str| z[k].as_u64().unwrap_or(0);
+    assert!(n("connections") >= 3, "{z}");
+    assert!(n("puts") >= 2, "{z}");
+    assert_eq!(n("declarations"), 0, "{z}");
+    assert!(
+        done.stderr.contains("Zenoh refused"),
+        "the refusals are logged: {}",
+        done.stderr
+    );
     let peers = r["link"]["peers"].as_object().cloned().unwrap_or_default();
     assert!(
         peers.keys().all(|h| h == "gcs" || h == "onboard2"),

@@ -65,6 +65,7 @@ pub mod config;
 mod decimate;
 pub mod keys;
 mod receive;
+pub mod refusals;
 mod report;
 mod run;
 mod send;

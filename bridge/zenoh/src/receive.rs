@@ -15,6 +15,7 @@ use zenoh::sample::{Sample, SampleKind};
 
 use crate::args::{Args, HOST_LOCAL, MAX_REPORTED, MAX_SERVICES, OTHERS};
 use crate::keys::{Token, hears_key, ping_key, service_of, token_of};
+use crate::refusals::{self, Refusals};
 use crate::report::{LinkReport, PeerReport, Received, ReceivedService};
 use crate::stop::Stop;
 use rop_bus::bus::{Bus, Publisher, Stamp};
@@ -109,6 +110,8 @@ pub(crate) struct Receiver<'b> {
     pub(crate) link: LinkReport,
     /// Where the answers to round-trip probes go (the event channel), once it exists.
     pub(crate) pongs: Option<SyncSender<Event>>,
+    /// Zenoh's refusals last logged.
+    pub(crate) refusals: Refusals,
 }
 
 impl<'b> Receiver<'b> {
@@ -154,6 +157,7 @@ impl<'b> Receiver<'b> {
                 ..LinkReport::default()
             },
             pongs: None,
+            refusals: Refusals::default(),
         };
         for name in args.receive.iter().filter(|n| !n.ends_with('/')) {
             if let Some(k) = names::known(name) {
@@ -306,11 +310,33 @@ impl<'b> Receiver<'b> {
             for h in hosts {
                 self.publish_status(&h, now_ns)?;
             }
+            self.log_refusals();
             // On the period's grid; a late round (a stalled machine) does not catch up.
             self.next_status_ns = (self.next_status_ns + self.status_every_ns)
                 .max(now_ns.saturating_add(self.status_every_ns));
         }
         Ok(())
+    }
+
+    /// Says what Zenoh refused since the last time (once per status period at most: a peer
+    /// retrying with a bad certificate is one line a period, not one per attempt).
+    fn log_refusals(&mut self) {
+        let now = refusals::snapshot();
+        if now != self.refusals {
+            tracing::warn!(
+                "bridge: Zenoh refused {} connections (no certificate, another CA's, not TLS), \
+                 {} samples and {} declarations (a role publishing what it may not) so far",
+                now.connections,
+                now.puts,
+                now.declarations
+            );
+            if self.refusals.first.is_none()
+                && let Some(f) = &now.first
+            {
+                tracing::warn!("bridge: the first thing Zenoh refused: {f}");
+            }
+            self.refusals = now;
+        }
     }
 
     /// The link to `host` as this side sees it now.

@@ -147,4 +147,6 @@ pub struct Report {
     pub received: Received,
     /// The links.
     pub link: LinkReport,
+    /// What Zenoh refused before rop saw it (TLS handshakes, access control).
+    pub refused_by_zenoh: crate::refusals::Refusals,
 }

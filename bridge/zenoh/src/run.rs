@@ -179,6 +179,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         sent,
         received: std::mem::take(&mut rx.report),
         link,
+        refused_by_zenoh: crate::refusals::snapshot(),
     };
     let text = serde_json::to_string_pretty(&report)?;
     if let Some(path) = &args.report {
@@ -207,6 +208,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         r.lost,
         r.stale,
     );
+    let z = &report.refused_by_zenoh;
+    if z.total() > 0 {
+        eprintln!(
+            "rop bridge: Zenoh refused {} connections, {} samples and {} declarations",
+            z.connections, z.puts, z.declarations
+        );
+    }
     println!("{text}");
     Ok(())
 }
