@@ -187,7 +187,9 @@ fn a_bridge_carries_a_flight_to_another_host_bit_for_bit() {
             &connect,
             &certs_arg,
             "--send=rop/vehicle/,rop/plan/segment",
-            "--block=rop/plan/segment",
+            // Waiting for room, not dropping, when the link is congested (a loaded machine
+            // stalls B's reader): what was sent arrives, exactly.
+            "--block=rop/plan/segment,rop/vehicle/extman0,rop/vehicle/extman1",
         ],
     );
     let done = flight.wait(LIMIT).ok("rop run");
@@ -218,7 +220,8 @@ fn a_bridge_carries_a_flight_to_another_host_bit_for_bit() {
         assert_eq!(
             here.len() as u64,
             n_sent,
-            "{name}: every sample sent arrived: {per}"
+            "{name}: every sample sent arrived: sent {per}, received {}",
+            got["received"]["services"][name]
         );
         assert_eq!(
             got["received"]["services"][name]["published"], n_sent,
