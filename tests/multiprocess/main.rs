@@ -20,5 +20,6 @@ mod link_client;
 mod link_replay;
 mod link_restart;
 mod link_security;
+mod link_serial;
 mod planner_reference;
 mod record;

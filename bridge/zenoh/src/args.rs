@@ -35,16 +35,20 @@ pub struct Args {
     #[arg(long)]
     pub host: String,
     /// Zenoh endpoints to listen on (`tls/IP:PORT` or `quic/IP:PORT`, mutual TLS over TCP
-    /// or QUIC; `tcp/IP:PORT` with `--insecure`; comma separated or repeated).
+    /// or QUIC; `tcp/IP:PORT` with `--insecure`; `serial/DEVICE#baudrate=N`, a serial line
+    /// such as a radio modem's, e.g. `serial//dev/ttyUSB0#baudrate=57600`, authenticated
+    /// by user and password; comma separated or repeated).
     #[arg(long, value_delimiter = ',')]
     pub listen: Vec<String>,
     /// Zenoh endpoints of the other hosts' bridges to connect to (same form); retried
-    /// until they answer, and after a link is lost.
+    /// until they answer, and after a link is lost. Over a serial line the ground host
+    /// connects and the aircraft listens (only the listening side learns who the other is).
     #[arg(long, value_delimiter = ',')]
     pub connect: Vec<String>,
     /// The link's certificates (`rop link certs` writes them): `ca.pem`, and this host's
     /// `HOST.pem` and `HOST.key`. Mutual TLS: a peer without a certificate of the same CA
-    /// cannot connect.
+    /// cannot connect. For serial links also this host's credentials, `HOST.password`,
+    /// and `HOST.peers`, the passwords of the hosts that may open a link to it.
     #[arg(long, required_unless_present = "insecure")]
     pub certs: Option<PathBuf>,
     /// Common names of the ground's certificates: they may publish commands only
@@ -60,6 +64,12 @@ pub struct Args {
     /// peer. Only for a bench or a closed test network; logged as a warning.
     #[arg(long, conflicts_with = "certs")]
     pub insecure: bool,
+    /// Present and check the serial links' user/password credentials on TLS and QUIC links
+    /// too (always on where an endpoint is serial). A bridge with a serial endpoint asks
+    /// every peer for them, on every link, so the hosts it links with over TLS or QUIC
+    /// need this flag.
+    #[arg(long, conflicts_with = "insecure")]
+    pub usrpwd: bool,
     /// Services sent to the other hosts (comma separated; a name ending in `/` is a prefix).
     #[arg(long, value_delimiter = ',')]
     pub send: Vec<String>,
@@ -247,6 +257,7 @@ pub(crate) fn check_args(args: &Args) -> anyhow::Result<()> {
     for e in &args.connect {
         check_endpoint("--connect", protos, e)?;
     }
+    check_serial_roles(args)?;
     if !(args.discover_every_s.is_finite() && args.discover_every_s > 0.0) {
         bail!(
             "--discover-every-s {}: must be a positive number of seconds",
@@ -279,6 +290,39 @@ pub(crate) fn check_args(args: &Args) -> anyhow::Result<()> {
             bail!(
                 "--slot {slot}: lockstep slots are 0..{}",
                 rop_contracts::names::MAX_PARTICIPANTS
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Checks who may open a serial link: with authentication, only a ground host connects
+/// over one (its peer, the aircraft, checks its password and knows it as the ground; the
+/// opener is told nothing it could check, so what an aircraft host would accept from a
+/// serial peer it opened could not be known to be the ground's commands), and a host does
+/// not both listen and connect over serial (its accepted peers would get the rights of the
+/// peer it connected to).
+fn check_serial_roles(args: &Args) -> anyhow::Result<()> {
+    use crate::serial::is_serial;
+    if args.insecure {
+        return Ok(());
+    }
+    let connects = args.connect.iter().find(|e| is_serial(e));
+    let listens = args.listen.iter().any(|e| is_serial(e));
+    if let Some(e) = connects {
+        if !args.ground_hosts.contains(&args.host) {
+            bail!(
+                "--connect {e:?}: over a serial line the ground host connects and the aircraft \
+                 listens ({:?} is not among --ground-hosts): Zenoh's user/password check \
+                 authenticates only the side that opens the link, and commands must come \
+                 from an authenticated ground",
+                args.host
+            );
+        }
+        if listens {
+            bail!(
+                "--connect {e:?} with a serial --listen: a host connects or listens over serial, \
+                 not both (the peer it connects to is known by its link alone)"
             );
         }
     }
@@ -319,6 +363,7 @@ mod tests {
             ground_hosts: vec!["gcs".into()],
             aircraft_hosts: vec!["onboard1".into()],
             insecure: false,
+            usrpwd: false,
             send: send.iter().map(|s| s.to_string()).collect(),
             receive: receive.iter().map(|s| s.to_string()).collect(),
             block: Vec::new(),
@@ -414,6 +459,30 @@ mod tests {
                 args(&["rop/health/link"], &[]),
                 "the link status is each bridge's own",
             ),
+            (
+                Args {
+                    listen: vec!["serial//dev/ttyS0#baudrate=0".into()],
+                    ..v()
+                },
+                "baud rate \"0\"",
+            ),
+            (
+                Args {
+                    host: "onboard1".into(),
+                    listen: Vec::new(),
+                    connect: vec!["serial//dev/ttyS0#baudrate=57600".into()],
+                    ..v()
+                },
+                "the ground host connects and the aircraft listens",
+            ),
+            (
+                Args {
+                    listen: vec!["serial//dev/ttyS1#baudrate=57600".into()],
+                    connect: vec!["serial//dev/ttyS0#baudrate=57600".into()],
+                    ..v()
+                },
+                "connects or listens over serial, not both",
+            ),
         ];
         for (a, want) in cases {
             let got = refused(&a);
@@ -447,6 +516,29 @@ mod tests {
             ])
         );
         assert_eq!(v().advertised(), "127.0.0.1:7447".parse().ok());
+        let serial = Args {
+            host: "onboard1".into(),
+            listen: vec!["serial//dev/ttyS0#baudrate=57600".into()],
+            ..v()
+        };
+        assert_eq!(refused(&serial), "");
+        // A serial endpoint has no IP address to advertise.
+        assert_eq!(serial.advertised(), None);
+        let ground = Args {
+            listen: Vec::new(),
+            connect: vec!["serial//dev/ttyS0#baudrate=57600".into()],
+            ..v()
+        };
+        assert_eq!(refused(&ground), "");
+        let open = Args {
+            host: "onboard1".into(),
+            listen: Vec::new(),
+            connect: vec!["serial//dev/ttyS0#baudrate=57600".into()],
+            insecure: true,
+            certs: None,
+            ..v()
+        };
+        assert_eq!(refused(&open), "");
         assert!(blocks(&[], "rop/gcs/commands"));
         assert!(!blocks(&[], "rop/vehicle/extman0"));
         assert!(blocks(&["rop/plan/".into()], "rop/plan/segment"));

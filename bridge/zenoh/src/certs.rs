@@ -1,5 +1,7 @@
-//! `rop link certs`: the link's own small certificate authority, and one certificate per
-//! host whose common name is the host's name (the access control gives each name its role).
+//! `rop link certs`: the link's own small certificate authority, one certificate per host
+//! whose common name is the host's name (the access control gives each name its role),
+//! and each host's user/password credentials for serial links (the user is the host's
+//! name, for the same roles).
 
 use std::path::{Path, PathBuf};
 
@@ -19,8 +21,10 @@ pub const CA_KEY: &str = "ca.key";
 /// Arguments of `rop link certs`.
 #[derive(Debug, clap::Args)]
 pub struct CertsArgs {
-    /// Directory to write into: ca.pem and ca.key (the CA), and HOST.pem and HOST.key for
-    /// every host.
+    /// Directory to write into: ca.pem and ca.key (the CA), and for every host HOST.pem and
+    /// HOST.key (its certificate), HOST.password (its serial links' credentials) and
+    /// HOST.peers (the other hosts' passwords, which it checks); the keys and passwords
+    /// readable by their owner only.
     #[arg(long)]
     pub out: PathBuf,
     /// The hosts (comma separated), each a certificate whose common name is its name.
@@ -34,7 +38,8 @@ pub struct CertsArgs {
 /// The `rop link` subcommands.
 #[derive(Debug, clap::Subcommand)]
 pub enum LinkCommand {
-    /// Make a link's CA and one certificate per host (for mutual TLS between bridges).
+    /// Make a link's CA and one certificate per host (for mutual TLS between bridges), and
+    /// each host's password (for serial links).
     Certs(CertsArgs),
 }
 
@@ -82,14 +87,19 @@ pub fn make(dir: &Path, hosts: &[String], ca_name: &str) -> anyhow::Result<Vec<P
     let ca_key = KeyPair::generate().map_err(pem_err)?;
     let ca = params.self_signed(&ca_key).map_err(pem_err)?;
     let mut written = Vec::new();
-    let mut write = |name: String, text: String| -> anyhow::Result<()> {
+    // Keys readable by their owner only.
+    let mut write = |name: String, text: String, private: bool| -> anyhow::Result<()> {
         let f = dir.join(name);
-        std::fs::write(&f, text).with_context(|| format!("writing {}", f.display()))?;
+        if private {
+            crate::serial::write_private(&f, &text)?;
+        } else {
+            std::fs::write(&f, text).with_context(|| format!("writing {}", f.display()))?;
+        }
         written.push(f);
         Ok(())
     };
-    write(CA_CERT.into(), ca.pem())?;
-    write(CA_KEY.into(), ca_key.serialize_pem())?;
+    write(CA_CERT.into(), ca.pem(), false)?;
+    write(CA_KEY.into(), ca_key.serialize_pem(), true)?;
     let issuer = Issuer::new(params, ca_key);
     for h in hosts {
         let mut p = CertificateParams::new(vec![h.clone(), "localhost".into()]).map_err(pem_err)?;
@@ -103,9 +113,10 @@ pub fn make(dir: &Path, hosts: &[String], ca_name: &str) -> anyhow::Result<Vec<P
         ];
         let key = KeyPair::generate().map_err(pem_err)?;
         let cert = p.signed_by(&key, &issuer).map_err(pem_err)?;
-        write(format!("{h}.pem"), cert.pem())?;
-        write(format!("{h}.key"), key.serialize_pem())?;
+        write(format!("{h}.pem"), cert.pem(), false)?;
+        write(format!("{h}.key"), key.serialize_pem(), true)?;
     }
+    written.extend(crate::serial::write_credentials(dir, hosts)?);
     Ok(written)
 }
 
@@ -119,11 +130,16 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         let hosts: Vec<String> = ["gcs", "onboard1"].iter().map(|s| s.to_string()).collect();
         let files = make(&dir, &hosts, "test CA").unwrap_or_default();
-        assert_eq!(files.len(), 6);
+        assert_eq!(files.len(), 10);
         for f in ["ca.pem", "gcs.pem", "gcs.key", "onboard1.pem"] {
             let text = std::fs::read_to_string(dir.join(f)).unwrap_or_default();
             assert!(text.starts_with("-----BEGIN "), "{f}: {text}");
         }
+        let creds = crate::serial::Credentials::from_dir(&dir, "onboard1");
+        assert!(
+            matches!(creds, Ok(Some(ref c)) if c.user == "onboard1"),
+            "{creds:?}"
+        );
         assert!(make(&dir, &["a/b".into()], "x").is_err());
         assert!(make(&dir, &["gcs".into(), "gcs".into()], "x").is_err());
         let _ = std::fs::remove_dir_all(&dir);

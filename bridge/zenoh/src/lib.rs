@@ -5,8 +5,9 @@
 //! The datalink of the report (gcs, onboard1 and onboard2 exchanging `extman0`, replan
 //! commands and the trajectory) as one Zenoh peer per host, each host's bridge listening
 //! and/or connecting to the others (`--listen`, `--connect`; no scouting: the peers are the
-//! ones named). Zenoh does the transport: links over TLS (or TCP), their reliability,
-//! fragmentation, batching, congestion control, priorities and keepalives.
+//! ones named). Zenoh does the transport: links over TLS, QUIC or a serial line (or TCP),
+//! their reliability, fragmentation, batching, congestion control, priorities and
+//! keepalives.
 //!
 //! **On the wire.** Service `rop/X` travels on key `rop/LINK/X` (see [`keys`]); each sample
 //! is the CDR message the recording holds for it (`run.mcap`: encapsulation `00 01 00 00`,
@@ -23,6 +24,15 @@
 //! may, by its certificate's common name (`--ground-hosts`: commands; `--aircraft-hosts`:
 //! state, trajectories, status); everything else it sends is dropped by Zenoh before rop
 //! sees it. `--insecure` is plain TCP with none of this, and says so loudly.
+//!
+//! **Serial links** (`serial/DEVICE#baudrate=N`, a radio modem as the link; see
+//! [`serial`]) carry no TLS: the host that opens one (the ground) proves its password
+//! (`rop link certs` writes one per host) to the one that accepts it (the aircraft), whose
+//! access control knows it by that user name and gives it its role's rights, the same as
+//! its certificate's on TLS. The ground gives the peer at the end of its serial line the
+//! aircraft's rights (Zenoh tells the opener nothing that names the other side). After the
+//! open the line is neither encrypted nor integrity-protected by Zenoh (that is the
+//! modem's job), and the bridge warns so at start.
 //!
 //! **Admission.** What comes in is checked before anything local sees it, and refused
 //! (counted, the first of each service logged and reported) when:
@@ -68,6 +78,7 @@ mod receive;
 mod report;
 mod run;
 mod send;
+pub mod serial;
 mod stop;
 
 pub use args::{Args, HOST_LOCAL, MAX_REPORTED, MAX_SERVICES, OTHERS, check};

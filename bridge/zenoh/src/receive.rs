@@ -645,7 +645,10 @@ pub(crate) fn open_publisher(
 }
 
 fn show(a: Option<SocketAddr>) -> String {
-    a.map_or_else(|| "connects only".into(), |a| a.to_string())
+    a.map_or_else(
+        || "no IP address: it connects only, or is serial".into(),
+        |a| a.to_string(),
+    )
 }
 
 #[cfg(test)]

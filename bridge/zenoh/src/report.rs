@@ -90,7 +90,8 @@ pub struct Received {
 /// One peer host, as its liveliness token showed it.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct PeerReport {
-    /// The address it advertises (its first listening endpoint; `null`: it only connects).
+    /// The address it advertises (its first listening IP endpoint; `null`: it has none,
+    /// it only connects or listens on a serial line).
     pub addr: Option<String>,
     /// Its token was alive when the bridge stopped.
     pub up_at_end: bool,
@@ -137,7 +138,9 @@ pub struct Report {
     pub listen: Vec<String>,
     /// Endpoints connected to.
     pub connect: Vec<String>,
-    /// `tls` (mutual TLS and access control) or `insecure` (plain TCP).
+    /// `tls` (mutual TLS and access control), `tls+usrpwd` (also user/password
+    /// authentication, as where a link is serial) or `insecure` (plain TCP, or serial
+    /// with no check).
     pub security: String,
     /// Wall time the bridge ran, s.
     pub wall_s: f64,

@@ -44,6 +44,28 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         tracing::warn!("{msg}");
         eprintln!("{msg}");
     }
+    let serial: Vec<&String> = args
+        .listen
+        .iter()
+        .chain(&args.connect)
+        .filter(|e| crate::serial::is_serial(e))
+        .collect();
+    if !serial.is_empty() {
+        let auth = if matches!(security, Security::Insecure) {
+            "not authenticated at all (--insecure)"
+        } else {
+            "authenticated when it opens (user and password, HMAC challenge)"
+        };
+        let msg = format!(
+            "rop bridge: WARNING: serial link {}: {auth}, but neither encrypted nor \
+             integrity-protected by Zenoh afterwards: whoever can listen to or transmit on \
+             the line or radio reads what --send sends and can alter or inject what \
+             --receive accepts, unless the modem encrypts and authenticates (e.g. its AES)",
+            list(&serial.into_iter().cloned().collect::<Vec<_>>())
+        );
+        tracing::warn!("{msg}");
+        eprintln!("{msg}");
+    }
     let shutdown = Shutdown::install().context("installing signal handlers")?;
     let run = RunId::new(&args.run)?;
     let stop = Stop {
@@ -59,6 +81,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         connect: &args.connect,
         security: &security,
         lease_ms: (args.link_timeout_s * 1e3).round() as u64,
+        usrpwd: args.usrpwd,
+        ground_host: args.ground_hosts.contains(&args.host),
+    };
+    let security_name = match security {
+        Security::Tls { .. } if plan.uses_usrpwd() => "tls+usrpwd",
+        Security::Tls { .. } => "tls",
+        Security::Insecure => "insecure",
     };
     let z = zenoh::open(config(&plan)?).wait().map_err(zerr(
         "opening the Zenoh session (are the endpoints free and the certificates readable?)",
@@ -120,7 +149,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
          sending {}, receiving {} (stop with Ctrl-C)",
         args.host,
         args.link,
-        security.protocol(),
+        security_name,
         list(&args.listen),
         list(&args.connect),
         list(&args.send),
@@ -171,10 +200,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         host: args.host.clone(),
         listen: args.listen.clone(),
         connect: args.connect.clone(),
-        security: match security {
-            Security::Tls { .. } => "tls".into(),
-            Security::Insecure => "insecure".into(),
-        },
+        security: security_name.into(),
         wall_s: stop.clock.elapsed().as_secs_f64(),
         sent,
         received: std::mem::take(&mut rx.report),
