@@ -14,7 +14,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc::{Receiver, channel};
 use std::time::Duration;
 
-use crate::common::{self, Proc, Run, s, spawn, term};
+use crate::common::{self, Proc, Run, s, term};
 use commands::{Aboard, Ground, PROBE, wait_link};
 use link::{link_name, make_certs};
 use rop_bus::bus::{Bus, RunId, Stamp};
@@ -162,7 +162,7 @@ fn a_serial_link_carries_commands_up_and_state_down() {
     let (air_report, ground_report) = (dir.join("air.json"), dir.join("ground.json"));
     // The aircraft's state service exists before its bridge looks for what to send.
     let air_bus = Bus::new(&RunId::new(&air.id).expect("id"), "aboard").expect("bus");
-    let state_pub = air_bus.publisher(&EXTMAN0).expect("publisher");
+    let mut state_pub = air_bus.publisher(&EXTMAN0).expect("publisher");
     let (air_bridge, air_log) = bridge(
         "aircraft bridge",
         (&air, &link, "onboard1", &certs),
@@ -344,7 +344,7 @@ fn a_wrong_password_and_a_ground_publishing_state_are_refused_on_a_serial_link()
     let ground_bus = Bus::new(&RunId::new(&ground.id).expect("id"), "ground").expect("bus");
     let mut g = Ground::on(&ground_bus);
     // The ground's state service exists before its bridge looks for what to send.
-    let state_pub = ground_bus.publisher(&EXTMAN0).expect("publisher");
+    let mut state_pub = ground_bus.publisher(&EXTMAN0).expect("publisher");
     let ground_args = |report: &Path| -> Vec<String> {
         vec![
             format!("--connect={}", Line::endpoint(&line.b)),
