@@ -151,7 +151,8 @@ fn state(seq: u64) -> ExtMan0 {
 /// The ground connects over the serial line, the aircraft listens: the ground's commands
 /// arrive aboard once each and in order, every state sample the aircraft sends after the
 /// link is up arrives on the ground, and both sides' link status says the peer is up with
-/// no IP address (a serial peer has none).
+/// no IP address (a serial peer has none). The ground's bridge killed, the aircraft calls
+/// the link lost when its lease runs out, and up again when the restarted one opens it.
 #[test]
 fn a_serial_link_carries_commands_up_and_state_down() {
     let dir = common::tmp_dir("link-serial");
@@ -175,17 +176,20 @@ fn a_serial_link_carries_commands_up_and_state_down() {
         ],
         "warn",
     );
-    let (ground_bridge, ground_log) = bridge(
-        "ground bridge",
-        (&ground, &link, "gcs", &certs),
-        &[
-            format!("--connect={}", Line::endpoint(&line.b)),
-            "--send=rop/gcs/commands".into(),
-            "--receive=rop/vehicle/extman0".into(),
-            format!("--report={}", s(&ground_report)),
-        ],
-        "warn",
-    );
+    let ground_bridge = |n: u32| {
+        bridge(
+            &format!("ground bridge {n}"),
+            (&ground, &link, "gcs", &certs),
+            &[
+                format!("--connect={}", Line::endpoint(&line.b)),
+                "--send=rop/gcs/commands".into(),
+                "--receive=rop/vehicle/extman0".into(),
+                format!("--report={}", s(&ground_report)),
+            ],
+            "warn",
+        )
+    };
+    let (g1, ground_log) = ground_bridge(1);
     // Both say at start that the line is authenticated but not encrypted.
     for (who, log) in [("aircraft", &air_log), ("ground", &ground_log)] {
         wait_stderr(log, who, "neither encrypted nor integrity-protected");
@@ -208,11 +212,34 @@ fn a_serial_link_carries_commands_up_and_state_down() {
 
     // Commands up.
     g.open(&mut aboard);
-    let wanted: Vec<u64> = (1..=20).collect();
-    for id in &wanted {
-        g.send(*id);
+    let wanted: Vec<u64> = (1..=25).collect();
+    for id in 1..=20 {
+        g.send(id);
     }
     aboard.wait_for(20);
+
+    // The ground's bridge dies without a word: the aircraft's lease runs out over the
+    // line (lost), and the line takes the restarted ground (restored).
+    common::signal(g1.pid(), "-9");
+    g1.wait(LIMIT);
+    wait_link(&mut air_status, "lost (ground bridge killed)", |v| {
+        v.up == 0
+    });
+    let restarted = Monotonic::start();
+    let (g2, _) = ground_bridge(2);
+    wait_link(&mut air_status, "back (ground bridge restarted)", |v| {
+        v.up == 1
+    });
+    eprintln!(
+        "the serial link came back {:?} after the ground bridge's restart",
+        restarted.elapsed()
+    );
+    wait_link(&mut ground_status, "up again on the ground", no_addr);
+    g.open(&mut aboard);
+    for id in 21..=25 {
+        g.send(id);
+    }
+    aboard.wait_for(25);
 
     // State down: probes until one arrives, then a counted batch.
     let mut seq = 0;
@@ -264,8 +291,8 @@ fn a_serial_link_carries_commands_up_and_state_down() {
 
     rop_bus::clock::sleep(Duration::from_millis(500));
     aboard.take();
-    term(ground_bridge.pid());
-    ground_bridge.wait(LIMIT).ok("ground bridge");
+    term(g2.pid());
+    g2.wait(LIMIT).ok("ground bridge 2");
     term(air_bridge.pid());
     air_bridge.wait(LIMIT).ok("aircraft bridge");
     let got = std::mem::take(&mut aboard.got);
@@ -289,6 +316,14 @@ fn a_serial_link_carries_commands_up_and_state_down() {
         a["received"]
     );
     assert_eq!(a["received"]["refused"], 0, "{}", a["received"]);
+    // Two outages: the ground's bridge killed, and the restarted one's orderly stop
+    // before the aircraft's.
+    assert_eq!(a["link"]["outages"], 2, "{}", a["link"]);
+    assert_eq!(
+        a["link"]["peers"]["gcs"]["up_at_end"], false,
+        "{}",
+        a["link"]
+    );
     // The ground counted what it published: every state sample that reached it.
     let published = gr["received"]["published"].as_u64().unwrap_or(0);
     assert!(published > batch, "{}", gr["received"]);

@@ -37,14 +37,6 @@ pub enum Security {
 }
 
 impl Security {
-    /// The endpoint protocol this security uses.
-    pub fn protocol(&self) -> &'static str {
-        match self {
-            Self::Tls { .. } => "tls",
-            Self::Insecure => "tcp",
-        }
-    }
-
     /// The IP endpoint protocols a bridge of this security may use: mutual TLS over TCP
     /// (`tls/`) or QUIC (`quic/`, the same certificates and access control), else plain
     /// `tcp/`. Either may also use `serial/` endpoints ([`serial`]).
@@ -154,6 +146,11 @@ impl Plan<'_> {
     }
 }
 
+/// How long a bridge that connects over a serial line waits for one attempt to open a link,
+/// ms, before the next: the handshake is a few hundred bytes, a fraction of a second at
+/// 9600 baud.
+pub const SERIAL_OPEN_TIMEOUT_MS: u64 = 3000;
+
 /// The configuration as JSON (valid JSON5, which Zenoh reads).
 pub fn json(p: &Plan<'_>) -> anyhow::Result<Value> {
     let mut protocols = Security::protocols(matches!(p.security, Security::Insecure)).to_vec();
@@ -181,6 +178,12 @@ pub fn json(p: &Plan<'_>) -> anyhow::Result<Value> {
             "shared_memory": { "enabled": false },
         },
     });
+    if p.connect.iter().any(|e| serial::is_serial(e)) {
+        // z-serial's opening frame waits for its answer without end, and the far side
+        // clears its line when it (re)opens: an opening frame sent just before is lost and
+        // the attempt hangs until Zenoh gives up (10 s by default), then retries.
+        c["transport"]["unicast"] = json!({ "open_timeout": SERIAL_OPEN_TIMEOUT_MS });
+    }
     if let Security::Tls {
         ca,
         cert,
@@ -389,6 +392,10 @@ mod tests {
             "gcs.peers"
         );
         assert_eq!(v["transport"]["link"]["protocols"][2], "serial");
+        assert_eq!(
+            v["transport"]["unicast"]["open_timeout"],
+            SERIAL_OPEN_TIMEOUT_MS
+        );
         let acl = &v["access_control"];
         let subject = |id: &str| {
             acl["subjects"]
@@ -422,10 +429,32 @@ mod tests {
         };
         assert!(config(&aboard).is_ok());
         let v = json(&aboard).unwrap_or_default();
+        assert!(v["transport"].get("unicast").is_none());
         assert_eq!(
             v["access_control"]["policies"][1]["subjects"],
             json!(["aircraft_certs", "aircraft_users"])
         );
+        // --usrpwd: the passwords on a TLS link too (the peer of a host with a serial one).
+        let tls = ["tls/127.0.0.1:7447".to_owned()];
+        let over_tls = Plan {
+            host: "onboard2",
+            listen: &tls,
+            connect: &[],
+            ground_host: false,
+            ..plan
+        };
+        assert!(
+            json(&over_tls).unwrap_or_default()["transport"]
+                .get("auth")
+                .is_none()
+        );
+        let v = json(&Plan {
+            usrpwd: true,
+            ..over_tls
+        })
+        .unwrap_or_default();
+        assert_eq!(v["transport"]["auth"]["usrpwd"]["user"], "gcs");
+        assert_eq!(v["transport"]["link"]["protocols"], json!(["tls", "quic"]));
         // A serial link without credentials is refused.
         let bare = Security::Tls {
             ca: "ca.pem".into(),
