@@ -57,15 +57,9 @@ pub fn check_endpoint(flag: &str, e: &str) -> anyhow::Result<()> {
     }
 }
 
-/// The device of a serial endpoint (what its link status shows in place of an address).
-pub fn device(e: &str) -> Option<String> {
-    let parsed = zenoh::config::EndPoint::from_str(e).ok()?;
-    is_serial(e).then(|| parsed.address().as_str().to_owned())
-}
-
 /// One host's user/password credentials: what it proves when it opens a link, and the
 /// dictionary it checks the peers that open a link to it against.
-#[derive(Clone, Debug)]
+#[derive(Clone)]
 pub struct Credentials {
     /// The user name (the host's name).
     pub user: String,
@@ -73,6 +67,17 @@ pub struct Credentials {
     pub password: String,
     /// The dictionary of the peers' credentials (`PEER:PASSWORD` lines).
     pub peers: PathBuf,
+}
+
+/// Shows all but the password.
+impl std::fmt::Debug for Credentials {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Credentials")
+            .field("user", &self.user)
+            .field("password", &"***")
+            .field("peers", &self.peers)
+            .finish()
+    }
 }
 
 impl Credentials {
@@ -188,11 +193,6 @@ mod tests {
             let got = refused(e);
             assert!(got.contains(want), "{e}: {got:?}");
         }
-        assert_eq!(
-            device("serial//dev/ttyUSB0#baudrate=57600").as_deref(),
-            Some("/dev/ttyUSB0")
-        );
-        assert_eq!(device("tls/127.0.0.1:7447"), None);
     }
 
     #[test]
@@ -216,6 +216,7 @@ mod tests {
         };
         assert_eq!(gcs.user, "gcs");
         assert_eq!(gcs.password.len(), 64);
+        assert!(!format!("{gcs:?}").contains(&gcs.password));
         assert_ne!(gcs.password, ob1.password);
         // Each host's dictionary has every other host's password, not its own.
         let dict = std::fs::read_to_string(&ob1.peers).unwrap_or_default();
