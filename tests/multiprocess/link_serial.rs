@@ -469,6 +469,11 @@ fn a_wrong_password_and_a_ground_publishing_state_are_refused_on_a_serial_link()
     assert_eq!(sent["samples"], states, "{gr}");
     assert_eq!(sent["unmatched"], 0, "{gr}");
     let a = json(&air_report);
+    // Both refusals counted aboard: the impostor's two opening attempts at least, and
+    // each of the ground's state samples.
+    let z = &a["refused_by_zenoh"];
+    assert!(z["connections"].as_u64().is_some_and(|n| n >= 2), "{z}");
+    assert_eq!(z["puts"], states, "{z}");
     assert_eq!(
         a["received"]["samples"],
         got.len() as u64,

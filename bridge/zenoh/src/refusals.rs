@@ -1,6 +1,7 @@
 //! What Zenoh refuses before rop sees it, counted: connections its TLS or QUIC listener
-//! turns away (no certificate, another CA's, garbage on the port) and messages its access
-//! control denies (a peer publishing on a key its role may not).
+//! turns away (no certificate, another CA's, garbage on the port) or its handshake refuses
+//! (a wrong user or password on a serial link), and messages its access control denies (a
+//! peer publishing on a key its role may not).
 //!
 //! Zenoh has no counter for either; it logs each one (a warning or an error for a refused
 //! connection, a trace event for an access-control decision). [`layer`] is a `tracing` layer,
@@ -25,6 +26,9 @@ use tracing_subscriber::registry::LookupSpan;
 const TLS: &str = "zenoh_link_tls";
 /// Zenoh's QUIC links (their listener's accept loop).
 const QUIC: &str = "zenoh_link_commons::quic";
+/// Zenoh's session handshake on an accepted link (where a wrong user or password of a
+/// serial link is refused).
+const ACCEPT: &str = "zenoh_transport::unicast::establishment::accept";
 /// Zenoh's access control.
 const ACL: &str = "zenoh::net::routing::interceptor::access_control";
 
@@ -38,7 +42,8 @@ static FIRST: OnceLock<String> = OnceLock::new();
 #[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct Refusals {
     /// Connections refused by the TLS or QUIC listener (handshake failed: no certificate,
-    /// one of another CA, not TLS at all). A peer that keeps retrying counts each attempt.
+    /// one of another CA, not TLS at all) or at the session's opening (a wrong user or
+    /// password). A peer that keeps retrying counts each attempt.
     pub connections: u64,
     /// Samples a connected peer put on a key its role may not publish (denied by the
     /// access control on their way in).
@@ -76,6 +81,7 @@ where
     let only = Targets::new()
         .with_target(TLS, LevelFilter::WARN)
         .with_target(QUIC, LevelFilter::WARN)
+        .with_target(ACCEPT, LevelFilter::DEBUG)
         .with_target(ACL, LevelFilter::TRACE);
     Counter.with_filter(only)
 }
@@ -123,6 +129,10 @@ fn classify(
         } else {
             Kind::Declaration
         });
+    }
+    if target.starts_with(ACCEPT) {
+        let auth = message.contains("Invalid password") || message.contains("Invalid user");
+        return auth.then_some(Kind::Connection);
     }
     let link = target.starts_with(TLS) || target.starts_with(QUIC);
     let accept = message.contains("accept")
@@ -242,6 +252,16 @@ mod tests {
         // A decision made for a key without a cache is applied at once.
         let direct = format!("1a2b on gcs is unauthorized to Put (ingress) on {key}");
         assert_eq!(c(acl, Level::TRACE, &direct), Some(Kind::Put));
+        let accept = "zenoh_transport::unicast::establishment::accept";
+        assert_eq!(
+            c(
+                accept,
+                Level::DEBUG,
+                "UsrPwd extension - Recv OpenSyn. Invalid password."
+            ),
+            Some(Kind::Connection)
+        );
+        assert_eq!(c(accept, Level::DEBUG, "Received a close message"), None);
         // Said at start when names are not verified: not a refusal.
         assert_eq!(
             c(
