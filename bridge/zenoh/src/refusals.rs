@@ -143,25 +143,36 @@ fn classify(
 
 struct Counter;
 
+/// Per thread: the key whose permissions the access control is computing, and the buffer
+/// an event's text is read into (reused: Zenoh's access control logs every message it
+/// allows, so this runs once per sample on a TLS link).
+#[derive(Default)]
+struct Local {
+    caching: Option<String>,
+    text: Message,
+}
+
 thread_local! {
-    /// The key whose permissions the access control is computing on this thread.
-    static CACHING: RefCell<Option<String>> = const { RefCell::new(None) };
+    static LOCAL: RefCell<Local> = RefCell::new(Local::default());
 }
 
 impl<S: Subscriber> Layer<S> for Counter {
     fn on_event(&self, event: &Event<'_>, _ctx: Context<'_, S>) {
         let meta = event.metadata();
-        let mut m = Message::default();
-        event.record(&mut m);
-        let kind = CACHING.with_borrow_mut(|c| classify(c, meta.target(), *meta.level(), &m.0));
-        let counter = match kind {
-            Some(Kind::Connection) => &CONNECTIONS,
-            Some(Kind::Put) => &PUTS,
-            Some(Kind::Declaration) => &DECLARATIONS,
-            None => return,
-        };
-        counter.fetch_add(1, Ordering::Relaxed);
-        let _ = FIRST.set(m.0);
+        LOCAL.with_borrow_mut(|l| {
+            l.text.0.clear();
+            event.record(&mut l.text);
+            let counter = match classify(&mut l.caching, meta.target(), *meta.level(), &l.text.0) {
+                Some(Kind::Connection) => &CONNECTIONS,
+                Some(Kind::Put) => &PUTS,
+                Some(Kind::Declaration) => &DECLARATIONS,
+                None => return,
+            };
+            counter.fetch_add(1, Ordering::Relaxed);
+            if FIRST.get().is_none() {
+                let _ = FIRST.set(l.text.0.clone());
+            }
+        });
     }
 }
 
