@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use crate::common::{Run, demo_text, s, spawn, term};
+use crate::common::{Run, demo_text, json, s, spawn, term};
 use link::{cdr, encoding, free_port, link_name, make_certs, session, wait_matched};
 use rop_bus::bus::RunId;
 use rop_contracts::msg::{ExtMan0, ExtMan1, Header, LinkStatus, Message};
@@ -83,10 +83,6 @@ fn samples(file: &Path) -> BTreeMap<String, Vec<(Header, Vec<u8>)>> {
     .expect("readable recording");
     assert!(report.complete, "{:?}", report.damage);
     out
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_slice(&std::fs::read(path).expect("report")).expect("json")
 }
 
 fn state(seq: u64) -> ExtMan0 {

@@ -14,7 +14,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc::{Receiver, channel};
 use std::time::Duration;
 
-use crate::common::{self, Proc, Run, s, term};
+use crate::common::{self, Proc, Run, json, s, term};
 use commands::{Aboard, Ground, PROBE, wait_link};
 use link::{link_name, make_certs};
 use rop_bus::bus::{Bus, RunId, Stamp};
@@ -131,10 +131,6 @@ fn wait_stderr(lines: &Receiver<String>, who: &str, text: &str) -> Vec<String> {
             Err(_) => panic!("{who} never logged {text:?} within 60 s; it logged:\n{seen:#?}"),
         }
     }
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_slice(&std::fs::read(path).expect("report")).expect("json")
 }
 
 fn state(seq: u64) -> ExtMan0 {

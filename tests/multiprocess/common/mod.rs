@@ -54,6 +54,11 @@ pub fn s(p: &std::path::Path) -> &str {
 }
 
 /// A fresh, empty directory `rop-NAME-PID` under the system's temporary directory.
+/// A JSON file a process wrote (a bridge's `--report`, a summary), read whole.
+pub fn json(path: &std::path::Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).expect("report")).expect("json")
+}
+
 pub fn tmp_dir(name: &str) -> std::path::PathBuf {
     let d = std::env::temp_dir().join(format!("rop-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
